@@ -1,0 +1,292 @@
+"""Differential-drive kinematics shared by the synthesis, the controller and the simulator.
+
+This module is the single definition of the robot model (Sec. II of the paper):
+
+.. math::
+
+    \\dot q = \\frac{r}{2} G(q) u, \\qquad
+    G(q) = \\begin{bmatrix} \\cos\\theta & \\cos\\theta \\\\
+                            \\sin\\theta & \\sin\\theta \\\\
+                            2/l & -2/l \\end{bmatrix}   \\qquad (1)
+
+with the state ``q = [x, y, theta]`` ([m], [m], [rad]) and the input
+``u = [u_R, u_L]`` (right and left wheel angular velocity [rad/s]). Equivalently
+the body twist is
+
+.. math::  v = \\tfrac{r}{2}(u_R + u_L), \\qquad \\omega = \\tfrac{r}{l}(u_R - u_L).
+
+The input is held constant over each control period ``h`` (zero-order hold),
+and the state is advanced by the *exact* unicycle arc for constant ``(v, omega)``,
+not by an Euler step. All functions accept arrays with arbitrary leading batch
+dimensions (``q[..., 3]``, ``u[..., 2]``) and are free of ROS.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SATURATION_MODES = ("clip", "scale")
+
+# Below this |omega*h| [rad] the arc functions use their Taylor series, which
+# avoids the cancellation in (1 - cos d)/d and its derivative.
+_SERIES_THRESHOLD = 1e-2
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Geometry and actuator limits of a differential-drive robot.
+
+    Attributes
+    ----------
+    wheel_radius : float
+        Wheel radius ``r`` [m] (e-puck: 0.0205).
+    wheel_base : float
+        Distance ``l`` between the wheels [m] (e-puck: 0.052).
+    max_wheel_speed : float
+        Wheel speed limit ``u_max`` [rad/s] of constraint (2) (e-puck: 7.0).
+    """
+
+    wheel_radius: float = 0.0205
+    wheel_base: float = 0.052
+    max_wheel_speed: float = 7.0
+
+    def __post_init__(self):
+        for name in ("wheel_radius", "wheel_base", "max_wheel_speed"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite positive number, got {value!r}")
+
+    @property
+    def wheel_to_twist(self) -> np.ndarray:
+        """Matrix ``T`` with ``[v, omega] = T @ [u_R, u_L]``."""
+        r, l = self.wheel_radius, self.wheel_base
+        return np.array([[r / 2.0, r / 2.0], [r / l, -r / l]])
+
+
+def wheels_to_twist(u: np.ndarray, robot: RobotParams) -> tuple[np.ndarray, np.ndarray]:
+    """Body twist from wheel speeds.
+
+    Parameters
+    ----------
+    u : array_like, shape (..., 2)
+        ``[u_R, u_L]`` [rad/s].
+    robot : RobotParams
+
+    Returns
+    -------
+    v, omega : ndarray, shape (...)
+        Linear [m/s] and angular [rad/s] body velocity,
+        ``v = r/2 (u_R + u_L)``, ``omega = r/l (u_R - u_L)``.
+    """
+    u = np.asarray(u, dtype=float)
+    r, l = robot.wheel_radius, robot.wheel_base
+    return 0.5 * r * (u[..., 0] + u[..., 1]), (r / l) * (u[..., 0] - u[..., 1])
+
+
+def twist_to_wheels(v, omega, robot: RobotParams) -> np.ndarray:
+    """Wheel speeds ``[u_R, u_L]`` [rad/s] from a body twist (inverse of :func:`wheels_to_twist`).
+
+    ``u_R = (v + omega l/2) / r``, ``u_L = (v - omega l/2) / r``.
+    """
+    v = np.asarray(v, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    r, l = robot.wheel_radius, robot.wheel_base
+    return np.stack([(v + 0.5 * l * omega) / r, (v - 0.5 * l * omega) / r], axis=-1)
+
+
+def saturate(u: np.ndarray, max_wheel_speed: float, mode: str = "clip") -> np.ndarray:
+    """Apply the wheel-speed constraint (2), ``|u_R|, |u_L| <= u_max``.
+
+    Parameters
+    ----------
+    u : array_like, shape (..., 2)
+        Requested wheel speeds [rad/s].
+    max_wheel_speed : float
+        ``u_max`` [rad/s].
+    mode : {'clip', 'scale'}
+        ``clip`` clips each wheel independently; ``scale`` divides both wheels by
+        ``s = max(1, max_i |u_i| / u_max)``, which keeps the curvature ``omega / v``.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    return saturate_with_jacobian(u, max_wheel_speed, mode, jacobian=False)[0]
+
+
+def saturate_with_jacobian(u, max_wheel_speed: float, mode: str = "clip", jacobian: bool = True):
+    """Saturation of :func:`saturate` and its Jacobian ``dsat/du`` of shape (..., 2, 2).
+
+    The Jacobian is the almost-everywhere derivative: for ``clip`` it is
+    ``diag(|u_i| < u_max)``; for ``scale`` with ``s = |u_j| / u_max > 1`` (``j`` the
+    larger wheel) it is ``(u_max/|u_j|) (I - u e_j^T / u_j)``.
+    """
+    u = np.asarray(u, dtype=float)
+    umax = float(max_wheel_speed)
+    if mode == "clip":
+        out = np.minimum(np.maximum(u, -umax), umax)
+        if not jacobian:
+            return out, None
+        inside = (np.abs(u) < umax).astype(float)
+        jac = np.zeros(u.shape + (2,))
+        jac[..., 0, 0] = inside[..., 0]
+        jac[..., 1, 1] = inside[..., 1]
+        return out, jac
+    if mode == "scale":
+        mag = np.abs(u)
+        j = np.argmax(mag, axis=-1)
+        peak = np.take_along_axis(mag, j[..., None], axis=-1)[..., 0]
+        over = peak > umax
+        factor = np.where(over, umax / np.where(over, peak, 1.0), 1.0)
+        out = u * factor[..., None]
+        if not jacobian:
+            return out, None
+        eye = np.broadcast_to(np.eye(2), u.shape + (2,)).copy()
+        e_j = np.zeros(u.shape)
+        np.put_along_axis(e_j, j[..., None], 1.0, axis=-1)
+        u_j = np.take_along_axis(u, j[..., None], axis=-1)[..., 0]
+        safe_uj = np.where(over, u_j, 1.0)
+        correction = u[..., :, None] * e_j[..., None, :] / safe_uj[..., None, None]
+        jac_over = factor[..., None, None] * (eye - correction)
+        jac = np.where(over[..., None, None], jac_over, eye)
+        return out, jac
+    raise ValueError(f"saturation must be one of {SATURATION_MODES}, got {mode!r}")
+
+
+def _sinc_half(d: np.ndarray, derivative: bool = False):
+    """``sigma(d) = sin(d/2) / (d/2)`` (1 at d = 0) and optionally ``d sigma / d d``.
+
+    ``sigma`` itself is evaluated without a branch and without cancellation.
+    Its derivative ``(cos x - sigma) / (2 x)`` (``x = d/2``) cancels for small
+    ``x``; there the Taylor series ``-x/3 + x^3/30 - x^5/840 + x^7/45360`` (times
+    1/2) is used, whose truncation error is below 1e-19 for ``|x| < 1e-2``.
+    """
+    x = 0.5 * d
+    sx = np.sin(x)
+    zero = x == 0.0
+    sigma = (sx + zero) / (x + zero)
+    if not derivative:
+        return sigma, None
+    small = np.abs(x) < _SERIES_THRESHOLD
+    x2 = x * x
+    series = x * (-1.0 / 3.0 + x2 * (1.0 / 30.0 - x2 * (1.0 / 840.0 - x2 / 45360.0)))
+    closed = (np.cos(x) - sigma) / np.where(small, 1.0, x)
+    return sigma, 0.5 * np.where(small, series, closed)
+
+
+def arc_step(q: np.ndarray, v, omega, h: float) -> np.ndarray:
+    """Exact pose after moving with constant twist ``(v, omega)`` for ``h`` seconds.
+
+    Integrating ``x' = v cos(theta)``, ``y' = v sin(theta)``, ``theta' = omega``
+    exactly, the displacement is the chord of the arc: with ``d = omega h``,
+
+    .. math::
+
+        \Delta p = v h \,\sigma(d)\,[\cos(\theta + d/2), \sin(\theta + d/2)],
+        \qquad \sigma(d) = \frac{\sin(d/2)}{d/2},
+        \qquad \Delta\theta = d,
+
+    which equals ``(v/omega)[sin(theta+d) - sin(theta), cos(theta) - cos(theta+d)]``
+    and tends to the straight line ``v h [cos theta, sin theta]`` as ``omega -> 0``
+    with no special case. ``theta`` is *not* wrapped, so the heading stays continuous.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 3)
+        Pose ``[x, y, theta]`` ([m], [m], [rad]).
+    v, omega : array_like, shape (...)
+        Linear [m/s] and angular [rad/s] velocity.
+    h : float
+        Duration [s].
+    """
+    q = np.asarray(q, dtype=float)
+    d = np.asarray(omega, dtype=float) * h
+    sigma, _ = _sinc_half(d)
+    chord = np.asarray(v, dtype=float) * h * sigma  # [m]
+    mid = q[..., 2] + 0.5 * d  # heading of the chord [rad]
+    shape = q.shape if d.shape == q.shape[:-1] else np.broadcast_shapes(q.shape, d.shape + (3,))
+    out = np.empty(shape)
+    out[..., 0] = q[..., 0] + chord * np.cos(mid)
+    out[..., 1] = q[..., 1] + chord * np.sin(mid)
+    out[..., 2] = q[..., 2] + d
+    return out
+
+
+def arc_step_with_jacobians(q, v, omega, h: float, jacobians: bool = True):
+    """:func:`arc_step` and its Jacobians with respect to the pose and the twist.
+
+    With ``L = v h sigma(d)`` the chord length and ``m = theta + d/2``:
+    ``dx'/dtheta = -L sin m``, ``dy'/dtheta = L cos m``;
+    ``d(x', y')/dv = h sigma [cos m, sin m]``;
+    ``d(x', y')/domega = v h^2 sigma'(d) [cos m, sin m] + (h/2) L [-sin m, cos m]``,
+    ``dtheta'/domega = h``.
+
+    Returns
+    -------
+    q_next : ndarray, shape (..., 3)
+    A : ndarray, shape (..., 3, 3)
+        ``d q_next / d q``.
+    B : ndarray, shape (..., 3, 2)
+        ``d q_next / d [v, omega]``.
+    (``A`` and ``B`` are ``None`` when ``jacobians`` is false.)
+    """
+    if not jacobians:
+        return arc_step(q, v, omega, h), None, None
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    d = np.asarray(omega, dtype=float) * h
+    sigma, dsigma = _sinc_half(d, derivative=True)
+    chord = v * h * sigma
+    mid = q[..., 2] + 0.5 * d
+    cm, sm = np.cos(mid), np.sin(mid)
+    dx, dy = chord * cm, chord * sm
+    q_next = np.stack([q[..., 0] + dx, q[..., 1] + dy, q[..., 2] + d], axis=-1)
+    batch = q_next.shape[:-1]
+    A = np.broadcast_to(np.eye(3), batch + (3, 3)).copy()
+    A[..., 0, 2] = -dy
+    A[..., 1, 2] = dx
+    B = np.zeros(batch + (3, 2))
+    B[..., 0, 0] = h * sigma * cm
+    B[..., 1, 0] = h * sigma * sm
+    dchord = v * h * h * dsigma  # d chord / d omega
+    B[..., 0, 1] = dchord * cm - 0.5 * h * dy
+    B[..., 1, 1] = dchord * sm + 0.5 * h * dx
+    B[..., 2, 1] = h
+    return q_next, A, B
+
+
+def step(q, u, robot: RobotParams, h: float) -> np.ndarray:
+    """Advance the pose by one control period with wheel speeds ``u`` held constant.
+
+    ``u`` must already be saturated; this is the plant, shared by the offline
+    rollout and the simulator node.
+    """
+    v, w = wheels_to_twist(u, robot)
+    return arc_step(q, v, w, h)
+
+
+def wrap_angle(angle):
+    """Wrap an angle [rad] to the half-open interval (-pi, pi]."""
+    angle = np.asarray(angle, dtype=float)
+    wrapped = np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(wrapped == -np.pi, np.pi, wrapped)
+
+
+def unwrap_heading(previous: float, measured: float) -> float:
+    """Continuous heading [rad] nearest to ``previous`` that equals ``measured`` mod 2 pi.
+
+    Used by the controller to turn the yaw of an odometry quaternion, which lives in
+    (-pi, pi], into the continuous heading that the feedback features expect.
+    """
+    return float(previous + wrap_angle(measured - previous))
+
+
+def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """Yaw [rad] (rotation about +z, REP 103) of a unit quaternion."""
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
+    """Unit quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` [rad] about +z."""
+    return (0.0, 0.0, float(np.sin(0.5 * yaw)), float(np.cos(0.5 * yaw)))

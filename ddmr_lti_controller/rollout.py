@@ -1,0 +1,214 @@
+"""Batched closed-loop rollout of ``u = sat(K phi(q))`` and the costs J and E.
+
+The closed loop is the sampled-data version of the paper's feedback model (7):
+
+.. math::
+
+    u_k = \\mathrm{sat}(K \\phi(q_k)), \\qquad q_{k+1} = F(q_k, u_k),
+    \\qquad k = 0 .. N-1,
+
+where ``F`` is the exact arc of :mod:`ddmr_lti_controller.model` over one control
+period ``h``. The cost is the discrete form of (12), with trapezoid weights
+``w_k`` on ``t_k = k h``,
+
+.. math::
+
+    J = \\sum_{k=0}^{N} w_k \\tfrac12 e_k^T Q e_k + \\tfrac12 e_N^T P e_N,
+    \\qquad e_k = q_k - q^d(t_k),
+
+the heading component of ``e_k`` being wrapped to (-pi, pi]. The paper's
+tracking error (4) is ``E = sum_k w_k ||e_{xy,k}||`` (trapezoid).
+
+All gains are evaluated at once: ``K`` has shape (B, 2, m) and every array in the
+loop carries the batch dimension B, so B starts cost one Python loop over k.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import model
+from .features import Features
+from .model import RobotParams
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A scenario compiled to arrays: what the rollout and the gradients need.
+
+    Attributes
+    ----------
+    robot : RobotParams
+    h : float
+        Control period [s].
+    q0 : ndarray (3,)
+        Initial pose.
+    reference : ndarray (N+1, 3)
+        ``q^d(t_k)``.
+    weights : ndarray (N+1,)
+        Trapezoid weights ``w_k`` [s].
+    Q, P : ndarray (3,)
+        Diagonals of the running and terminal weights of (12).
+    features : Features
+    saturation : str
+    """
+
+    robot: RobotParams
+    h: float
+    q0: np.ndarray
+    reference: np.ndarray
+    weights: np.ndarray
+    Q: np.ndarray
+    P: np.ndarray
+    features: Features
+    saturation: str = "clip"
+
+    @property
+    def n_steps(self) -> int:
+        return self.reference.shape[0] - 1
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.arange(self.n_steps + 1) * self.h
+
+    @classmethod
+    def from_scenario(cls, scenario, initial_pose=None) -> "Problem":
+        n = scenario.n_steps
+        h = scenario.control_period
+        return cls(robot=scenario.robot, h=h,
+                   q0=np.asarray(scenario.initial_pose if initial_pose is None else initial_pose, float),
+                   reference=scenario.reference(), weights=trapezoid_weights(n, h),
+                   Q=np.asarray(scenario.Q, float), P=np.asarray(scenario.P, float),
+                   features=scenario.features, saturation=scenario.saturation)
+
+
+def trapezoid_weights(n_steps: int, h: float) -> np.ndarray:
+    """``w_k`` of the trapezoid rule on ``k = 0..N``: ``h/2`` at the ends, ``h`` inside."""
+    w = np.full(n_steps + 1, float(h))
+    w[0] = w[-1] = 0.5 * h
+    return w
+
+
+@dataclass
+class Rollout:
+    """Result of :func:`simulate` for a batch of B gains.
+
+    Attributes
+    ----------
+    states : ndarray (B, N+1, 3)
+        ``q_k`` with a continuous heading.
+    inputs : ndarray (B, N, 2)
+        Saturated wheel speeds ``u_k`` [rad/s] applied over ``[t_k, t_{k+1})``.
+    raw_inputs : ndarray (B, N, 2)
+        ``K phi(q_k)`` before saturation.
+    jac : dict or None
+        Per-step Jacobians for the adjoint (``A`` (B,N,3,3), ``Bu`` (B,N,3,2),
+        ``S`` (B,N,2,2), ``phi`` (B,N,m), ``dphi`` (N,m,3) or (B,N,m,3)).
+    """
+
+    states: np.ndarray
+    inputs: np.ndarray
+    raw_inputs: np.ndarray
+    jac: dict | None = None
+
+
+def as_batch(K, features: Features) -> np.ndarray:
+    """Validate gains and return them with shape (B, 2, m)."""
+    K = np.asarray(K, dtype=float)
+    if K.ndim == 2:
+        K = K[None]
+    if K.ndim != 3 or K.shape[1:] != (2, features.dim):
+        raise ValueError(f"gain must have shape (2, {features.dim}) or (B, 2, {features.dim}) "
+                         f"for features {features.kind} {list(features.observed)}, got {K.shape}")
+    return K
+
+
+def simulate(problem: Problem, K, with_jacobians: bool = False) -> Rollout:
+    """Roll the closed loop forward for every gain of the batch.
+
+    The loop over k does only what is sequential (features, ``K phi``,
+    saturation, arc step); the Jacobians for the adjoint are evaluated
+    afterwards for all steps at once by :func:`step_jacobians`.
+
+    Parameters
+    ----------
+    problem : Problem
+    K : array_like (2, m) or (B, 2, m)
+    with_jacobians : bool
+        Also return the per-step Jacobians needed by :func:`adjoint.value_and_grad`.
+    """
+    K = as_batch(K, problem.features)
+    B, N = K.shape[0], problem.n_steps
+    feats, robot, h = problem.features, problem.robot, problem.h
+    TT = robot.wheel_to_twist.T
+    umax, mode = robot.max_wheel_speed, problem.saturation
+    states = np.empty((B, N + 1, 3))
+    inputs = np.empty((B, N, 2))
+    raw = np.empty((B, N, 2))
+    states[:, 0] = problem.q0
+    q = states[:, 0]
+    ref = problem.reference
+    for k in range(N):
+        u_raw = np.matmul(K, feats.value(q, ref[k])[:, :, None])[:, :, 0]
+        u = model.saturate(u_raw, umax, mode)
+        vw = u @ TT
+        q = model.arc_step(q, vw[:, 0], vw[:, 1], h)
+        raw[:, k] = u_raw
+        inputs[:, k] = u
+        states[:, k + 1] = q
+    ro = Rollout(states, inputs, raw)
+    if with_jacobians:
+        ro.jac = step_jacobians(problem, ro)
+    return ro
+
+
+def step_jacobians(problem: Problem, ro: Rollout) -> dict:
+    """Jacobians of every step of a rollout, vectorised over (B, N).
+
+    Returns a dict with ``A = dF/dq`` (B,N,3,3), ``Bu = dF/du`` (B,N,3,2),
+    ``S = dsat/dz`` (B,N,2,2), ``phi`` (B,N,m) and ``dphi = dphi/dq`` (B,N,m,3).
+    """
+    robot, feats = problem.robot, problem.features
+    T = robot.wheel_to_twist
+    q = ro.states[:, :-1]
+    ref = problem.reference[None, :-1]
+    _, S = model.saturate_with_jacobian(ro.raw_inputs, robot.max_wheel_speed, problem.saturation)
+    vw = ro.inputs @ T.T
+    _, A, Btw = model.arc_step_with_jacobians(q, vw[..., 0], vw[..., 1], problem.h)
+    return {"A": A, "Bu": Btw @ T, "S": S, "phi": feats.value(q, ref), "dphi": feats.jacobian(q, ref)}
+
+
+def tracking_error(problem: Problem, states: np.ndarray) -> np.ndarray:
+    """``e_k = q_k - q^d(t_k)`` with the heading error wrapped to (-pi, pi]; shape (B, N+1, 3)."""
+    e = states - problem.reference[None]
+    e[..., 2] = model.wrap_angle(e[..., 2])
+    return e
+
+
+def cost(problem: Problem, states: np.ndarray) -> np.ndarray:
+    """The discrete cost J of (12) for each rollout, shape (B,)."""
+    e = tracking_error(problem, states)
+    running = 0.5 * np.einsum("k,bkj,j,bkj->b", problem.weights, e, problem.Q, e)
+    terminal = 0.5 * np.einsum("bj,j,bj->b", e[:, -1], problem.P, e[:, -1])
+    return running + terminal
+
+
+def position_error_integral(problem: Problem, states: np.ndarray) -> np.ndarray:
+    """The paper's tracking error (4), ``E = int ||p - p^d|| dt`` by the trapezoid rule [m s]."""
+    e = states[..., :2] - problem.reference[None, :, :2]
+    return np.einsum("k,bk->b", problem.weights, np.linalg.norm(e, axis=-1))
+
+
+def metrics(problem: Problem, K) -> dict:
+    """J, E, final position error and peak wheel speed of one gain (plain floats)."""
+    K = as_batch(K, problem.features)
+    if K.shape[0] != 1:
+        raise ValueError("metrics() takes a single gain")
+    ro = simulate(problem, K)
+    final = np.linalg.norm(ro.states[0, -1, :2] - problem.reference[-1, :2])
+    return {"J": float(cost(problem, ro.states)[0]),
+            "E": float(position_error_integral(problem, ro.states)[0]),
+            "final_position_error": float(final),
+            "max_wheel_speed": float(np.max(np.abs(ro.inputs))) if ro.inputs.size else 0.0,
+            "states": ro.states[0], "inputs": ro.inputs[0]}

@@ -1,0 +1,356 @@
+"""Scenario files: YAML -> a validated :class:`Scenario`.
+
+A scenario fixes everything the offline synthesis needs: the robot, the desired
+trajectory, the initial pose, the horizon ``[0, t_f]`` and control period ``h``
+(``N = t_f / h`` steps, the paper's Step 0), the weights ``P`` and ``Q`` of the
+cost (12), the feedback features and saturation, and the synthesis method.
+
+Every problem is reported as a :class:`ScenarioError` whose message starts with
+the key path (``weights.Q[2]: ...``); no other exception escapes
+:func:`load_scenario` for any YAML document.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import yaml
+
+from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
+from .model import SATURATION_MODES, RobotParams
+from .trajectory import Circle, FigureEight, Line, Point, Samples, Trajectory, load_samples_csv
+
+METHODS = ("lbfgs", "paper_gd", "paper_vectorized")
+MAX_STEPS = 200_000  # N above this is refused: the rollout stores N x 3 states per start
+
+
+class ScenarioError(ValueError):
+    """A scenario (or gains) document is invalid; the message names the key path."""
+
+
+@dataclass(frozen=True)
+class SynthesisConfig:
+    """Options of the gain synthesis (``synthesis:`` block).
+
+    Attributes
+    ----------
+    method : {'lbfgs', 'paper_gd', 'paper_vectorized'}
+    n_starts : int
+        Number of starting gains for ``lbfgs`` (the first is ``initial_gain``).
+    seed : int
+        Seed of the random starts.
+    gain_bound : float
+        Box ``|K_ij| <= gain_bound``: the closed bounded convex set of Sec. III-B.
+    max_iterations : int or None
+        Iteration cap (method default when None: 300 for lbfgs, 5000 for the paper's).
+    tolerance : float
+        ``lbfgs``: projected-gradient tolerance. Paper methods: the ``delta`` of
+        Step 5 (stop when ``J <= delta``).
+    step : float or None
+        ``epsilon`` of the update rule (18) for the paper methods (None: the
+        method's default, :data:`synthesis.DEFAULT_STEPS`).
+    initial_gain : ndarray or None
+        ``K_0`` (2 x dim); None means the paper's ``1e-6`` everywhere.
+    init_scale : float
+        Half-width of the uniform distribution of the random starts' gains.
+    R : float
+        Weight of the ``kbar^T R kbar`` term of (10) (``paper_vectorized``), ``R = R I``.
+    """
+
+    method: str = "lbfgs"
+    n_starts: int = 16
+    seed: int = 0
+    gain_bound: float = 50.0
+    max_iterations: int | None = None
+    tolerance: float | None = None
+    step: float | None = None
+    initial_gain: np.ndarray | None = None
+    init_scale: float = 2.0
+    R: float = 0.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. ``P`` and ``Q`` are the diagonals of the weight matrices."""
+
+    robot: RobotParams
+    trajectory: Trajectory
+    initial_pose: np.ndarray
+    duration: float
+    control_period: float
+    P: np.ndarray
+    Q: np.ndarray
+    features: Features
+    saturation: str = "clip"
+    synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
+    source: str | None = None
+    document: dict | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def n_steps(self) -> int:
+        """``N`` of Step 0: the number of control periods in ``[0, t_f]``."""
+        return int(round(self.duration / self.control_period))
+
+    @property
+    def times(self) -> np.ndarray:
+        """Sample times ``t_k = k h``, ``k = 0..N`` [s]."""
+        return np.arange(self.n_steps + 1) * self.control_period
+
+    def reference(self) -> np.ndarray:
+        """Desired poses ``q^d(t_k)``, shape (N+1, 3)."""
+        return self.trajectory.pose(self.times)
+
+    def initial_gain(self) -> np.ndarray:
+        """``K_0`` of shape (2, dim): from the file, or the paper's ``1e-6`` matrix."""
+        if self.synthesis.initial_gain is not None:
+            return np.array(self.synthesis.initial_gain, dtype=float)
+        return np.full((2, self.features.dim), 1e-6)
+
+    def with_changes(self, **changes) -> "Scenario":
+        """A copy with fields replaced (``synthesis`` fields may be passed as ``synthesis={...}``)."""
+        syn = changes.pop("synthesis", None)
+        out = replace(self, **changes)
+        if syn is not None:
+            out = replace(out, synthesis=replace(out.synthesis, **syn))
+        return out
+
+
+# --------------------------------------------------------------------------- validation helpers
+
+def _fail(path: str, message: str):
+    raise ScenarioError(f"{path}: {message}" if path else message)
+
+
+def _mapping(node, path, allowed, required=()):
+    if not isinstance(node, dict):
+        _fail(path or "document", f"expected a mapping, got {type(node).__name__}")
+    for key in node:
+        if not isinstance(key, str):
+            _fail(path or "document", f"keys must be strings, got {key!r}")
+    unknown = sorted(set(node) - set(allowed))
+    if unknown:
+        where = f"{path}." if path else ""
+        _fail(f"{where}{unknown[0]}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    for key in required:
+        if key not in node:
+            where = f"{path}." if path else ""
+            _fail(f"{where}{key}", "missing required key")
+    return node
+
+
+def _number(value, path, *, positive=False, nonnegative=False, integer=False, low=None, high=None):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        _fail(path, f"expected a number, got {value!r}")
+    if integer:
+        if isinstance(value, float) and not value.is_integer():
+            _fail(path, f"expected a whole number, got {value!r}")
+        if not math.isfinite(value):
+            _fail(path, f"expected a finite number, got {value!r}")
+        value = int(value)
+    value_f = float(value)
+    if not math.isfinite(value_f):
+        _fail(path, f"expected a finite number, got {value!r}")
+    if positive and not value_f > 0:
+        _fail(path, f"must be > 0, got {value!r}")
+    if nonnegative and not value_f >= 0:
+        _fail(path, f"must be >= 0, got {value!r}")
+    if low is not None and value_f < low:
+        _fail(path, f"must be >= {low}, got {value!r}")
+    if high is not None and value_f > high:
+        _fail(path, f"must be <= {high}, got {value!r}")
+    return value if integer else value_f
+
+
+def _vector(value, path, length=None, min_length=None, **number_kw):
+    if not isinstance(value, (list, tuple)):
+        _fail(path, f"expected a list{f' of {length} numbers' if length else ''}, got {value!r}")
+    if length is not None and len(value) != length:
+        _fail(path, f"expected {length} numbers, got {len(value)}")
+    if min_length is not None and len(value) < min_length:
+        _fail(path, f"expected at least {min_length} numbers, got {len(value)}")
+    return np.array([_number(v, f"{path}[{i}]", **number_kw) for i, v in enumerate(value)], dtype=float)
+
+
+def _choice(value, path, options):
+    if not isinstance(value, str) or value not in options:
+        _fail(path, f"expected one of {', '.join(options)}, got {value!r}")
+    return value
+
+
+# --------------------------------------------------------------------------- sections
+
+def parse_robot(node, path="robot") -> RobotParams:
+    node = _mapping(node, path, ("wheel_radius", "wheel_base", "max_wheel_speed"))
+    defaults = RobotParams()
+    kw = {k: _number(node.get(k, getattr(defaults, k)), f"{path}.{k}", positive=True)
+          for k in ("wheel_radius", "wheel_base", "max_wheel_speed")}
+    return RobotParams(**kw)
+
+
+def parse_trajectory(node, path="trajectory", base_dir=".") -> Trajectory:
+    if not isinstance(node, dict):
+        _fail(path, f"expected a mapping, got {type(node).__name__}")
+    kind = _choice(node.get("type"), f"{path}.type", ("line", "circle", "figure_eight", "point", "samples"))
+    if kind == "line":
+        _mapping(node, path, ("type", "start", "velocity"), ("start", "velocity"))
+        start = _vector(node["start"], f"{path}.start", 2)
+        vel = _vector(node["velocity"], f"{path}.velocity", 2)
+        if not np.any(vel != 0):
+            _fail(f"{path}.velocity", "must not be zero (use type: point for a fixed pose)")
+        return Line(tuple(start), tuple(vel))
+    if kind == "circle":
+        _mapping(node, path, ("type", "center", "radius", "angular_rate", "phase"),
+                 ("center", "radius", "angular_rate"))
+        rate = _number(node["angular_rate"], f"{path}.angular_rate")
+        if rate == 0:
+            _fail(f"{path}.angular_rate", "must not be zero")
+        return Circle(tuple(_vector(node["center"], f"{path}.center", 2)),
+                      _number(node["radius"], f"{path}.radius", positive=True), rate,
+                      _number(node.get("phase", 0.0), f"{path}.phase"))
+    if kind == "figure_eight":
+        _mapping(node, path, ("type", "center", "amplitude", "period"), ("center", "amplitude", "period"))
+        return FigureEight(tuple(_vector(node["center"], f"{path}.center", 2)),
+                           tuple(_vector(node["amplitude"], f"{path}.amplitude", 2, positive=True)),
+                           _number(node["period"], f"{path}.period", positive=True))
+    if kind == "point":
+        _mapping(node, path, ("type", "pose"), ("pose",))
+        return Point(tuple(_vector(node["pose"], f"{path}.pose", 3)))
+    # samples
+    _mapping(node, path, ("type", "t", "x", "y", "theta", "csv"))
+    if "csv" in node:
+        if any(k in node for k in ("t", "x", "y", "theta")):
+            _fail(f"{path}.csv", "give either csv or the t, x, y lists, not both")
+        if not isinstance(node["csv"], str):
+            _fail(f"{path}.csv", f"expected a file path, got {node['csv']!r}")
+        csv_path = os.path.join(base_dir, node["csv"])
+        try:
+            data = load_samples_csv(csv_path)
+        except (OSError, ValueError) as exc:
+            _fail(f"{path}.csv", str(exc))
+    else:
+        for key in ("t", "x", "y"):
+            if key not in node:
+                _fail(f"{path}.{key}", "missing required key (or give csv)")
+        data = {k: node[k] for k in ("t", "x", "y", "theta") if k in node}
+    t = _vector(data["t"], f"{path}.t", min_length=2)
+    n = t.size
+    x = _vector(data["x"], f"{path}.x", n)
+    y = _vector(data["y"], f"{path}.y", n)
+    theta = _vector(data["theta"], f"{path}.theta", n) if "theta" in data else None
+    if np.any(np.diff(t) <= 0):
+        _fail(f"{path}.t", "sample times must be strictly increasing")
+    return Samples(tuple(t), tuple(x), tuple(y), None if theta is None else tuple(theta))
+
+
+def parse_weights(node, path="weights"):
+    node = _mapping(node, path, ("P", "Q"), ("P", "Q"))
+    P = _vector(node["P"], f"{path}.P", 3, nonnegative=True)
+    Q = _vector(node["Q"], f"{path}.Q", 3, nonnegative=True)
+    if not (np.any(P > 0) or np.any(Q > 0)):
+        _fail(path, "P and Q are all zero: the cost would be identically zero")
+    return P, Q
+
+
+def parse_feedback(node, path="feedback"):
+    node = _mapping(node, path, ("features", "saturation", "observed"))
+    kind = _choice(node.get("features", "pose"), f"{path}.features", FEATURE_KINDS)
+    saturation = _choice(node.get("saturation", "clip"), f"{path}.saturation", SATURATION_MODES)
+    observed = node.get("observed", list(POSE_COMPONENTS))
+    if not isinstance(observed, (list, tuple)) or not observed:
+        _fail(f"{path}.observed", f"expected a non-empty list of x, y, theta, got {observed!r}")
+    for i, comp in enumerate(observed):
+        _choice(comp, f"{path}.observed[{i}]", POSE_COMPONENTS)
+    if len(set(observed)) != len(observed):
+        _fail(f"{path}.observed", f"repeated component in {observed}")
+    return Features(kind, tuple(observed)), saturation
+
+
+def parse_synthesis(node, path="synthesis", n_features=3) -> SynthesisConfig:
+    node = _mapping(node, path, ("method", "n_starts", "seed", "gain_bound", "max_iterations",
+                                 "tolerance", "step", "initial_gain", "init_scale", "R"))
+    d = SynthesisConfig()
+    kw = {"method": _choice(node.get("method", d.method), f"{path}.method", METHODS)}
+    kw["n_starts"] = _number(node.get("n_starts", d.n_starts), f"{path}.n_starts", integer=True, low=1, high=4096)
+    kw["seed"] = _number(node.get("seed", d.seed), f"{path}.seed", integer=True, low=0, high=2**32 - 1)
+    kw["gain_bound"] = _number(node.get("gain_bound", d.gain_bound), f"{path}.gain_bound", positive=True)
+    if node.get("max_iterations") is not None:
+        kw["max_iterations"] = _number(node["max_iterations"], f"{path}.max_iterations",
+                                       integer=True, low=1, high=10_000_000)
+    if node.get("tolerance") is not None:
+        kw["tolerance"] = _number(node["tolerance"], f"{path}.tolerance", nonnegative=True)
+    if node.get("step") is not None:
+        kw["step"] = _number(node["step"], f"{path}.step", positive=True)
+    kw["init_scale"] = _number(node.get("init_scale", d.init_scale), f"{path}.init_scale", positive=True)
+    kw["R"] = _number(node.get("R", d.R), f"{path}.R", nonnegative=True)
+    if node.get("initial_gain") is not None:
+        kw["initial_gain"] = parse_gain_matrix(node["initial_gain"], f"{path}.initial_gain", n_features)
+        if np.any(np.abs(kw["initial_gain"]) > kw["gain_bound"]):
+            _fail(f"{path}.initial_gain", f"entries exceed gain_bound {kw['gain_bound']}")
+    return SynthesisConfig(**kw)
+
+
+def parse_gain_matrix(value, path, n_features) -> np.ndarray:
+    """A 2 x n_features gain: a nested list, a flat row-major list, or one number for all entries."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return np.full((2, n_features), _number(value, path))
+    if not isinstance(value, (list, tuple)):
+        _fail(path, f"expected a 2x{n_features} matrix, got {value!r}")
+    if len(value) == 2 and all(isinstance(row, (list, tuple)) for row in value):
+        rows = [_vector(row, f"{path}[{i}]", n_features) for i, row in enumerate(value)]
+        return np.vstack(rows)
+    flat = _vector(value, path, 2 * n_features)
+    return flat.reshape(2, n_features)
+
+
+_TOP_KEYS = ("robot", "trajectory", "initial_pose", "duration", "control_period", "weights",
+             "feedback", "synthesis", "name", "description")
+
+
+def parse_scenario(doc, source: str | None = None) -> Scenario:
+    """Validate a parsed YAML document and build the :class:`Scenario`."""
+    doc = _mapping(doc, "", _TOP_KEYS, ("trajectory", "initial_pose", "duration", "control_period", "weights"))
+    base_dir = os.path.dirname(os.path.abspath(source)) if source else "."
+    robot = parse_robot(doc.get("robot", {}))
+    trajectory = parse_trajectory(doc["trajectory"], base_dir=base_dir)
+    q0 = _vector(doc["initial_pose"], "initial_pose", 3)
+    duration = _number(doc["duration"], "duration", positive=True)
+    h = _number(doc["control_period"], "control_period", positive=True)
+    n = duration / h
+    if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
+        _fail("duration", f"{duration} s is not a whole number (>= 1) of control periods of {h} s")
+    if round(n) > MAX_STEPS:
+        _fail("duration", f"{duration} s / {h} s = {round(n)} steps exceeds the limit of {MAX_STEPS}")
+    P, Q = parse_weights(doc["weights"])
+    features, saturation = parse_feedback(doc.get("feedback", {}))
+    synthesis = parse_synthesis(doc.get("synthesis", {}), n_features=features.dim)
+    return Scenario(robot=robot, trajectory=trajectory, initial_pose=q0, duration=duration,
+                    control_period=h, P=P, Q=Q, features=features, saturation=saturation,
+                    synthesis=synthesis, source=source, document=doc)
+
+
+def load_scenario(path: str) -> Scenario:
+    """Read and validate a scenario YAML file; raises :class:`ScenarioError` on any problem."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from None
+    return loads_scenario(text, source=path)
+
+
+def loads_scenario(text: str, source: str | None = None) -> Scenario:
+    """Validate a scenario given as YAML text."""
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{source or 'scenario'}: invalid YAML: {exc}") from None
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:  # pragma: no cover - exotic YAML
+        raise ScenarioError(f"{source or 'scenario'}: invalid YAML: {exc}") from None
+    try:
+        return parse_scenario(doc, source=source)
+    except ScenarioError as exc:
+        if source:
+            raise ScenarioError(f"{source}: {exc}") from None
+        raise

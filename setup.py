@@ -1,0 +1,49 @@
+"""Setup script of the ``ddmr_lti_controller`` ament_python package."""
+from glob import glob
+
+from setuptools import setup
+
+PACKAGE_NAME = "ddmr_lti_controller"
+
+
+def _optional_data_files(patterns):
+    """``(install_dir, files)`` pairs for the glob patterns that match at least one file."""
+    pairs = []
+    for install_dir, pattern in patterns.items():
+        files = sorted(glob(pattern))
+        if files:
+            pairs.append((install_dir, files))
+    return pairs
+
+
+setup(
+    name=PACKAGE_NAME,
+    version="0.1.0",
+    packages=[PACKAGE_NAME, "ddmr_sim"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE_NAME}"]),
+        (f"share/{PACKAGE_NAME}", ["package.xml"]),
+    ] + _optional_data_files({
+        f"share/{PACKAGE_NAME}/config": "config/*.yaml",
+        f"share/{PACKAGE_NAME}/config/bench": "config/bench/*.yaml",
+    }),
+    install_requires=["numpy", "scipy", "pyyaml"],
+    zip_safe=True,
+    maintainer="ddmr_lti_controller maintainers",
+    maintainer_email="maintainer@example.com",
+    description=(
+        "LTI trajectory-tracking controller with adjoint-based gain synthesis for a "
+        "differential-drive robot, and a kinematic e-puck simulator."
+    ),
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "lti_controller = ddmr_lti_controller.controller_node:main",
+            "gain_synthesis = ddmr_lti_controller.synthesis_node:main",
+            "epuck_sim = ddmr_sim.sim_node:main",
+            "ddmr-synthesize = ddmr_lti_controller.cli:synthesize_main",
+            "ddmr-evaluate = ddmr_lti_controller.cli:evaluate_main",
+            "ddmr-demo = ddmr_lti_controller.demo:main",
+        ],
+    },
+)
