@@ -183,9 +183,9 @@ def arc_step(q: np.ndarray, v, omega, h: float) -> np.ndarray:
 
     .. math::
 
-        \Delta p = v h \,\sigma(d)\,[\cos(\theta + d/2), \sin(\theta + d/2)],
-        \qquad \sigma(d) = \frac{\sin(d/2)}{d/2},
-        \qquad \Delta\theta = d,
+        \\Delta p = v h \\,\\sigma(d)\\,[\\cos(\\theta + d/2), \\sin(\\theta + d/2)],
+        \\qquad \\sigma(d) = \\frac{\\sin(d/2)}{d/2},
+        \\qquad \\Delta\\theta = d,
 
     which equals ``(v/omega)[sin(theta+d) - sin(theta), cos(theta) - cos(theta+d)]``
     and tends to the straight line ``v h [cos theta, sin theta]`` as ``omega -> 0``
@@ -199,7 +199,7 @@ def arc_step(q: np.ndarray, v, omega, h: float) -> np.ndarray:
         Linear [m/s] and angular [rad/s] velocity.
     h : float
         Duration [s].
-    """
+    r"""
     q = np.asarray(q, dtype=float)
     d = np.asarray(omega, dtype=float) * h
     sigma, _ = _sinc_half(d)

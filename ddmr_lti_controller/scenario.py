@@ -50,7 +50,7 @@ class SynthesisConfig:
         Step 5 (stop when ``J <= delta``).
     step : float or None
         ``epsilon`` of the update rule (18) for the paper methods (None: the
-        method's default, :data:`synthesis.DEFAULT_STEPS`).
+        method's default, :func:`synthesis.default_step`).
     initial_gain : ndarray or None
         ``K_0`` (2 x dim); None means the paper's ``1e-6`` everywhere.
     init_scale : float

@@ -34,11 +34,17 @@ from .costate import costate_gradient
 from .rollout import Problem, metrics
 
 DEFAULT_ITERATIONS = {"lbfgs": 300, "paper_gd": 5000, "paper_vectorized": 5000}
-# epsilon of (18). The paper gives none; these are the largest steps, by factors of
-# about 3, that descend steadily on the Sec. IV scenario from K0 = 1e-6 (see the
-# README's reproduction section). paper_vectorized's gradient carries the r/2 of
-# (9) that M^T of (18) omits, hence the 2/r = 97.6 times larger step.
-DEFAULT_STEPS = {"paper_gd": 1e-7, "paper_vectorized": 1e-5}
+# epsilon of (18). The paper gives none. On the Sec. IV scenario from K0 = 1e-6 the
+# fixed-step iteration is erratic: 2e-8 and 5e-8 descend steadily, 7e-8 and 1.5e-7
+# jump to a plateau near J = 1e4 and stay there (README, "Reproducing Sec. IV").
+# 5e-8 is the default. paper_vectorized's gradient carries the r/2 of (9) that M^T
+# of (18) omits, so its default is the same step times 2/r.
+PAPER_GD_STEP = 5e-8
+
+
+def default_step(method: str, robot) -> float:
+    """Default ``epsilon`` of the paper methods (see :data:`PAPER_GD_STEP`)."""
+    return PAPER_GD_STEP if method == "paper_gd" else PAPER_GD_STEP * 2.0 / robot.wheel_radius
 
 
 class SynthesisError(RuntimeError):
@@ -357,7 +363,7 @@ def synthesize(scenario, method: str | None = None, progress=None, **overrides) 
                                  max_iterations=max_it, tolerance=cfg.tolerance,
                                  init_scale=cfg.init_scale, progress=progress)
     elif method in ("paper_gd", "paper_vectorized"):
-        step = overrides.get("step") or cfg.step or DEFAULT_STEPS[method]
+        step = overrides.get("step") or cfg.step or default_step(method, problem.robot)
         result = paper_gradient_descent(problem, K0, step=step,
                                         tolerance=cfg.tolerance or 0.0, max_iterations=max_it,
                                         gain_bound=cfg.gain_bound, vectorized=method == "paper_vectorized",

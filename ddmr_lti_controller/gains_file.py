@@ -1,0 +1,186 @@
+"""The gains file: K and everything needed to apply it, as a ROS 2 parameters file.
+
+The file is a standard ``--params-file`` document for the ``lti_controller``
+node::
+
+    lti_controller:
+      ros__parameters:
+        gain_matrix: [k11, k12, k13, k21, k22, k23]   # K row-major, 2 x dim
+        features: pose                                # or pose_affine
+        observed: [x, y, theta]                       # partial observation: a subset
+        saturation: clip
+        wheel_radius: 0.0205                          # [m]
+        wheel_base: 0.052                             # [m]
+        max_wheel_speed: 7.0                          # [rad/s]
+        control_period: 0.4                           # [s]
+
+It is written atomically (temporary file in the same folder, fsync, then
+``os.replace``), so a reader sees either the old file or the new one, never a
+partial one, even if the writer is killed mid-write.
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+import yaml
+
+from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
+from .model import SATURATION_MODES, RobotParams
+
+NODE_KEYS = ("lti_controller", "/lti_controller", "/**")
+
+
+class GainsFileError(ValueError):
+    """The gains file is unreadable or invalid; the message says why."""
+
+
+@dataclass(frozen=True)
+class Gains:
+    """A validated gain ``K`` (2 x features.dim) with its features and robot parameters."""
+
+    K: np.ndarray
+    features: Features
+    saturation: str
+    robot: RobotParams
+    control_period: float
+
+    def parameters(self) -> dict:
+        """The ``ros__parameters`` mapping (plain Python types)."""
+        return {"gain_matrix": [float(v) for v in np.ravel(self.K)],
+                "features": self.features.kind,
+                "observed": list(self.features.observed),
+                "saturation": self.saturation,
+                "wheel_radius": float(self.robot.wheel_radius),
+                "wheel_base": float(self.robot.wheel_base),
+                "max_wheel_speed": float(self.robot.max_wheel_speed),
+                "control_period": float(self.control_period)}
+
+
+def validate_gain_vector(values, features: Features) -> np.ndarray:
+    """Check a row-major gain vector against the features; return K (2, dim).
+
+    Raises
+    ------
+    ValueError
+        With a reason naming the expected length or the non-finite entry.
+    """
+    try:
+        flat = np.asarray(list(values), dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"gain_matrix must be a list of numbers, got {values!r}") from None
+    expected = 2 * features.dim
+    if flat.ndim != 1 or flat.size != expected:
+        raise ValueError(f"gain_matrix has {flat.size} values; features '{features.kind}' observing "
+                         f"{list(features.observed)} need {expected} (K is 2x{features.dim}, row-major)")
+    bad = np.flatnonzero(~np.isfinite(flat))
+    if bad.size:
+        raise ValueError(f"gain_matrix[{bad[0]}] is {flat[bad[0]]}: every entry must be finite")
+    return flat.reshape(2, features.dim)
+
+
+def gains_from_parameters(params: dict, where: str = "gains") -> Gains:
+    """Build :class:`Gains` from a ``ros__parameters`` mapping, validating every key."""
+    if not isinstance(params, dict):
+        raise GainsFileError(f"{where}: ros__parameters must be a mapping")
+    required = ("gain_matrix", "features")
+    missing = [k for k in required if k not in params]
+    if missing:
+        raise GainsFileError(f"{where}: missing key(s) {missing}")
+    kind = params["features"]
+    if kind not in FEATURE_KINDS:
+        raise GainsFileError(f"{where}: features must be one of {FEATURE_KINDS}, got {kind!r}")
+    observed = params.get("observed", list(POSE_COMPONENTS))
+    try:
+        features = Features(kind, tuple(observed) if isinstance(observed, (list, tuple)) else (observed,))
+    except (ValueError, TypeError) as exc:
+        raise GainsFileError(f"{where}: observed: {exc}") from None
+    saturation = params.get("saturation", "clip")
+    if saturation not in SATURATION_MODES:
+        raise GainsFileError(f"{where}: saturation must be one of {SATURATION_MODES}, got {saturation!r}")
+    numbers = {}
+    defaults = RobotParams()
+    for key, default in (("wheel_radius", defaults.wheel_radius), ("wheel_base", defaults.wheel_base),
+                         ("max_wheel_speed", defaults.max_wheel_speed), ("control_period", 0.4)):
+        value = params.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                or value <= 0:
+            raise GainsFileError(f"{where}: {key} must be a finite positive number, got {value!r}")
+        numbers[key] = float(value)
+    try:
+        K = validate_gain_vector(params["gain_matrix"] if isinstance(params["gain_matrix"], (list, tuple))
+                                 else [params["gain_matrix"]], features)
+    except ValueError as exc:
+        raise GainsFileError(f"{where}: {exc}") from None
+    robot = RobotParams(numbers["wheel_radius"], numbers["wheel_base"], numbers["max_wheel_speed"])
+    return Gains(K, features, saturation, robot, numbers["control_period"])
+
+
+def load_gains(path: str) -> Gains:
+    """Read and validate a gains file; raises :class:`GainsFileError` with the reason."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh)
+    except OSError as exc:
+        raise GainsFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except (yaml.YAMLError, UnicodeDecodeError, ValueError) as exc:
+        raise GainsFileError(f"{path}: malformed YAML: {exc}") from None
+    if not isinstance(doc, dict):
+        raise GainsFileError(f"{path}: expected a mapping with an 'lti_controller' entry, got "
+                             f"{type(doc).__name__}")
+    node = next((doc[k] for k in NODE_KEYS if k in doc), None)
+    if not isinstance(node, dict) or "ros__parameters" not in node:
+        raise GainsFileError(f"{path}: no 'lti_controller: ros__parameters:' section")
+    return gains_from_parameters(node["ros__parameters"], where=path)
+
+
+def atomic_write_text(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: temp file in the same folder, fsync, ``os.replace``.
+
+    The folder is fsynced too, so the rename itself survives a crash.
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    try:
+        dir_fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def dump_gains(gains: Gains, header: str = "") -> str:
+    """The YAML text of a gains file (``header`` lines become comments)."""
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    body = yaml.safe_dump({"lti_controller": {"ros__parameters": gains.parameters()}},
+                          default_flow_style=None, sort_keys=False)
+    return "\n".join(lines + [body])
+
+
+def write_gains(path: str, gains: Gains, header: str = "") -> None:
+    """Validate and write a gains file atomically. Non-finite K is refused before anything is written."""
+    validate_gain_vector(np.ravel(gains.K), gains.features)
+    text = dump_gains(gains, header)
+    # the text must load back to the same K: never write what the controller would refuse
+    check = gains_from_parameters(yaml.safe_load(text)["lti_controller"]["ros__parameters"], where=path)
+    if not np.array_equal(check.K, gains.K):
+        raise GainsFileError(f"{path}: gains did not survive the YAML round trip")
+    atomic_write_text(path, text)

@@ -1,0 +1,116 @@
+"""Synthesis methods: optimiser on known problems, the paper's methods, the paper scenario."""
+import os
+
+import numpy as np
+import pytest
+
+from ddmr_lti_controller.features import Features
+from ddmr_lti_controller.rollout import Problem, metrics
+from ddmr_lti_controller.scenario import load_scenario
+from ddmr_lti_controller.synthesis import (SynthesisError, batched_projected_lbfgs, paper_gradient_descent,
+                                           synthesize)
+from ddmr_lti_controller.trajectory import Point
+
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "epuck_line.yaml")
+
+
+def test_batched_lbfgs_solves_box_constrained_quadratics():
+    """f(x) = 1/2 (x - c)^T H (x - c) with a diagonal ill-conditioned H: the box
+    solution is clip(c) componentwise; all starts must find it."""
+    rng = np.random.default_rng(0)
+    B, n, bound = 8, 6, 1.0
+    a = np.logspace(-1, 2, n)  # condition number 1000
+    c = np.array([0.3, -2.0, 0.9, 1.7, -0.4, 3.0])  # three optima outside the box
+
+    def fun(X):
+        r = X - c
+        return 0.5 * np.sum(a * r * r, axis=1), a * r
+
+    x0 = rng.uniform(-bound, bound, (B, n))
+    x, f, it, nev, conv, hist = batched_projected_lbfgs(fun, x0, bound=bound, gtol=1e-12, ftol=0.0,
+                                                        prune_ratio=np.inf)
+    np.testing.assert_allclose(x, np.broadcast_to(np.clip(c, -bound, bound), x.shape), atol=1e-8)
+    assert conv.all()
+    assert nev < B * 100
+
+
+def test_batched_lbfgs_rosenbrock_with_a_box():
+    """A non-convex curved valley; the box [-1.5, 1.5]^2 contains the optimum (1, 1)."""
+    def fun(X):
+        x, y = X[:, 0], X[:, 1]
+        f = (1 - x) ** 2 + 100 * (y - x * x) ** 2
+        g = np.column_stack([-2 * (1 - x) - 400 * x * (y - x * x), 200 * (y - x * x)])
+        return f, g
+    x0 = np.array([[-1.2, 1.0], [0.5, -1.0], [1.4, 1.4]])
+    x, f, *_ = batched_projected_lbfgs(fun, x0, bound=1.5, gtol=1e-10, ftol=0.0, prune_ratio=np.inf,
+                                       max_iterations=500)
+    np.testing.assert_allclose(x, 1.0, atol=1e-6)
+
+
+def test_batched_lbfgs_respects_the_box():
+    def f(X):
+        return np.sum((X - 5.0) ** 2, axis=1), 2 * (X - 5.0)
+    x, fv, *_ = batched_projected_lbfgs(f, np.zeros((3, 4)), bound=1.5)
+    np.testing.assert_allclose(x, 1.5)
+
+
+def test_non_finite_cost_raises():
+    def f(X):
+        return np.full(len(X), np.nan), np.zeros_like(X)
+    with pytest.raises(SynthesisError, match="non-finite"):
+        batched_projected_lbfgs(f, np.zeros((2, 3)), bound=1.0)
+
+
+def test_point_stabilisation_at_the_start_gives_zero_cost():
+    sc = load_scenario(CONFIG)
+    sc = sc.with_changes(trajectory=Point((-1.5, 0.0, 0.0)), features=Features("pose_affine"),
+                         synthesis={"n_starts": 4})
+    res, pb = synthesize(sc)
+    assert res.J < 1e-8  # K = 0 is optimal and J(0) = 0
+    assert metrics(pb, res.K)["final_position_error"] < 1e-5
+
+
+@pytest.fixture(scope="module")
+def paper_lbfgs():
+    sc = load_scenario(CONFIG)
+    return synthesize(sc)
+
+
+def test_lbfgs_on_the_paper_scenario(paper_lbfgs):
+    res, pb = paper_lbfgs
+    assert res.method == "lbfgs" and res.converged
+    assert res.J < 0.02 * res.initial_J
+    assert np.all(np.abs(res.K) <= load_scenario(CONFIG).synthesis.gain_bound)
+    m = metrics(pb, res.K)
+    assert m["J"] == res.J  # the reported J is the contract's J of the returned K
+    assert m["max_wheel_speed"] <= 7.0
+    assert len(res.start_costs) == 16 and res.J <= min(res.start_costs) + 1e-12
+
+
+def test_multistart_is_no_worse_than_single_start(paper_lbfgs):
+    res16, _ = paper_lbfgs
+    res1, _ = synthesize(load_scenario(CONFIG), n_starts=1)
+    assert res16.J <= res1.J + 1e-9
+    again, _ = synthesize(load_scenario(CONFIG))
+    np.testing.assert_array_equal(again.K, res16.K)  # seeded: reproducible
+
+
+def test_paper_gd_descends_and_stops_at_delta():
+    sc = load_scenario(CONFIG)
+    pb = Problem.from_scenario(sc)
+    K0 = sc.initial_gain()
+    res = paper_gradient_descent(pb, K0, step=5e-8, tolerance=0.0, max_iterations=300, gain_bound=50.0)
+    assert res.iterations == 300 and not res.converged
+    assert res.cost_history[-1] < 0.2 * res.cost_history[0]  # 300 fixed steps of 5e-8: J 5845 -> ~740
+    assert res.J == pytest.approx(metrics(pb, res.K)["J"])
+    delta = 2000.0
+    res2 = paper_gradient_descent(pb, K0, step=5e-8, tolerance=delta, max_iterations=300, gain_bound=50.0)
+    assert res2.converged and res2.J <= delta < res2.cost_history[-2]  # Step 5 stops at the first J <= delta
+
+
+def test_paper_vectorized_R_term_shrinks_gains():
+    sc = load_scenario(CONFIG).with_changes(synthesis={"max_iterations": 200})
+    free, _ = synthesize(sc, method="paper_vectorized")
+    penalised, _ = synthesize(sc.with_changes(synthesis={"R": 50.0}), method="paper_vectorized")
+    assert free.J < free.initial_J
+    assert np.linalg.norm(penalised.K) < np.linalg.norm(free.K)
