@@ -1,0 +1,69 @@
+"""ddmr-synthesize / ddmr-evaluate end to end (in-process and as installed scripts)."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from ddmr_lti_controller.cli import evaluate_main, synthesize_main
+
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "epuck_line.yaml")
+KEYS = {"J", "initial_J", "E", "final_position_error", "max_wheel_speed", "K", "features", "method",
+        "iterations", "rollouts", "wall_s", "converged", "cost_history"}
+
+
+def test_synthesize_json_and_evaluate_recompute_J_exactly(tmp_path, capsys):
+    gains = tmp_path / "gains.yaml"
+    plot = tmp_path / "fig3.png"
+    assert synthesize_main([CONFIG, "-o", str(gains), "--json", "--plot", str(plot)]) == 0
+    out, err = capsys.readouterr()
+    summary = json.loads(out)
+    assert KEYS <= set(summary)
+    assert "iteration" in err  # progress on stderr
+    assert plot.stat().st_size > 10_000
+    assert evaluate_main([CONFIG, "--gains", str(gains), "--json"]) == 0
+    evaluated = json.loads(capsys.readouterr().out)
+    assert evaluated["J"] == summary["J"]  # bit-identical: same K, same rollout
+    assert evaluated["E"] == summary["E"]
+    params = yaml.safe_load(gains.read_text())["lti_controller"]["ros__parameters"]
+    assert len(params["gain_matrix"]) == 6 and params["features"] == "pose"
+
+
+def test_bad_scenario_exit_code_2_and_nothing_written(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    doc = yaml.safe_load(open(CONFIG))
+    doc["weights"]["Q"] = [40, 40]
+    bad.write_text(yaml.safe_dump(doc))
+    out_file = tmp_path / "gains.yaml"
+    assert synthesize_main([str(bad), "-o", str(out_file)]) == 2
+    err = capsys.readouterr().err
+    assert "weights.Q: expected 3 numbers" in err
+    assert not out_file.exists()
+
+
+def test_evaluate_rejects_bad_gains(tmp_path, capsys):
+    g = tmp_path / "g.yaml"
+    g.write_text("lti_controller: {ros__parameters: {features: pose, gain_matrix: [1, 2]}}\n")
+    assert evaluate_main([CONFIG, "--gains", str(g)]) == 2
+    assert "has 2 values" in capsys.readouterr().err
+
+
+def test_paper_method_from_the_command_line(tmp_path, capsys):
+    doc = yaml.safe_load(open(CONFIG))
+    doc["synthesis"] = {"method": "paper_gd", "max_iterations": 20}
+    sc = tmp_path / "s.yaml"
+    sc.write_text(yaml.safe_dump(doc))
+    assert synthesize_main([str(sc), "--json", "--quiet"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["method"] == "paper_gd" and s["iterations"] == 20 and len(s["cost_history"]) == 21
+
+
+def test_installed_script_runs(tmp_path):
+    exe = shutil.which("ddmr-synthesize", path=os.path.dirname(sys.executable))
+    if exe is None:
+        pytest.skip("ddmr-synthesize is not installed next to this interpreter")
+    proc = subprocess.run([exe, "/nonexistent.yaml"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "cannot read" in proc.stderr
