@@ -46,6 +46,7 @@ class Features:
             raise ValueError(f"observed: repeated component in {list(observed)}")
         # canonical order so that the same set always gives the same K layout
         object.__setattr__(self, "observed", tuple(c for c in POSE_COMPONENTS if c in observed))
+        object.__setattr__(self, "_index", np.array([POSE_COMPONENTS.index(c) for c in self.observed]))
 
     @property
     def selection(self) -> np.ndarray:
@@ -72,8 +73,7 @@ class Features:
         these two do not.
         """
         q = np.asarray(q, dtype=float)
-        idx = [POSE_COMPONENTS.index(c) for c in self.observed]
-        phi = q[..., idx]
+        phi = q[..., self._index]
         if self.affine:
             phi = np.concatenate([phi, np.ones(q.shape[:-1] + (1,))], axis=-1)
         return phi

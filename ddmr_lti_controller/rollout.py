@@ -124,7 +124,7 @@ def as_batch(K, features: Features) -> np.ndarray:
     return K
 
 
-def simulate(problem: Problem, K, with_jacobians: bool = False) -> Rollout:
+def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_noise=None) -> Rollout:
     """Roll the closed loop forward for every gain of the batch.
 
     The loop over k does only what is sequential (features, ``K phi``,
@@ -137,8 +137,13 @@ def simulate(problem: Problem, K, with_jacobians: bool = False) -> Rollout:
     K : array_like (2, m) or (B, 2, m)
     with_jacobians : bool
         Also return the per-step Jacobians needed by :func:`adjoint.value_and_grad`.
+    measurement_noise : array_like (N, 3) or (B, N, 3), optional
+        Odometry noise ``n_k``: the law sees ``q_k + n_k`` (``u_k = sat(K phi(q_k + n_k))``)
+        while the robot moves from the true ``q_k``. For evaluation only (no Jacobians).
     """
     K = as_batch(K, problem.features)
+    if measurement_noise is not None and with_jacobians:
+        raise ValueError("measurement_noise is for evaluation; the adjoint assumes exact feedback")
     B, N = K.shape[0], problem.n_steps
     feats, robot, h = problem.features, problem.robot, problem.h
     TT = robot.wheel_to_twist.T
@@ -149,8 +154,10 @@ def simulate(problem: Problem, K, with_jacobians: bool = False) -> Rollout:
     states[:, 0] = problem.q0
     q = states[:, 0]
     ref = problem.reference
+    noise = None if measurement_noise is None else np.broadcast_to(np.asarray(measurement_noise, float), (B, N, 3))
     for k in range(N):
-        u_raw = np.matmul(K, feats.value(q, ref[k])[:, :, None])[:, :, 0]
+        seen = q if noise is None else q + noise[:, k]
+        u_raw = np.matmul(K, feats.value(seen, ref[k])[:, :, None])[:, :, 0]
         u = model.saturate(u_raw, umax, mode)
         vw = u @ TT
         q = model.arc_step(q, vw[:, 0], vw[:, 1], h)

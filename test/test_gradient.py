@@ -93,3 +93,18 @@ def test_costate_terminal_condition():
     ro = simulate(problem, K)
     e = ro.states[0, -1] - problem.reference[-1]
     np.testing.assert_allclose(psi[0, -1], problem.P * e)  # (16): psi(t_f) = d phi / d q
+
+
+def test_measurement_noise_enters_only_the_feedback():
+    problem = paper_problem()
+    K = np.array([[-2.0, 2.0, -1.5], [-1.8, 1.7, -1.2]])
+    clean = simulate(problem, K)
+    zero = simulate(problem, K, measurement_noise=np.zeros((problem.n_steps, 3)))
+    np.testing.assert_array_equal(clean.states, zero.states)
+    noise = np.random.default_rng(0).normal(0, 0.01, (problem.n_steps, 3))
+    noisy = simulate(problem, K, measurement_noise=noise)
+    # the first step still starts from the true initial pose, and the input differs by K phi(n_0)
+    np.testing.assert_array_equal(noisy.states[0, 0], problem.q0)
+    np.testing.assert_allclose(noisy.raw_inputs[0, 0] - clean.raw_inputs[0, 0], K @ noise[0], atol=1e-12)
+    with pytest.raises(ValueError, match="measurement_noise"):
+        simulate(problem, K, with_jacobians=True, measurement_noise=noise)
