@@ -573,10 +573,13 @@ def optimal_lower_bound(scenario, U0=None, max_iterations: int = 20000, ftol: fl
     Parameters
     ----------
     scenario : Scenario
-    U0 : array_like (N, 2) or (M, N, 2) or None
+    U0 : array_like (n, 2) or (M, n, 2) or None
         Warm start(s), e.g. the inputs of the best feedback laws (clipped into the
         box). Each is optimised and the best result is kept, so ``J* <= J(U0_i)``
-        for every i. None: the inputs of the textbook Kanayama law.
+        for every i. ``n`` may be a divisor of N: a coarser sequence (e.g. the
+        optimum for a 10x longer period) is held over ``N / n`` periods, which is
+        feasible and much better than a feedback law as a start for large N.
+        None: the inputs of the textbook Kanayama law.
     max_iterations : int
         L-BFGS-B iteration cap per warm start.
     ftol : float
@@ -597,6 +600,9 @@ def optimal_lower_bound(scenario, U0=None, max_iterations: int = 20000, ftol: fl
     starts = np.asarray(U0, dtype=float)
     if starts.ndim == 2:
         starts = starts[None]
+    if starts.ndim != 3 or starts.shape[2] != 2 or starts.shape[1] < 1 or N % starts.shape[1]:
+        raise ValueError(f"U0 must have shape (n, 2) or (M, n, 2) with n dividing N = {N}, got {starts.shape}")
+    starts = np.repeat(starts, N // starts.shape[1], axis=1)  # coarse-to-fine: hold each input
     starts = np.clip(starts, -umax, umax)
     gtol = 1e-9 * problem.h if gtol is None else gtol
     evals = [0]

@@ -258,7 +258,8 @@ class ControllerCore:
         if pose is None:
             return None, None, reason
         if self.last_position is not None:
-            jump = float(np.hypot(*(pose[:2] - self.last_position)))
+            with np.errstate(over="ignore", invalid="ignore"):  # 1e308 - (-1e308) -> inf: a jump
+                jump = float(np.hypot(*(pose[:2] - self.last_position)))
             if not jump <= self.max_pose_jump:
                 return None, None, (f"position jump of {jump:.3g} m exceeds max_pose_jump = "
                                     f"{self.max_pose_jump} m")
@@ -369,8 +370,9 @@ _PARAMETERS = {
         list(POSE_COMPONENTS), "Observed pose components (non-empty subset of x, y, theta).", True,
         {"additional_constraints": "non-empty subset of x, y, theta"}, _check_observed),
     "gain_matrix": (
-        None, "Gain K, row-major, 2 x features.dim values (columns follow 'observed', then 1 "
-        "for pose_affine). Runtime changes are validated; a rejected value keeps the old K.",
+        None, "Gain K, row-major, 2 x features.dim values (columns: the observed components in "
+        "the order x, y, theta, then 1 for pose_affine). Runtime changes are validated; a "
+        "rejected value keeps the old K.",
         False, {"additional_constraints": "2 * features.dim finite numbers"}, _check_any),
     "saturation": (
         "clip", "Wheel saturation: 'clip' each wheel, or 'scale' both (keeps curvature).", False,
@@ -450,12 +452,12 @@ class LtiControllerNode(Node):
         except Exception:
             self.destroy_node()
             raise
-        self._configured = True
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
         self._last_valid_wall: Optional[float] = None  # time.monotonic() [s] of the last valid odometry
         self._holding = False        # timed out: zero published, waiting for odometry
-        self._latest: Optional[tuple] = None  # timer trigger: (pose, t, stamp) of the latest accepted odometry
+        # timer trigger: (pose, t, stamp) of the latest accepted odometry
+        self._latest: Optional[tuple] = None
         self.command_count = 0       # commands published since start
         self.last_command: Optional[Command] = None
 
@@ -494,7 +496,6 @@ class LtiControllerNode(Node):
 
     def _declare_parameters(self) -> None:
         """Declare everything; with a gains file its values win (``ignore_override``)."""
-        self._configured = False
         self._declare("gains_file")
         path = str(self.get_parameter("gains_file").value)
         file_values = {}

@@ -1,0 +1,390 @@
+"""In-process tests of the ``lti_controller`` node (ddmr_lti_controller.controller_node).
+
+Each test runs in a fresh rclpy context with one executor holding the controller and a
+probe node that publishes odometry and records ``cmd_vel`` and ``~/wheel_speeds``; every
+wait is bounded by a deadline. Teardown order: nodes, executor, then the context
+(``ros_context`` fixture). :class:`ControllerHarness` and the message helpers are also
+used by test_controller_safety.py and test_synthesis_node.py.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
+from nav_msgs.msg import Odometry, Path  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_msgs.msg import Float64, Float64MultiArray  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from ddmr_lti_controller import model  # noqa: E402
+from ddmr_lti_controller.controller_node import LtiControllerNode  # noqa: E402
+from ddmr_lti_controller.features import Features  # noqa: E402
+from ddmr_lti_controller.gains_file import Gains, write_gains  # noqa: E402
+from ros_helpers import spin_for, spin_until  # noqa: E402
+
+ROBOT = model.RobotParams()  # e-puck defaults, same as the node's
+K_A = np.array([[-1.0, 0.5, -0.3], [-0.8, 0.4, 0.6]])  # a moderate 2x3 gain
+K_B = np.array([[-2.0, 1.5, 0.7], [-1.1, -0.4, 0.2]])
+WAIT = 5.0   # bound [s] for a single exchange
+TOL = 1e-12
+
+SCENARIO_TEXT = """\
+name: epuck_line_short
+robot: {wheel_radius: 0.0205, wheel_base: 0.052, max_wheel_speed: 7.0}
+trajectory: {type: line, start: [-1.0, 0.0], velocity: [0.03333333333333333, 0.03333333333333333]}
+initial_pose: [-1.5, 0.0, 0.0]
+duration: %(duration)s
+control_period: 0.4
+weights: {P: [2, 2, 80], Q: [40, 40, 60]}
+feedback: {features: pose, saturation: clip}
+synthesis: {method: lbfgs, n_starts: %(n_starts)s}
+"""
+
+
+def write_scenario(folder, duration: float = 12.0, n_starts: int = 4, name: str = "scenario.yaml") -> str:
+    """A shortened copy of the paper scenario (config/epuck_line.yaml) in ``folder``."""
+    path = folder / name
+    path.write_text(SCENARIO_TEXT % {"duration": duration, "n_starts": n_starts})
+    return str(path)
+
+
+def odom_msg(x: float, y: float, yaw: float, t: float = 0.0, v: float = 0.0, w: float = 0.0,
+             quaternion=None) -> Odometry:
+    """Odometry at pose (x m, y m, yaw rad), stamped t [s]; ``quaternion`` overrides the yaw."""
+    msg = Odometry()
+    ns = round(t * 1e9)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
+    msg.header.frame_id, msg.child_frame_id = "odom", "base_link"
+    msg.pose.pose.position.x, msg.pose.pose.position.y = float(x), float(y)
+    qx, qy, qz, qw = model.quaternion_from_yaw(yaw) if quaternion is None else quaternion
+    o = msg.pose.pose.orientation
+    o.x, o.y, o.z, o.w = (float(c) for c in (qx, qy, qz, qw))
+    msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v), float(w)
+    return msg
+
+
+def expected_u(K, q, features: Features = Features(), umax: float = ROBOT.max_wheel_speed,
+               mode: str = "clip") -> np.ndarray:
+    """``sat(K phi(q))`` [rad/s]."""
+    return model.saturate(np.asarray(K, float) @ features.value(np.asarray(q, float)), umax, mode)
+
+
+def gains_params(K) -> list:
+    return [Parameter("gain_matrix", value=[float(v) for v in np.ravel(K)])]
+
+
+class ControllerHarness:
+    """Controller(s) + probe (odom publisher, cmd_vel / wheel_speeds recorder)."""
+
+    def __init__(self, context, executor=None):
+        self.context = context
+        self.executor = executor or SingleThreadedExecutor(context=context)
+        self.nodes = []
+        self.probe = rclpy.create_node("controller_probe", context=context)
+        self._add(self.probe)
+        self.qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.odom_pub = self.probe.create_publisher(Odometry, "odom", self.qos)
+        self.cmds: list = []
+        self.wheels: list = []
+        self.controller = None
+
+    def _add(self, node):
+        self.nodes.append(node)
+        self.executor.add_node(node)
+
+    def start(self, stamped: bool = False, node_name: str = "lti_controller", **params):
+        overrides = [p if isinstance(p, Parameter) else Parameter(k, value=p)
+                     for k, p in params.items() if k != "extra"] + list(params.get("extra", []))
+        if stamped:
+            overrides.append(Parameter("use_stamped", value=True))
+        node = LtiControllerNode(context=self.context, node_name=node_name, parameter_overrides=overrides)
+        self._add(node)
+        if self.controller is None:
+            self.controller = node
+            self.probe.create_subscription(TwistStamped if stamped else Twist, "cmd_vel",
+                                           self.cmds.append, self.qos)
+            self.probe.create_subscription(Float64MultiArray, f"/{node_name}/wheel_speeds",
+                                           lambda m: self.wheels.append(np.array(m.data)), self.qos)
+            assert spin_until(self.executor, lambda: (
+                self.odom_pub.get_subscription_count() > 0
+                and node._cmd_pub.get_subscription_count() > 0
+                and node._wheel_pub.get_subscription_count() > 0), WAIT), "no DDS match"
+        return node
+
+    def exchange(self, msg: Odometry) -> tuple[np.ndarray, object]:
+        """Publish one odometry message and wait for the one command it produces."""
+        n = len(self.wheels)
+        self.odom_pub.publish(msg)
+        assert spin_until(self.executor,
+                          lambda: len(self.wheels) > n and len(self.cmds) > n, WAIT), "no command"
+        return self.wheels[-1], self.cmds[-1]
+
+    def call(self, srv_type, name: str, request, timeout: float = WAIT):
+        """Call a service and wait (at most ``timeout`` [s]) for the answer."""
+        client = self.probe.create_client(srv_type, name)
+        try:
+            assert spin_until(self.executor, client.service_is_ready, WAIT), f"{name} not available"
+            future = client.call_async(request)
+            assert spin_until(self.executor, future.done, timeout), f"{name} did not answer"
+            return future.result()
+        finally:
+            self.probe.destroy_client(client)
+
+    def close(self):
+        for node in reversed(self.nodes):
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+
+
+@pytest.fixture
+def harness(ros_context):
+    h = ControllerHarness(ros_context)
+    try:
+        yield h
+    finally:
+        h.close()
+
+
+def twist_of(cmd) -> tuple[float, float]:
+    tw = cmd.twist if isinstance(cmd, TwistStamped) else cmd
+    return tw.linear.x, tw.angular.z
+
+
+# ------------------------------------------------------------------------- the law
+
+def test_command_is_saturated_law_and_twist_over_dds(harness):
+    ctrl = harness.start(max_pose_jump=100.0, extra=gains_params(K_A))  # poses far apart
+    np.testing.assert_array_equal(ctrl.K, K_A)
+    for k, q in enumerate([(0.3, -0.2, 0.5), (1.2, 0.4, -1.0), (-8.0, 3.0, 0.1)]):  # last saturates
+        u, cmd = harness.exchange(odom_msg(*q, t=0.4 * k))
+        expected = expected_u(K_A, q)
+        np.testing.assert_allclose(u, expected, rtol=0, atol=TOL)
+        v, w = model.wheels_to_twist(expected, ROBOT)
+        assert twist_of(cmd) == pytest.approx((float(v), float(w)), abs=TOL)
+        assert isinstance(cmd, Twist)
+    assert np.max(np.abs(u)) == ROBOT.max_wheel_speed
+    # exactly one command per odometry message
+    spin_for(harness.executor, 0.2)
+    assert len(harness.wheels) == 3 and len(harness.cmds) == 3
+
+
+def test_use_stamped_publishes_twist_stamped(harness):
+    harness.start(stamped=True, base_frame="base_footprint", extra=gains_params(K_A))
+    q = (0.2, 0.1, 0.3)
+    u, cmd = harness.exchange(odom_msg(*q))
+    assert isinstance(cmd, TwistStamped)
+    assert cmd.header.frame_id == "base_footprint"
+    v, w = model.wheels_to_twist(expected_u(K_A, q), ROBOT)
+    assert twist_of(cmd) == pytest.approx((float(v), float(w)), abs=TOL)
+
+
+def test_heading_is_unwrapped_continuously(harness):
+    ctrl = harness.start(extra=gains_params(K_A))
+    # first yaw used as is; then the yaw crosses +pi -> continuous heading beyond pi
+    headings = [3.0, 3.3, 3.6, 4.5, 5.5, 2 * math.pi + 0.5]  # steps < pi
+    for k, theta in enumerate(headings):
+        q = (0.1, 0.0, theta)
+        u, _ = harness.exchange(odom_msg(*q, t=0.4 * k))
+        np.testing.assert_allclose(u, expected_u(K_A, q), atol=1e-9)
+    assert ctrl.core.heading == pytest.approx(headings[-1], abs=1e-12)
+
+
+def test_partial_observation_affine_features_from_parameters(harness):
+    feats = Features("pose_affine", ("x", "theta"))
+    K = np.array([[-1.0, 0.5, 0.2], [-0.5, -0.7, 0.1]])  # columns x, theta, 1
+    ctrl = harness.start(features="pose_affine", observed=["theta", "x"], extra=gains_params(K))
+    assert ctrl.core.features == feats
+    q = (0.4, -3.0, 0.25)
+    u, _ = harness.exchange(odom_msg(*q))
+    np.testing.assert_allclose(u, expected_u(K, q, feats), atol=TOL)
+
+
+def test_gains_file_overrides_parameters(harness, tmp_path):
+    path = str(tmp_path / "gains.yaml")
+    feats = Features("pose_affine")
+    K = np.array([[-10.0, 5.0, 2.0, 3.0], [-5.0, -7.0, 1.0, -2.0]])
+    write_gains(path, Gains(K, feats, "scale", model.RobotParams(0.0205, 0.052, 5.0), 0.4))
+    ctrl = harness.start(gains_file=path, max_wheel_speed=7.0, saturation="clip",
+                         extra=gains_params(K_A))
+    np.testing.assert_array_equal(ctrl.K, K)
+    assert ctrl.get_parameter("features").value == "pose_affine"
+    assert ctrl.get_parameter("saturation").value == "scale"
+    assert ctrl.get_parameter("max_wheel_speed").value == 5.0
+    assert list(ctrl.get_parameter("gain_matrix").value) == list(np.ravel(K))
+    q = (1.0, -1.0, 0.5)  # saturates: the scale mode keeps the ratio of the wheels
+    u, _ = harness.exchange(odom_msg(*q))
+    np.testing.assert_allclose(u, expected_u(K, q, feats, 5.0, "scale"), atol=TOL)
+    assert np.max(np.abs(u)) == pytest.approx(5.0)
+
+
+# ------------------------------------------------------------------------- gain changes
+
+def test_reload_gains_service_applies_good_file_and_rejects_bad_ones(harness, tmp_path):
+    path = tmp_path / "gains.yaml"
+    write_gains(str(path), Gains(K_A, Features(), "clip", ROBOT, 0.4))
+    ctrl = harness.start(gains_file=str(path))
+    np.testing.assert_array_equal(ctrl.K, K_A)
+    service = "/lti_controller/reload_gains"
+
+    write_gains(str(path), Gains(K_B, Features(), "clip", ROBOT, 0.4))
+    reply = harness.call(Trigger, service, Trigger.Request())
+    assert reply.success, reply.message
+    np.testing.assert_array_equal(ctrl.K, K_B)
+    q = (0.3, 0.2, -0.4)
+    u, _ = harness.exchange(odom_msg(*q))
+    np.testing.assert_allclose(u, expected_u(K_B, q), atol=TOL)
+
+    good = path.read_text()
+    bad_files = {
+        "malformed": ("lti_controller: {ros__parameters: [unclosed", "malformed YAML"),
+        "missing": ("lti_controller:\n  ros__parameters:\n    features: pose\n", "missing key"),
+        "size": (good.replace("gain_matrix: [", "gain_matrix: [1.0, "), "need 6"),
+        "nan": ("lti_controller:\n  ros__parameters:\n    features: pose\n"
+                "    gain_matrix: [1.0, .nan, 0.0, 0.0, 0.0, 0.0]\n", "finite"),
+        "features": (good.replace("features: pose", "features: pose_affine"), "features"),
+    }
+    for label, (text, fragment) in bad_files.items():
+        path.write_text(text)
+        reply = harness.call(Trigger, service, Trigger.Request())
+        assert not reply.success, label
+        assert fragment in reply.message, (label, reply.message)
+        np.testing.assert_array_equal(ctrl.K, K_B)
+    path.unlink()
+    reply = harness.call(Trigger, service, Trigger.Request())
+    assert not reply.success and "cannot read" in reply.message
+    u, _ = harness.exchange(odom_msg(*q, t=0.4))
+    np.testing.assert_allclose(u, expected_u(K_B, q), atol=TOL)
+
+
+def test_bad_gain_matrix_rejected_with_reason_old_K_stays(harness):
+    ctrl = harness.start(extra=gains_params(K_A))
+    cases = [([1.0, 2.0, 3.0], "need 6"), ([1.0] * 8, "need 6"),
+             ([0.0, 1.0, float("nan"), 0.0, 0.0, 0.0], "gain_matrix[2] is nan"),
+             ([0.0, 1.0, 0.0, float("inf"), 0.0, 0.0], "finite")]
+    for values, fragment in cases:
+        result = ctrl.set_parameters([Parameter("gain_matrix", value=values)])[0]
+        assert not result.successful
+        assert fragment in result.reason, result.reason
+        np.testing.assert_array_equal(ctrl.K, K_A)
+        assert list(ctrl.get_parameter("gain_matrix").value) == list(np.ravel(K_A))
+    # the same through the node's parameter service over DDS
+    request = SetParameters.Request(parameters=[
+        Parameter("gain_matrix", value=[1.0, float("nan"), 0.0, 0.0, 0.0, 0.0]).to_parameter_msg()])
+    reply = harness.call(SetParameters, "/lti_controller/set_parameters", request)
+    assert not reply.results[0].successful and "nan" in reply.results[0].reason
+    np.testing.assert_array_equal(ctrl.K, K_A)
+    q = (0.5, -0.5, 0.2)
+    u, _ = harness.exchange(odom_msg(*q))
+    np.testing.assert_allclose(u, expected_u(K_A, q), atol=TOL)
+    # a valid runtime change is applied to the very next command
+    assert ctrl.set_parameters(gains_params(K_B))[0].successful
+    u, _ = harness.exchange(odom_msg(*q, t=0.4))
+    np.testing.assert_allclose(u, expected_u(K_B, q), atol=TOL)
+
+
+# ------------------------------------------------------------------------- triggers, outputs
+
+def test_timer_trigger_publishes_every_control_period_from_latest_odometry(harness):
+    h = 0.1  # [s]
+    ctrl = harness.start(trigger="timer", control_period=h, extra=gains_params(K_A))
+    q = [0.2, 0.1, 0.0]
+    timer = harness.probe.create_timer(0.02, lambda: harness.odom_pub.publish(odom_msg(*q)))
+    assert spin_until(harness.executor, lambda: len(harness.wheels) >= 1, WAIT)
+    n0 = len(harness.wheels)
+    spin_for(harness.executor, 0.6)
+    n = len(harness.wheels) - n0
+    harness.probe.destroy_timer(timer)
+    assert 3 <= n <= 7, n  # ~6 periods of 0.1 s (a loaded machine may skip some)
+    for u in harness.wheels:
+        np.testing.assert_allclose(u, expected_u(K_A, q), atol=TOL)
+    assert 0 <= ctrl.command_count - len(harness.wheels) <= 1  # one may be in flight
+
+
+def test_scenario_file_publishes_paths_and_tracking_error(harness, tmp_path):
+    from ddmr_lti_controller.scenario import load_scenario
+
+    scenario_file = write_scenario(tmp_path, duration=4.0)
+    scenario = load_scenario(scenario_file)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    desired, driven, errors = [], [], []
+    harness.probe.create_subscription(Path, "/lti_controller/desired_path", desired.append, latched)
+    harness.probe.create_subscription(Path, "/lti_controller/driven_path", driven.append, harness.qos)
+    harness.probe.create_subscription(Float64, "/lti_controller/tracking_error",
+                                      lambda m: errors.append(m.data), harness.qos)
+    ctrl = harness.start(scenario_file=scenario_file, extra=gains_params(K_A))
+    assert spin_until(harness.executor, lambda: ctrl._error_pub.get_subscription_count() > 0
+                      and ctrl._driven_pub.get_subscription_count() > 0, WAIT)
+    t_first = 100.0  # [s] reference time is measured from the first odometry stamp
+    poses = [(-1.5, 0.0, 0.0), (-1.45, 0.02, 0.1), (-1.4, 0.05, 0.2)]
+    for k, q in enumerate(poses):
+        harness.exchange(odom_msg(*q, t=t_first + 0.4 * k))
+    assert spin_until(harness.executor, lambda: len(errors) == 3 and len(driven) == 3
+                      and len(desired) == 1, WAIT)
+    ref = scenario.trajectory.pose(np.array([0.0, 0.4, 0.8]))
+    expected = [math.hypot(q[0] - r[0], q[1] - r[1]) for q, r in zip(poses, ref)]
+    assert errors == pytest.approx(expected, abs=1e-12)
+    path = desired[0]
+    assert path.header.frame_id == "odom" and len(path.poses) == scenario.n_steps + 1
+    last = path.poses[-1]
+    assert last.pose.position.x == pytest.approx(scenario.reference()[-1, 0])
+    assert last.header.stamp.sec == int(t_first + scenario.duration)
+    assert [len(p.poses) for p in driven] == [1, 2, 3]
+    assert [p.pose.position.x for p in driven[-1].poses] == pytest.approx([q[0] for q in poses])
+
+
+@pytest.mark.skipif("kanayama" not in __import__(
+    "ddmr_lti_controller.controller_node", fromlist=["CONTROLLER_MODES"]).CONTROLLER_MODES,
+    reason="ddmr_lti_controller.baselines not available")
+def test_kanayama_mode_uses_reference_at_odometry_time(harness, tmp_path):
+    from ddmr_lti_controller.baselines import kanayama_wheels
+    from ddmr_lti_controller.scenario import load_scenario
+
+    scenario_file = write_scenario(tmp_path, duration=4.0)
+    traj = load_scenario(scenario_file).trajectory
+    gains = [1.4, 450.0, 29.7]
+    harness.start(controller_mode="kanayama", scenario_file=scenario_file, kanayama_gains=gains)
+    for k, q in enumerate([(-1.5, 0.0, 0.0), (-1.45, 0.02, 0.3), (-1.2, 0.1, 0.7)]):
+        t = 0.4 * k
+        u, _ = harness.exchange(odom_msg(*q, t=5.0 + t))
+        v_r, w_r = traj.twist(np.array([t]))
+        expected = kanayama_wheels(np.array(q), traj.pose(np.array([t]))[0], v_r[0], w_r[0], gains,
+                                   ROBOT, "clip")
+        np.testing.assert_allclose(u, expected, atol=TOL)
+    assert np.any(u != 0.0)
+
+
+def test_config_parameter_files_start_the_nodes(ros_context):
+    """config/lti_controller.yaml, epuck_sim.yaml and gain_synthesis.yaml are valid for their nodes."""
+    import os
+
+    from rclpy.parameter import parameter_dict_from_yaml_file
+
+    from ddmr_lti_controller.synthesis_node import GainSynthesisNode
+    from ddmr_sim.sim_node import EpuckSimNode
+
+    config = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config")
+    nodes = []
+    try:
+        for name, cls in (("lti_controller", LtiControllerNode), ("epuck_sim", EpuckSimNode),
+                          ("gain_synthesis", GainSynthesisNode)):
+            params = parameter_dict_from_yaml_file(os.path.join(config, f"{name}.yaml"),
+                                                   target_nodes=[name])
+            overrides = [Parameter.from_parameter_msg(p) for p in params.values()]
+            nodes.append(cls(context=ros_context, parameter_overrides=overrides))
+            for p in overrides:
+                got = nodes[-1].get_parameter(p.name).value
+                assert (list(got) == list(p.value)) if isinstance(p.value, list) else got == p.value
+        assert nodes[0].K.shape == (2, 3) and np.any(nodes[0].K != 0.0)
+    finally:
+        for node in nodes:
+            node.destroy_node()
