@@ -179,7 +179,8 @@ def reference_twist(problem_or_scenario, trajectory=None):
     return trajectory.twist(problem_or_scenario.times)
 
 
-def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobians: bool = False) -> Rollout:
+def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobians: bool = False,
+                      measurement_noise=None) -> Rollout:
     """Closed-loop rollout of the Kanayama law for a batch of gain triples.
 
     Exactly the sampled-data loop of :func:`rollout.simulate` with
@@ -198,6 +199,9 @@ def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobian
         Also return ``jac`` for :func:`adjoint.backward_pass`: ``A``, ``Bu``,
         ``S`` (B,N,...) as in :func:`rollout.step_jacobians`, ``dphi = dz/dq``
         (B,N,2,3) (use with ``K = I``) and ``dz_dgains`` (B,N,2,3).
+    measurement_noise : array_like (N, 3) or (B, N, 3), optional
+        Odometry noise ``n_k`` as in :func:`rollout.simulate`: the law sees
+        ``q_k + n_k`` while the robot moves from the true ``q_k`` (evaluation only).
 
     Returns
     -------
@@ -214,6 +218,9 @@ def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobian
     w_ref = np.asarray(w_ref, dtype=float)
     if v_ref.shape[0] < N or w_ref.shape[0] < N:
         raise ValueError(f"v_ref and w_ref need at least N = {N} samples")
+    if measurement_noise is not None and with_jacobians:
+        raise ValueError("measurement_noise is for evaluation; the adjoint assumes exact feedback")
+    noise = None if measurement_noise is None else np.broadcast_to(np.asarray(measurement_noise, float), (B, N, 3))
     robot, h = problem.robot, problem.h
     TT = robot.wheel_to_twist.T
     umax, mode = robot.max_wheel_speed, problem.saturation
@@ -224,7 +231,8 @@ def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobian
     states[:, 0] = problem.q0
     q = states[:, 0]
     for k in range(N):
-        v, w = kanayama_twist(q, ref[k], v_ref[k], w_ref[k], G)
+        seen = q if noise is None else q + noise[:, k]
+        v, w = kanayama_twist(seen, ref[k], v_ref[k], w_ref[k], G)
         u_raw = model.twist_to_wheels(v, w, robot)
         u = model.saturate(u_raw, umax, mode)
         vw = u @ TT  # same arithmetic as rollout.simulate

@@ -23,7 +23,8 @@ Heading
 
 Triggers
     ``trigger: odom`` (default, used with the lockstep simulator) answers every
-    odometry message with exactly one command. ``trigger: timer`` publishes every
+    odometry message with exactly one command; a ``TwistStamped`` command then
+    carries the stamp of the odometry it answers. ``trigger: timer`` publishes every
     ``control_period`` seconds (steady clock) from the latest accepted odometry
     (real-time operation).
 
@@ -694,7 +695,9 @@ class LtiControllerNode(Node):
         if not cmd.valid:
             self.get_logger().warning(f"{cmd.reason}; commanding zero",
                                       throttle_duration_sec=INVALID_WARN_THROTTLE)
-        self._publish(cmd)
+        # trigger odom: a TwistStamped carries the stamp of the odometry it answers, so a
+        # lockstep simulator can drop an answer to a stale (re-published) odometry
+        self._publish(cmd, stamp if self._trigger == "odom" else None)
         if self._scenario is not None:
             self._publish_tracking(pose, t, stamp)
 
@@ -710,14 +713,18 @@ class LtiControllerNode(Node):
                 "zero command published, holding until odometry returns")
             self._publish(self._core.zero("odometry timeout"))
 
-    def _publish(self, cmd: Command) -> None:
-        """Publish a command (already guaranteed finite and within +-max_wheel_speed)."""
+    def _publish(self, cmd: Command, stamp=None) -> None:
+        """Publish a command (already guaranteed finite and within +-max_wheel_speed).
+
+        ``stamp`` (TwistStamped only): the stamp of the odometry the command answers;
+        None stamps it with the node clock.
+        """
         twist = Twist()
         twist.linear.x = cmd.v
         twist.angular.z = cmd.omega
         if self._use_stamped:
             msg = TwistStamped()
-            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
             msg.header.frame_id = self._base_frame
             msg.twist = twist
         else:

@@ -191,8 +191,10 @@ def run_loop(scenario: Scenario, gains_path: str, *, realtime: bool = False, con
         probe.create_subscription(Odometry, "odom", on_odom, qos)
         probe.create_subscription(Float64MultiArray, "lti_controller/wheel_speeds",
                                   lambda m: wheels.append(list(m.data)), qos)
+        # lockstep: stamped commands, so the simulator steps only on answers to its current odometry
         ctrl_params = [Parameter("gains_file", value=gains_path),
-                       Parameter("trigger", value="timer" if realtime else "odom")]
+                       Parameter("trigger", value="timer" if realtime else "odom"),
+                       Parameter("use_stamped", value=not realtime)]
         if not realtime:
             # lockstep runs on simulated time: the wall-clock watchdog must not inject a zero
             # command (an extra simulator step) during a scheduling hiccup of this process
@@ -205,6 +207,7 @@ def run_loop(scenario: Scenario, gains_path: str, *, realtime: bool = False, con
         robot = gains.robot
         sim = EpuckSimNode(context=context, namespace=namespace, parameter_overrides=[
             Parameter("lockstep", value=not realtime),
+            Parameter("use_stamped", value=not realtime),
             Parameter("initial_pose", value=[float(v) for v in scenario.initial_pose]),
             Parameter("control_period", value=float(h)),
             Parameter("rate", value=float(rate)),

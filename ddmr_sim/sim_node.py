@@ -20,7 +20,9 @@ lockstep (``lockstep: true``)
     Every received command advances the state by exactly one ``control_period`` [s]
     and publishes exactly one odometry message stamped with the simulated time
     ``k * control_period`` (``k`` steps since start or reset), which is also published
-    on ``/clock``. Until the first command arrives the initial odometry is re-published
+    on ``/clock``. With ``use_stamped`` a command must carry the stamp of the current
+    step's odometry (``lti_controller`` with ``trigger: odom`` does); any other is
+    dropped, so an answer to a re-published initial odometry cannot add a step. Until the first command arrives the initial odometry is re-published
     every 0.1 s so that a controller that starts late still receives it.
 
 The true heading is kept continuous (never wrapped); only the published quaternion
@@ -234,6 +236,7 @@ class EpuckSimNode(Node):
         self._steps = 0                # lockstep: steps since start/reset
         self._waiting_for_command = True
         self._rng = np.random.default_rng(self._seed)
+        self.stale_commands = 0        # lockstep + use_stamped: answers to stale odometry dropped
         self._reset_state()
 
         self._odom_pub = self.create_publisher(Odometry, "odom", _reliable_qos(10))
@@ -321,6 +324,17 @@ class EpuckSimNode(Node):
     # ------------------------------------------------------------------ callbacks
 
     def _on_cmd_vel(self, msg) -> None:
+        if self._lockstep and self._use_stamped:
+            # strict lockstep: a command must answer the odometry of the current step
+            expected = round(self._steps * self._control_period * _NS_PER_S)
+            got = int(msg.header.stamp.sec) * _NS_PER_S + int(msg.header.stamp.nanosec)
+            if got != expected:
+                self.get_logger().warning(
+                    f"lockstep: ignoring cmd_vel stamped {got / _NS_PER_S:.9f} s; it does not answer "
+                    f"the odometry of the current step ({expected / _NS_PER_S:.9f} s)",
+                    throttle_duration_sec=NONFINITE_WARN_THROTTLE)
+                self.stale_commands += 1
+                return
         twist = msg.twist if self._use_stamped else msg
         v, omega = float(twist.linear.x), float(twist.angular.z)  # [m/s], [rad/s]
         u_request = model.twist_to_wheels(v, omega, self._robot)  # [rad/s]

@@ -95,6 +95,21 @@ def test_kanayama_zero_error_start_stays_on_trajectory(line, circle, which):
     assert np.max(cost(pb, ro.states)) < 1e-20
 
 
+def test_kanayama_measurement_noise_is_seen_by_the_law_only(short_line):
+    pb = Problem.from_scenario(short_line)
+    v_r, w_r = bl.reference_twist(short_line)
+    gains = np.array([0.3, 100.0, 50.0])
+    noise = np.random.default_rng(0).normal(0.0, 0.01, size=(pb.n_steps, 3))
+    ro = bl.simulate_kanayama(pb, v_r, w_r, gains, measurement_noise=noise)
+    k = 7
+    u = bl.kanayama_wheels(ro.states[0, k] + noise[k], pb.reference[k], v_r[k], w_r[k], gains, pb.robot,
+                           pb.saturation)
+    np.testing.assert_allclose(ro.inputs[0, k], u, rtol=1e-14)
+    np.testing.assert_allclose(bl.simulate_open_loop(pb, ro.inputs).states, ro.states, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError):
+        bl.simulate_kanayama(pb, v_r, w_r, gains, with_jacobians=True, measurement_noise=noise)
+
+
 def test_kanayama_adjoint_gradient_matches_finite_differences(short_line):
     pb = Problem.from_scenario(short_line)
     v_r, w_r = bl.reference_twist(short_line)

@@ -84,10 +84,11 @@ class Harness:
         assert spin_until(self.executor, lambda: self.cmd_pub.get_subscription_count() > 0, WAIT)
         return self.sim
 
-    def send(self, v: float, omega: float) -> None:
+    def send(self, v: float, omega: float, stamp_ns: int = 0) -> None:
         msg = twist(v, omega)
         if self.stamped:
             stamped = TwistStamped()
+            stamped.header.stamp.sec, stamped.header.stamp.nanosec = divmod(int(stamp_ns), 10**9)
             stamped.twist = msg
             msg = stamped
         self.cmd_pub.publish(msg)
@@ -96,10 +97,10 @@ class Harness:
         """Lockstep odometry after at least one step (simulated time > 0)."""
         return [m for m in self.odom if stamp_ns(m) > 0]
 
-    def lockstep_send(self, v: float, omega: float) -> Odometry:
+    def lockstep_send(self, v: float, omega: float, stamp_ns: int = 0) -> Odometry:
         """Send one command and wait for the one odometry message it produces."""
         before = len(self.moved())
-        self.send(v, omega)
+        self.send(v, omega, stamp_ns)
         assert spin_until(self.executor, lambda: len(self.moved()) > before, WAIT)
         return self.moved()[-1]
 
@@ -239,6 +240,23 @@ def test_lockstep_twist_stamped_input(harness):
     msg = harness.lockstep_send(0.04, -0.7)
     np.testing.assert_allclose(pose_of(msg),
                                model.step(INITIAL, applied(0.04, -0.7), ROBOT, H), atol=TOL)
+
+
+def test_lockstep_stamped_drops_answers_to_stale_odometry(harness):
+    """A command must carry the stamp of the current step's odometry; a late answer to a
+    re-published initial odometry (stamp 0 after the first step) adds no step."""
+    harness.start(stamped=True, lockstep=True)
+    wait_initial_odom(harness)
+    first = harness.lockstep_send(0.04, 0.3, stamp_ns=0)
+    assert stamp_ns(first) == round(H * 1e9)
+    n_moved = len(harness.moved())
+    harness.send(0.04, 0.3, stamp_ns=0)  # stale: answers the odometry at t = 0
+    assert spin_until(harness.executor, lambda: harness.sim.stale_commands == 1, WAIT)
+    spin_for(harness.executor, 0.2)
+    assert len(harness.moved()) == n_moved  # no extra step
+    second = harness.lockstep_send(0.04, 0.3, stamp_ns=round(H * 1e9))
+    expected = model.step(model.step(INITIAL, applied(0.04, 0.3), ROBOT, H), applied(0.04, 0.3), ROBOT, H)
+    np.testing.assert_allclose(pose_of(second), expected, atol=TOL)
 
 
 def test_reset_service_restores_initial_pose(harness):
