@@ -199,14 +199,17 @@ def arc_step(q: np.ndarray, v, omega, h: float) -> np.ndarray:
         Linear [m/s] and angular [rad/s] velocity.
     h : float
         Duration [s].
-    r"""
+    """
     q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
     d = np.asarray(omega, dtype=float) * h
     sigma, _ = _sinc_half(d)
-    chord = np.asarray(v, dtype=float) * h * sigma  # [m]
+    chord = v * h * sigma  # [m]
     mid = q[..., 2] + 0.5 * d  # heading of the chord [rad]
-    shape = q.shape if d.shape == q.shape[:-1] else np.broadcast_shapes(q.shape, d.shape + (3,))
-    out = np.empty(shape)
+    batch = q.shape[:-1]
+    if not (d.shape == batch and v.shape == batch):
+        batch = np.broadcast_shapes(batch, v.shape, d.shape)
+    out = np.empty(batch + (3,))
     out[..., 0] = q[..., 0] + chord * np.cos(mid)
     out[..., 1] = q[..., 1] + chord * np.sin(mid)
     out[..., 2] = q[..., 2] + d
@@ -241,7 +244,7 @@ def arc_step_with_jacobians(q, v, omega, h: float, jacobians: bool = True):
     mid = q[..., 2] + 0.5 * d
     cm, sm = np.cos(mid), np.sin(mid)
     dx, dy = chord * cm, chord * sm
-    q_next = np.stack([q[..., 0] + dx, q[..., 1] + dy, q[..., 2] + d], axis=-1)
+    q_next = np.stack(np.broadcast_arrays(q[..., 0] + dx, q[..., 1] + dy, q[..., 2] + d), axis=-1)
     batch = q_next.shape[:-1]
     A = np.broadcast_to(np.eye(3), batch + (3, 3)).copy()
     A[..., 0, 2] = -dy

@@ -137,9 +137,12 @@ class Point(Trajectory):
 class Samples(Trajectory):
     """Piecewise-linear interpolation of sampled ``t, x, y`` (and optionally ``theta``).
 
-    Without ``theta`` the heading is that of each segment's direction, unwrapped;
-    the feed-forward twist is the finite-difference one of the segments. Outside
-    the sample range the first/last sample is held.
+    The heading is interpolated linearly in time between vertex headings: the given
+    ``theta``, or, without it, the mean of the (unwrapped) directions of the two
+    segments that meet at a sample (the segment direction at the ends). The
+    feed-forward twist is that of the interpolation itself: ``v_r`` the segment
+    speed, ``omega_r`` the slope of the heading, so that pose and twist agree.
+    Outside the sample range the first/last sample is held (zero twist).
     """
 
     t: tuple
@@ -147,22 +150,20 @@ class Samples(Trajectory):
     y: tuple
     theta: tuple | None = None
     kind = "samples"
-    _seg_heading: np.ndarray = field(init=False, repr=False, compare=False)
+    _vertex_heading: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        t = np.asarray(self.t, float)
-        dx, dy = np.diff(np.asarray(self.x, float)), np.diff(np.asarray(self.y, float))
-        if self.theta is None:
-            raw = np.arctan2(dy, dx)
-            # a stationary segment keeps the previous heading
-            for i in range(1, raw.size):
-                if dx[i] == 0 and dy[i] == 0:
-                    raw[i] = raw[i - 1]
-            heading = np.unwrap(raw)
-        else:
+        if self.theta is not None:
             heading = np.unwrap(np.asarray(self.theta, float))
-        object.__setattr__(self, "_seg_heading", heading)
-        del t
+        else:
+            dx, dy = np.diff(np.asarray(self.x, float)), np.diff(np.asarray(self.y, float))
+            seg = np.arctan2(dy, dx)
+            for i in range(1, seg.size):  # a stationary segment keeps the previous direction
+                if dx[i] == 0 and dy[i] == 0:
+                    seg[i] = seg[i - 1]
+            seg = np.unwrap(seg)
+            heading = np.concatenate([[seg[0]], 0.5 * (seg[:-1] + seg[1:]), [seg[-1]]])
+        object.__setattr__(self, "_vertex_heading", heading)
 
     def _segment(self, t):
         ts = np.asarray(self.t, float)
@@ -182,10 +183,7 @@ class Samples(Trajectory):
         t = np.atleast_1d(np.asarray(t, dtype=float))
         p, _, _ = self._position_derivatives(t)
         ts = np.asarray(self.t, float)
-        if self.theta is None:
-            heading = self._seg_heading[self._segment(np.clip(t, ts[0], ts[-1]))]
-        else:
-            heading = np.interp(np.clip(t, ts[0], ts[-1]), ts, self._seg_heading)
+        heading = np.interp(np.clip(t, ts[0], ts[-1]), ts, self._vertex_heading)
         return np.column_stack([p, heading])
 
     def twist(self, t):
@@ -193,10 +191,7 @@ class Samples(Trajectory):
         ts = np.asarray(self.t, float)
         _, dp, _ = self._position_derivatives(t)
         v = np.hypot(dp[:, 0], dp[:, 1])
-        if self.theta is None:
-            seg_w = np.append(np.diff(self._seg_heading), 0.0) / np.diff(ts)
-        else:
-            seg_w = np.diff(self._seg_heading) / np.diff(ts)
+        seg_w = np.diff(self._vertex_heading) / np.diff(ts)
         w = seg_w[self._segment(np.clip(t, ts[0], ts[-1]))]
         outside = (t < ts[0]) | (t > ts[-1])
         return np.where(outside, 0.0, v), np.where(outside, 0.0, w)

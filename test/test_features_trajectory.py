@@ -77,4 +77,11 @@ def test_point_and_samples():
     s = Samples((0.0, 1.0, 2.0), (0.0, 1.0, 1.0), (0.0, 0.0, 1.0))
     q = s.pose([0.5, 1.5, 5.0])
     np.testing.assert_allclose(q[:, :2], [[0.5, 0.0], [1.0, 0.5], [1.0, 1.0]])
-    np.testing.assert_allclose(q[:, 2], [0.0, np.pi / 2, np.pi / 2])
+    # vertex headings 0, pi/4 (the corner's mean), pi/2, interpolated in time
+    np.testing.assert_allclose(q[:, 2], [np.pi / 8, 3 * np.pi / 8, np.pi / 2])
+    # the feed-forward turn rate is the slope of that heading
+    _, w = s.twist([0.5, 1.5])
+    np.testing.assert_allclose(w, [np.pi / 4, np.pi / 4])
+    tt = np.linspace(0.0, 2.0, 2001)
+    np.testing.assert_allclose(np.trapezoid(s.twist(tt)[1], tt), s.pose([2.0])[0, 2] - s.pose([0.0])[0, 2],
+                               atol=2e-3)

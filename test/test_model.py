@@ -134,3 +134,15 @@ def test_robot_params_reject_bad_values():
         RobotParams(wheel_radius=0.0)
     with pytest.raises(ValueError, match="max_wheel_speed"):
         RobotParams(max_wheel_speed=float("nan"))
+
+
+def test_arc_step_broadcasts_every_argument():
+    q = np.zeros(3)
+    v = np.array([0.0, 0.05, 0.1, 0.2])
+    out = model.arc_step(q, v, 0.1, 0.4)
+    assert out.shape == (4, 3)
+    for i, vi in enumerate(v):
+        np.testing.assert_array_equal(out[i], model.arc_step(q, vi, 0.1, 0.4))
+    q1, A, B = model.arc_step_with_jacobians(q, v, 0.1, 0.4)
+    np.testing.assert_array_equal(q1, out)
+    assert A.shape == (4, 3, 3) and B.shape == (4, 3, 2)
