@@ -29,12 +29,16 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 test: venv
 	$(VPY) -m pytest -q test
 
+# make demo: synthesise K for the paper's scenario and drive it over DDS; keeps the gains
+# file and the x-y plot in $(DEMO_OUT)/.
+DEMO_OUT ?= demo_output
 demo: venv
-	$(VENV)/bin/ddmr-demo
+	mkdir -p $(DEMO_OUT)
+	$(VENV)/bin/ddmr-demo --gains $(DEMO_OUT)/gains.yaml --plot $(DEMO_OUT)/paths.png
 
 bench: venv
 	$(VPY) bench/run_all.py
 
 clean:
-	rm -rf $(VENV) build install log .pytest_cache .hypothesis *.egg-info
+	rm -rf $(VENV) build install log .pytest_cache .hypothesis *.egg-info $(DEMO_OUT)
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

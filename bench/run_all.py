@@ -1,0 +1,48 @@
+"""Run every benchmark under bench/ (``make bench``), one process each, and say how long each took.
+
+Each script prints its own figures and writes bench/results/<name>.json (and .md/.png
+where it has tables or plots). ``python bench/run_all.py NAME ...`` runs a subset.
+"""
+import os
+import subprocess
+import sys
+import time
+
+import _common  # noqa: F401  (loopback-only DDS for every child process too)
+
+BENCHES = [
+    ("synthesis", "bench_synthesis.py"),   # lbfgs vs the paper's method (speed, rollouts)
+    ("reproduction", "reproduce_paper.py"),  # Sec. IV table and Fig. 3
+    ("tracking", "bench_tracking.py"),     # baselines, J*, trajectory suite
+    ("scale", "bench_scale.py"),           # cost against N
+    ("dds", "bench_dds.py"),               # lockstep over DDS, latency
+    ("load", "bench_load.py"),             # 60 s of odometry at 500 Hz
+]
+
+
+def main(argv=None):
+    wanted = set(argv if argv is not None else sys.argv[1:])
+    here = os.path.dirname(os.path.abspath(__file__))
+    failed = []
+    for name, script in BENCHES:
+        if wanted and name not in wanted:
+            continue
+        path = os.path.join(here, script)
+        if not os.path.exists(path):
+            print(f"== {name}: {script} missing", flush=True)
+            failed.append(name)
+            continue
+        print(f"== {name} ({script})", flush=True)
+        t0 = time.perf_counter()
+        rc = subprocess.call([sys.executable, path], cwd=here)
+        print(f"== {name}: exit {rc}, {time.perf_counter() - t0:.1f} s\n", flush=True)
+        if rc != 0:
+            failed.append(name)
+    if failed:
+        print("failed:", ", ".join(failed))
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
