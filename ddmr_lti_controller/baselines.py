@@ -53,7 +53,7 @@ from scipy.optimize import minimize
 
 from . import model
 from .adjoint import backward_pass
-from .rollout import Problem, Rollout, cost, position_error_integral, tracking_error
+from .rollout import Problem, Rollout, closed_loop, cost, position_error_integral, step_jacobians, tracking_error
 from .synthesis import batched_projected_lbfgs
 
 GAIN_NAMES = ("k_x", "k_y", "k_theta")
@@ -220,35 +220,18 @@ def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobian
         raise ValueError(f"v_ref and w_ref need at least N = {N} samples")
     if measurement_noise is not None and with_jacobians:
         raise ValueError("measurement_noise is for evaluation; the adjoint assumes exact feedback")
-    noise = None if measurement_noise is None else np.broadcast_to(np.asarray(measurement_noise, float), (B, N, 3))
-    robot, h = problem.robot, problem.h
-    TT = robot.wheel_to_twist.T
-    umax, mode = robot.max_wheel_speed, problem.saturation
-    ref = problem.reference
-    states = np.empty((B, N + 1, 3))
-    inputs = np.empty((B, N, 2))
-    raw = np.empty((B, N, 2))
-    states[:, 0] = problem.q0
-    q = states[:, 0]
-    for k in range(N):
-        seen = q if noise is None else q + noise[:, k]
-        v, w = kanayama_twist(seen, ref[k], v_ref[k], w_ref[k], G)
-        u_raw = model.twist_to_wheels(v, w, robot)
-        u = model.saturate(u_raw, umax, mode)
-        vw = u @ TT  # same arithmetic as rollout.simulate
-        q = model.arc_step(q, vw[:, 0], vw[:, 1], h)
-        raw[:, k] = u_raw
-        inputs[:, k] = u
-        states[:, k + 1] = q
-    ro = Rollout(states, inputs, raw)
+    robot, ref = problem.robot, problem.reference
+
+    def kanayama_law(k, q):
+        v, w = kanayama_twist(q, ref[k], v_ref[k], w_ref[k], G)
+        return model.twist_to_wheels(v, w, robot)
+
+    ro = closed_loop(problem, kanayama_law, B, measurement_noise)
     if with_jacobians:
-        T = robot.wheel_to_twist
-        qk = states[:, :-1]
-        _, S = model.saturate_with_jacobian(raw, umax, mode)
-        vw = inputs @ T.T
-        _, A, Btw = model.arc_step_with_jacobians(qk, vw[..., 0], vw[..., 1], h)
-        dz_dq, dz_dk = _kanayama_jacobians(qk, ref[None, :-1], v_ref[None, :N], G[:, None, :], robot)
-        ro.jac = {"A": A, "Bu": Btw @ T, "S": S, "dphi": dz_dq, "dz_dgains": dz_dk}
+        ro.jac = step_jacobians(problem, ro)
+        qk = ro.states[:, :-1]
+        ro.jac["dphi"], ro.jac["dz_dgains"] = _kanayama_jacobians(qk, ref[None, :-1], v_ref[None, :N],
+                                                                  G[:, None, :], robot)
     return ro
 
 

@@ -124,12 +124,49 @@ def as_batch(K, features: Features) -> np.ndarray:
     return K
 
 
-def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_noise=None) -> Rollout:
-    """Roll the closed loop forward for every gain of the batch.
+def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Rollout:
+    """The sampled-data loop shared by every feedback law.
 
-    The loop over k does only what is sequential (features, ``K phi``,
-    saturation, arc step); the Jacobians for the adjoint are evaluated
-    afterwards for all steps at once by :func:`step_jacobians`.
+    ``u_k = sat(z_k)`` with ``z_k = law(k, q_k + n_k)`` held over ``[t_k, t_{k+1})``
+    and ``q_{k+1} = F(q_k, u_k)`` the exact arc of :func:`model.arc_step`. The loop
+    over k does only what is sequential; the Jacobians of a rollout are formed
+    afterwards for all steps at once (:func:`step_jacobians`).
+
+    Parameters
+    ----------
+    problem : Problem
+    law : callable
+        ``law(k, q) -> z`` with ``q`` (B, 3) the poses the law sees and ``z`` (B, 2)
+        the wheel speeds it asks for [rad/s], before saturation.
+    batch : int
+        B, the number of rollouts run together.
+    measurement_noise : array_like (N, 3) or (B, N, 3), optional
+        Odometry noise ``n_k``: the law sees ``q_k + n_k`` while the robot moves
+        from the true ``q_k``.
+    """
+    B, N = batch, problem.n_steps
+    robot, h = problem.robot, problem.h
+    TT = robot.wheel_to_twist.T
+    umax, mode = robot.max_wheel_speed, problem.saturation
+    states = np.empty((B, N + 1, 3))
+    inputs = np.empty((B, N, 2))
+    raw = np.empty((B, N, 2))
+    states[:, 0] = problem.q0
+    q = states[:, 0]
+    noise = None if measurement_noise is None else np.broadcast_to(np.asarray(measurement_noise, float), (B, N, 3))
+    for k in range(N):
+        u_raw = law(k, q if noise is None else q + noise[:, k])
+        u = model.saturate(u_raw, umax, mode)
+        vw = u @ TT
+        q = model.arc_step(q, vw[:, 0], vw[:, 1], h)
+        raw[:, k] = u_raw
+        inputs[:, k] = u
+        states[:, k + 1] = q
+    return Rollout(states, inputs, raw)
+
+
+def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_noise=None) -> Rollout:
+    """Roll the LTI closed loop ``u_k = sat(K phi(q_k))`` forward for every gain of the batch.
 
     Parameters
     ----------
@@ -144,46 +181,32 @@ def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_nois
     K = as_batch(K, problem.features)
     if measurement_noise is not None and with_jacobians:
         raise ValueError("measurement_noise is for evaluation; the adjoint assumes exact feedback")
-    B, N = K.shape[0], problem.n_steps
-    feats, robot, h = problem.features, problem.robot, problem.h
-    TT = robot.wheel_to_twist.T
-    umax, mode = robot.max_wheel_speed, problem.saturation
-    states = np.empty((B, N + 1, 3))
-    inputs = np.empty((B, N, 2))
-    raw = np.empty((B, N, 2))
-    states[:, 0] = problem.q0
-    q = states[:, 0]
-    ref = problem.reference
-    noise = None if measurement_noise is None else np.broadcast_to(np.asarray(measurement_noise, float), (B, N, 3))
-    for k in range(N):
-        seen = q if noise is None else q + noise[:, k]
-        u_raw = np.matmul(K, feats.value(seen, ref[k])[:, :, None])[:, :, 0]
-        u = model.saturate(u_raw, umax, mode)
-        vw = u @ TT
-        q = model.arc_step(q, vw[:, 0], vw[:, 1], h)
-        raw[:, k] = u_raw
-        inputs[:, k] = u
-        states[:, k + 1] = q
-    ro = Rollout(states, inputs, raw)
+    feats, ref = problem.features, problem.reference
+
+    def lti_law(k, q):
+        return np.matmul(K, feats.value(q, ref[k])[:, :, None])[:, :, 0]
+
+    ro = closed_loop(problem, lti_law, K.shape[0], measurement_noise)
     if with_jacobians:
         ro.jac = step_jacobians(problem, ro)
+        ro.jac["phi"] = feats.value(ro.states[:, :-1], ref[None, :-1])
+        ro.jac["dphi"] = feats.jacobian(ro.states[:, :-1], ref[None, :-1])
     return ro
 
 
 def step_jacobians(problem: Problem, ro: Rollout) -> dict:
-    """Jacobians of every step of a rollout, vectorised over (B, N).
+    """Jacobians of the plant and the saturation at every step of a rollout, vectorised over (B, N).
 
-    Returns a dict with ``A = dF/dq`` (B,N,3,3), ``Bu = dF/du`` (B,N,3,2),
-    ``S = dsat/dz`` (B,N,2,2), ``phi`` (B,N,m) and ``dphi = dphi/dq`` (B,N,m,3).
+    Returns a dict with ``A = dF/dq`` (B,N,3,3), ``Bu = dF/du`` (B,N,3,2) and
+    ``S = dsat/dz`` (B,N,2,2). The law's own Jacobian (``dphi``, ``dz/dq``) is
+    added by the caller that knows the law.
     """
-    robot, feats = problem.robot, problem.features
+    robot = problem.robot
     T = robot.wheel_to_twist
-    q = ro.states[:, :-1]
-    ref = problem.reference[None, :-1]
     _, S = model.saturate_with_jacobian(ro.raw_inputs, robot.max_wheel_speed, problem.saturation)
     vw = ro.inputs @ T.T
-    _, A, Btw = model.arc_step_with_jacobians(q, vw[..., 0], vw[..., 1], problem.h)
-    return {"A": A, "Bu": Btw @ T, "S": S, "phi": feats.value(q, ref), "dphi": feats.jacobian(q, ref)}
+    _, A, Btw = model.arc_step_with_jacobians(ro.states[:, :-1], vw[..., 0], vw[..., 1], problem.h)
+    return {"A": A, "Bu": Btw @ T, "S": S}
 
 
 def tracking_error(problem: Problem, states: np.ndarray) -> np.ndarray:
