@@ -44,18 +44,34 @@ def plot_synthesis(problem: Problem, K, cost_history, filename: str, title: str 
         ax.set_title("(b) cost against iteration")
         ax.grid(alpha=0.3, which="both")
         col += 1
-    ax = axes[col]
-    ax.plot(ref[:, 0], ref[:, 1], "k-", label="desired")
-    ax.plot(q[:, 0], q[:, 1], "C3--", label="robot")
-    ax.plot(q[0, 0], q[0, 1], "C3o")
+    _draw_paths(axes[col], ref, {"robot": q})
+    axes[col].set_title("x-y path")
+    _save(plt, fig, filename, title, suptitle=True)
+
+
+_STYLES = ["--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1))]
+
+
+def _draw_paths(ax, reference: np.ndarray, paths: dict) -> None:
+    """The reference and labelled paths on equal x-y axes [m]; a dot marks each start."""
+    ax.plot(reference[:, 0], reference[:, 1], "k-", lw=2, label="desired")
+    for i, (label, path) in enumerate(paths.items()):
+        path = np.asarray(path)
+        line, = ax.plot(path[:, 0], path[:, 1], linestyle=_STYLES[i % len(_STYLES)], lw=1.6, label=label)
+        ax.plot(path[0, 0], path[0, 1], "o", color=line.get_color(), ms=4)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title("x-y path")
-    ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def _save(plt, fig, filename: str, title: str, suptitle: bool = False) -> None:
     if title:
-        fig.suptitle(title, fontsize=10)
+        if suptitle:
+            fig.suptitle(title, fontsize=10)
+        else:
+            fig.axes[0].set_title(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(filename, dpi=110)
     plt.close(fig)
@@ -65,18 +81,5 @@ def plot_paths(reference: np.ndarray, paths: dict, filename: str, title: str = "
     """x-y plot of a reference (N, 2+) and several labelled paths (each (N, 2+))."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 5.0))
-    ax.plot(reference[:, 0], reference[:, 1], "k-", lw=2, label="desired")
-    styles = ["--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1))]
-    for i, (label, path) in enumerate(paths.items()):
-        path = np.asarray(path)
-        ax.plot(path[:, 0], path[:, 1], linestyle=styles[i % len(styles)], lw=1.6, label=label)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    if title:
-        ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(filename, dpi=110)
-    plt.close(fig)
+    _draw_paths(ax, reference, paths)
+    _save(plt, fig, filename, title)
