@@ -765,7 +765,10 @@ class LtiControllerNode(Node):
         self._driven.poses.append(self._pose_stamped(pose[0], pose[1], pose[2], stamp))
         if len(self._driven.poses) > MAX_PATH_POSES:
             del self._driven.poses[0]
-        self._driven_pub.publish(self._driven)
+        # the whole path is converted at every publish (O(poses) per command): skip it when
+        # nobody listens (a later subscriber still gets the whole path at the next command)
+        if self._driven_pub.get_subscription_count() > 0:
+            self._driven_pub.publish(self._driven)
         q_ref = scenario.trajectory.pose(np.array([t]))[0]
         self._error_pub.publish(Float64(data=float(np.hypot(*(pose[:2] - q_ref[:2])))))
 

@@ -183,10 +183,16 @@ def run_loop(scenario: Scenario, gains_path: str, *, realtime: bool = False, con
         probe = rclpy.create_node("demo_probe", namespace=namespace, context=context)
         nodes.append(probe)
 
+        # lockstep: first odometry record of each step k (stamp 0 is re-published), kept up to
+        # date by on_odom so that the completion check is O(1) per spin, not O(messages)
+        by_step: dict = {}
+
         def on_odom(msg):
             p, o, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
-            odometry.append((stamp_to_ns(msg.header.stamp), p.x, p.y,
-                             model.yaw_from_quaternion(o.x, o.y, o.z, o.w), tw.linear.x, tw.angular.z))
+            rec = (stamp_to_ns(msg.header.stamp), p.x, p.y,
+                   model.yaw_from_quaternion(o.x, o.y, o.z, o.w), tw.linear.x, tw.angular.z)
+            odometry.append(rec)
+            by_step.setdefault(int(round(rec[0] / (h * 1e9))), rec)
 
         probe.create_subscription(Odometry, "odom", on_odom, qos)
         probe.create_subscription(Float64MultiArray, "lti_controller/wheel_speeds",
@@ -221,10 +227,6 @@ def run_loop(scenario: Scenario, gains_path: str, *, realtime: bool = False, con
         ticks = max(1, int(round(h * rate)))  # simulator ticks per control period (real time)
 
         def lockstep_samples():
-            by_step = {}
-            for rec in odometry:
-                k = int(round(rec[0] / (h * 1e9)))
-                by_step.setdefault(k, rec)  # first message of each step (stamp 0 is re-published)
             return by_step
 
         def realtime_start():
@@ -239,7 +241,8 @@ def run_loop(scenario: Scenario, gains_path: str, *, realtime: bool = False, con
                 i0 = realtime_start()
                 return i0 is not None and len(odometry) >= i0 + n_steps * ticks + 1
             samples = lockstep_samples()
-            return all(k in samples for k in range(n_steps + 1)) and len(wheels) >= n_steps
+            return (len(samples) >= n_steps + 1 and len(wheels) >= n_steps
+                    and all(k in samples for k in range(n_steps + 1)))
 
         t_start = time.monotonic()
         last_progress, seen = t_start, 0

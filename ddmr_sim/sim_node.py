@@ -23,7 +23,12 @@ lockstep (``lockstep: true``)
     on ``/clock``. With ``use_stamped`` a command must carry the stamp of the current
     step's odometry (``lti_controller`` with ``trigger: odom`` does); any other is
     dropped, so an answer to a re-published initial odometry cannot add a step. Until the first command arrives the initial odometry is re-published
-    every 0.1 s so that a controller that starts late still receives it.
+    every 0.1 s so that a controller that starts late still receives it. With
+    ``use_stamped`` the current step's odometry is also re-published (the same
+    message) when no command has answered it for
+    :data:`LOCKSTEP_STALL_REPUBLISH_PERIOD` s, so that a controller restarted mid-run
+    receives the current step and the loop goes on; without ``use_stamped`` this is
+    not done, since a late second answer would add a step.
 
 The true heading is kept continuous (never wrapped); only the published quaternion
 folds it onto a rotation. Optional Gaussian noise is added to the *published* pose,
@@ -56,6 +61,10 @@ NODE_NAME = "epuck_sim"
 
 #: Period [s] at which lockstep mode re-publishes the initial odometry until the first command.
 INITIAL_ODOM_REPUBLISH_PERIOD = 0.1
+
+#: Lockstep with use_stamped: the current step's odometry is re-published (unchanged) when
+#: no command answered it for this long [s] (a restarted controller then picks the loop up).
+LOCKSTEP_STALL_REPUBLISH_PERIOD = 1.0
 
 #: Minimum interval [s] between two warnings about non-finite commands.
 NONFINITE_WARN_THROTTLE = 1.0
@@ -237,6 +246,8 @@ class EpuckSimNode(Node):
         self._waiting_for_command = True
         self._rng = np.random.default_rng(self._seed)
         self.stale_commands = 0        # lockstep + use_stamped: answers to stale odometry dropped
+        self._last_lockstep = None     # lockstep: (ClockMsg, Odometry) of the current step
+        self._lockstep_published_at = 0.0  # time.monotonic() [s] of its last (re-)publication
         self._reset_state()
 
         self._odom_pub = self.create_publisher(Odometry, "odom", _reliable_qos(10))
@@ -252,7 +263,7 @@ class EpuckSimNode(Node):
         if self._lockstep:
             self._step_timer = None
             self._republish_timer = self.create_timer(
-                INITIAL_ODOM_REPUBLISH_PERIOD, self._republish_initial_odom,
+                INITIAL_ODOM_REPUBLISH_PERIOD, self._republish_lockstep_odom,
                 clock=self._wall_clock)
             self._publish_lockstep_odom()
         else:
@@ -350,8 +361,8 @@ class EpuckSimNode(Node):
                 "command", throttle_duration_sec=NONFINITE_WARN_THROTTLE)
         if self._lockstep:
             self._waiting_for_command = False
-            if self._republish_timer is not None:
-                self._republish_timer.cancel()
+            if self._republish_timer is not None and not self._use_stamped:
+                self._republish_timer.cancel()  # stamped: kept for the stall re-publication
             self._q = model.step(self._q, self._u, self._robot, self._control_period)
             self._steps += 1
             self._publish_lockstep_odom()
@@ -370,9 +381,17 @@ class EpuckSimNode(Node):
         self._q = model.step(self._q, u, self._robot, 1.0 / self._rate)
         self._publish_odom(self.get_clock().now().to_msg(), u)
 
-    def _republish_initial_odom(self) -> None:
-        if self._waiting_for_command:
-            self._publish_lockstep_odom()
+    def _republish_lockstep_odom(self) -> None:
+        """Re-publish the current step's odometry: before the first command, or after a stall."""
+        if self._last_lockstep is None:
+            return
+        stalled = (self._use_stamped and time.monotonic() - self._lockstep_published_at
+                   >= LOCKSTEP_STALL_REPUBLISH_PERIOD)
+        if self._waiting_for_command or stalled:
+            clock, odom = self._last_lockstep
+            self._clock_pub.publish(clock)
+            self._odom_pub.publish(odom)
+            self._lockstep_published_at = time.monotonic()
 
     def _on_reset(self, request, response):
         self._reset_state()
@@ -390,10 +409,13 @@ class EpuckSimNode(Node):
         """Publish ``/clock`` and the odometry at the simulated time ``k h``."""
         # k * h computed afresh each step (no accumulated rounding) [ns].
         stamp = _time_msg_from_ns(round(self._steps * self._control_period * _NS_PER_S))
-        self._clock_pub.publish(ClockMsg(clock=stamp))
-        self._publish_odom(stamp, self._u if self._steps > 0 else np.zeros(2))
+        clock = ClockMsg(clock=stamp)
+        self._clock_pub.publish(clock)
+        odom = self._publish_odom(stamp, self._u if self._steps > 0 else np.zeros(2))
+        self._last_lockstep = (clock, odom)
+        self._lockstep_published_at = time.monotonic()
 
-    def _publish_odom(self, stamp: TimeMsg, u: np.ndarray) -> None:
+    def _publish_odom(self, stamp: TimeMsg, u: np.ndarray) -> Odometry:
         """Publish the (optionally noisy) pose and the body twist applied with ``u``."""
         x, y, theta = (float(c) for c in self._q)
         if self._sigma_position > 0.0 or self._sigma_heading > 0.0:
@@ -421,6 +443,7 @@ class EpuckSimNode(Node):
         msg.twist.twist.linear.x = float(v)
         msg.twist.twist.angular.z = float(omega)
         self._odom_pub.publish(msg)
+        return msg
 
 
 def main(args=None) -> None:
