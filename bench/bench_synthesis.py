@@ -9,7 +9,6 @@ import statistics
 import time
 
 import _common  # noqa: F401  (environment first)
-import numpy as np
 
 from ddmr_lti_controller.rollout import Problem
 from ddmr_lti_controller.scenario import load_scenario

@@ -74,22 +74,21 @@ from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterValueException, ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from . import model
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .gains_file import GainsFileError, load_gains, validate_gain_vector
+from .ros_common import (ParamSpec, check_frame, check_positive, choice, constraints, declare,
+                         float_range, latched_qos, reliable_qos, run_node, validate)
 
 try:  # optional baseline law; the kanayama mode is offered only if it is importable
     from .baselines import kanayama_wheels
@@ -301,33 +300,9 @@ class ControllerCore:
 # Parameters
 # ======================================================================================
 
-def _float_range(low: float, high: float) -> list:
-    return [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
 
 
-def _reliable_qos(depth: int = 10) -> QoSProfile:
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
-
-def _latched_qos() -> QoSProfile:
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def _check_positive(value) -> Optional[str]:
-    if not (isinstance(value, float) and math.isfinite(value) and value > 0.0):
-        return f"must be a finite number > 0, got {value!r}"
-    return None
-
-
-def _choice(options):
-    def check(value) -> Optional[str]:
-        if value not in options:
-            return f"must be one of {list(options)}, got {value!r}"
-        return None
-    return check
 
 
 def _check_observed(value) -> Optional[str]:
@@ -345,79 +320,71 @@ def _check_kanayama_gains(value) -> Optional[str]:
     return None
 
 
-def _check_frame(value) -> Optional[str]:
-    if not value.strip() or any(c.isspace() for c in value):
-        return f"must be a non-empty frame id without whitespace, got {value!r}"
-    return None
-
-
-def _check_any(value) -> Optional[str]:
-    return None
 
 
 # name -> (default, description, read_only, extra descriptor fields, checker).
 # gain_matrix is checked against the features by the node (its default depends on them).
 # Names in _FROM_GAINS_FILE take the gains file's value when gains_file is set.
 _PARAMETERS = {
-    "gains_file": (
+    "gains_file": ParamSpec(
         "", "Gains file (ROS 2 parameters YAML written by ddmr-synthesize or gain_synthesis). "
         "At start its gain_matrix, features, observed, saturation, wheel_radius, wheel_base, "
         "max_wheel_speed and control_period override these parameters; ~/reload_gains re-reads it.",
-        False, {}, _check_any),
-    "features": (
+        False, {}),
+    "features": ParamSpec(
         "pose", "Feature map phi(q): 'pose' (phi = C q) or 'pose_affine' (phi = [C q, 1]).", True,
-        {"additional_constraints": "one of: " + ", ".join(FEATURE_KINDS)}, _choice(FEATURE_KINDS)),
-    "observed": (
+        constraints("one of: " + ", ".join(FEATURE_KINDS)), choice(FEATURE_KINDS)),
+    "observed": ParamSpec(
         list(POSE_COMPONENTS), "Observed pose components (non-empty subset of x, y, theta).", True,
-        {"additional_constraints": "non-empty subset of x, y, theta"}, _check_observed),
-    "gain_matrix": (
+        constraints("non-empty subset of x, y, theta"), _check_observed),
+    "gain_matrix": ParamSpec(
         None, "Gain K, row-major, 2 x features.dim values (columns: the observed components in "
         "the order x, y, theta, then 1 for pose_affine). Runtime changes are validated; a "
         "rejected value keeps the old K.",
-        False, {"additional_constraints": "2 * features.dim finite numbers"}, _check_any),
-    "saturation": (
+        False, constraints("2 * features.dim finite numbers")),
+    "saturation": ParamSpec(
         "clip", "Wheel saturation: 'clip' each wheel, or 'scale' both (keeps curvature).", False,
-        {"additional_constraints": "one of: " + ", ".join(model.SATURATION_MODES)},
-        _choice(model.SATURATION_MODES)),
-    "wheel_radius": (
+        constraints("one of: " + ", ".join(model.SATURATION_MODES)),
+        choice(model.SATURATION_MODES)),
+    "wheel_radius": ParamSpec(
         0.0205, "Wheel radius r [m].", True,
-        {"floating_point_range": _float_range(1e-4, 1.0)}, _check_positive),
-    "wheel_base": (
+        float_range(1e-4, 1.0), check_positive),
+    "wheel_base": ParamSpec(
         0.052, "Distance l between the two wheels [m].", True,
-        {"floating_point_range": _float_range(1e-4, 10.0)}, _check_positive),
-    "max_wheel_speed": (
+        float_range(1e-4, 10.0), check_positive),
+    "max_wheel_speed": ParamSpec(
         7.0, "Wheel angular speed limit u_max [rad/s]; no command beyond it is ever published.",
-        False, {"floating_point_range": _float_range(1e-3, 1e4)}, _check_positive),
-    "control_period": (
+        False, float_range(1e-3, 1e4), check_positive),
+    "control_period": ParamSpec(
         0.4, "Control period h [s] (the period K was synthesized for; timer trigger period).",
-        True, {"floating_point_range": _float_range(1e-3, 100.0)}, _check_positive),
-    "use_stamped": (
+        True, float_range(1e-3, 100.0), check_positive),
+    "use_stamped": ParamSpec(
         False, "Publish geometry_msgs/TwistStamped on cmd_vel instead of Twist "
-        "(as the Jazzy diff_drive_controller expects).", True, {}, _check_any),
-    "trigger": (
+        "(as the Jazzy diff_drive_controller expects).", True, {}),
+    "trigger": ParamSpec(
         "odom", "'odom': answer every odometry message with exactly one command (lockstep); "
         "'timer': publish every control_period from the latest odometry (real time).", True,
-        {"additional_constraints": "one of: odom, timer"}, _choice(TRIGGERS)),
-    "controller_mode": (
+        constraints("one of: odom, timer"), choice(TRIGGERS)),
+    "controller_mode": ParamSpec(
         "lti", "Control law: 'lti' (u = sat(K phi(q))) or 'kanayama' (baseline; needs "
         "scenario_file).", True,
-        {"additional_constraints": "one of: " + ", ".join(CONTROLLER_MODES)}, _choice(CONTROLLER_MODES)),
-    "kanayama_gains": (
+        constraints("one of: " + ", ".join(CONTROLLER_MODES)), choice(CONTROLLER_MODES)),
+    "kanayama_gains": ParamSpec(
         DEFAULT_KANAYAMA_GAINS, "Kanayama law gains [k_x 1/s, k_y 1/m^2, k_theta 1/m].", False,
-        {"additional_constraints": "3 finite numbers >= 0"}, _check_kanayama_gains),
-    "scenario_file": (
+        constraints("3 finite numbers >= 0"), _check_kanayama_gains),
+    "scenario_file": ParamSpec(
         "", "Optional scenario YAML: enables ~/desired_path, ~/driven_path and ~/tracking_error "
-        "(reference timed from the first accepted odometry).", True, {}, _check_any),
-    "odom_timeout": (
+        "(reference timed from the first accepted odometry).", True, {}),
+    "odom_timeout": ParamSpec(
         0.5, "Without valid odometry for this long [s] a zero command is published once and the "
         "controller holds until odometry returns.", False,
-        {"floating_point_range": _float_range(1e-3, 3600.0)}, _check_positive),
-    "max_pose_jump": (
+        float_range(1e-3, 3600.0), check_positive),
+    "max_pose_jump": ParamSpec(
         0.5, "Largest accepted position change [m] between consecutive odometry messages; "
         "larger jumps are ignored (zero command).", False,
-        {"floating_point_range": _float_range(1e-6, 1e6)}, _check_positive),
-    "odom_frame": ("odom", "frame_id of the published paths.", False, {}, _check_frame),
-    "base_frame": ("base_link", "frame_id of a TwistStamped command.", False, {}, _check_frame),
+        float_range(1e-6, 1e6), check_positive),
+    "odom_frame": ParamSpec("odom", "frame_id of the published paths.", False, {}, check_frame),
+    "base_frame": ParamSpec("base_link", "frame_id of a TwistStamped command.", False, {}, check_frame),
 }
 
 _FROM_GAINS_FILE = ("features", "observed", "gain_matrix", "saturation", "wheel_radius",
@@ -463,14 +430,14 @@ class LtiControllerNode(Node):
         self.last_command: Optional[Command] = None
 
         self._cmd_pub = self.create_publisher(
-            TwistStamped if self._use_stamped else Twist, "cmd_vel", _reliable_qos(10))
-        self._wheel_pub = self.create_publisher(Float64MultiArray, "~/wheel_speeds", _reliable_qos(10))
-        self._odom_sub = self.create_subscription(Odometry, "odom", self._on_odom, _reliable_qos(10))
+            TwistStamped if self._use_stamped else Twist, "cmd_vel", reliable_qos(10))
+        self._wheel_pub = self.create_publisher(Float64MultiArray, "~/wheel_speeds", reliable_qos(10))
+        self._odom_sub = self.create_subscription(Odometry, "odom", self._on_odom, reliable_qos(10))
         self._reload_srv = self.create_service(Trigger, "~/reload_gains", self._on_reload_gains)
         if self._scenario is not None:
-            self._desired_pub = self.create_publisher(Path, "~/desired_path", _latched_qos())
-            self._driven_pub = self.create_publisher(Path, "~/driven_path", _reliable_qos(10))
-            self._error_pub = self.create_publisher(Float64, "~/tracking_error", _reliable_qos(10))
+            self._desired_pub = self.create_publisher(Path, "~/desired_path", latched_qos())
+            self._driven_pub = self.create_publisher(Path, "~/driven_path", reliable_qos(10))
+            self._error_pub = self.create_publisher(Float64, "~/tracking_error", reliable_qos(10))
             self._driven = Path()
         self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=self._wall_clock)
@@ -489,11 +456,7 @@ class LtiControllerNode(Node):
     # ------------------------------------------------------------------ parameters
 
     def _declare(self, name: str, value=None, ignore_override: bool = False) -> None:
-        default, description, read_only, extra, _ = _PARAMETERS[name]
-        self.declare_parameter(name, default if value is None else value,
-                               ParameterDescriptor(description=description, read_only=read_only,
-                                                   **extra),
-                               ignore_override=ignore_override)
+        declare(self, name, _PARAMETERS[name], value, ignore_override)
 
     def _declare_parameters(self) -> None:
         """Declare everything; with a gains file its values win (``ignore_override``)."""
@@ -558,23 +521,19 @@ class LtiControllerNode(Node):
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Reject any invalid value with a reason that starts with the parameter name."""
-        for param in params:
-            spec = _PARAMETERS.get(param.name)
-            if spec is None:
-                continue
-            if param.name == "gain_matrix":
-                if self._features is None:
-                    continue
-                try:
-                    validate_gain_vector(list(param.value) if param.value is not None else [],
-                                         self._features)
-                except ValueError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-                continue
-            reason = spec[4](param.value)
-            if reason is not None:
-                return SetParametersResult(successful=False, reason=f"{param.name} {reason}")
-        return SetParametersResult(successful=True)
+        return validate(_PARAMETERS, params, special=self._check_gain_matrix)
+
+    def _check_gain_matrix(self, param) -> Optional[str]:
+        """gain_matrix is checked against the features (its length depends on them)."""
+        if param.name != "gain_matrix":
+            return None
+        if self._features is None:  # declared before the features exist: checked in _configure
+            return ""
+        try:
+            validate_gain_vector(list(param.value) if param.value is not None else [], self._features)
+        except ValueError as exc:
+            return str(exc)
+        return ""
 
     def _on_parameters_set(self, params) -> None:
         """Apply accepted runtime changes to the core."""
@@ -775,25 +734,7 @@ class LtiControllerNode(Node):
 
 def main(args=None) -> int:
     """Entry point of the ``lti_controller`` executable (exit code 2 on invalid parameters)."""
-    rclpy.init(args=args)
-    node = None
-    executor = SingleThreadedExecutor()
-    code = 0
-    try:
-        node = LtiControllerNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ParameterException as exc:
-        print(f"lti_controller: invalid parameter: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(NODE_NAME, LtiControllerNode, args)
 
 
 if __name__ == "__main__":

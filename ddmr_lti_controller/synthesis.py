@@ -113,7 +113,6 @@ def paper_gradient_descent(problem: Problem, K0, step: float, tolerance: float, 
     t_f = problem.n_steps * problem.h
     r = problem.robot.wheel_radius
     history, converged, rollouts = [], False, 0
-    best_K, best_J = K.copy(), np.inf
     for i in range(max_iterations + 1):
         J, MT, _ = costate_gradient(problem, K)
         rollouts += 1
@@ -126,8 +125,6 @@ def paper_gradient_descent(problem: Problem, K0, step: float, tolerance: float, 
             objective = J
         _check_finite(J, grad, "paper method")
         history.append(objective)
-        if J < best_J:
-            best_J, best_K = J, K.copy()
         if progress is not None:
             progress(i, objective, rollouts)
         if J <= tolerance:  # Step 5

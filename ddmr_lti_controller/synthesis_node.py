@@ -33,18 +33,17 @@ import sys
 import threading
 from typing import Optional
 
-import numpy as np
-import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from .cli import run_synthesis
 from .gains_file import GainsFileError
 from .scenario import METHODS, ScenarioError, load_scenario
+from .ros_common import (ParamSpec, check_frame, check_positive, choice, choice_field, declare,
+                         float_range, int_range, run_node, validate)
 from .synthesis import SynthesisError
 
 NODE_NAME = "gain_synthesis"
@@ -59,48 +58,27 @@ def _check_path(value) -> Optional[str]:
     return None
 
 
-def _check_method(value) -> Optional[str]:
-    if value not in METHODS:
-        return f"must be one of {list(METHODS)}, got {value!r}"
-    return None
-
-
 def _check_n_starts(value) -> Optional[str]:
     if not 0 <= value <= 4096:
         return f"must be in 0..4096 (0: the scenario's synthesis.n_starts), got {value}"
     return None
 
 
-def _check_node_name(value) -> Optional[str]:
-    if not value.strip() or any(c.isspace() for c in value):
-        return f"must be a node name such as 'lti_controller', got {value!r}"
-    return None
-
-
-def _check_timeout(value) -> Optional[str]:
-    if not (np.isfinite(value) and value > 0):
-        return f"must be a finite number > 0, got {value!r}"
-    return None
-
-
-# name -> (default, description, extra descriptor fields, checker); all may change at runtime
-# (they are read at every request).
+# All may change at runtime (they are read at every request).
 _PARAMETERS = {
-    "scenario_file": ("", "Scenario YAML to synthesize K for (read at every request).", {},
-                      _check_path),
-    "gains_file": ("", "Gains file to write (atomically) and that the controller reloads.", {},
-                   _check_path),
-    "method": ("lbfgs", "Synthesis method: lbfgs, paper_gd or paper_vectorized.",
-               {"additional_constraints": "one of: " + ", ".join(METHODS)}, _check_method),
-    "n_starts": (0, "Starting gains of lbfgs (0: the scenario's synthesis.n_starts).",
-                 {"integer_range": [IntegerRange(from_value=0, to_value=4096, step=1)]},
-                 _check_n_starts),
-    "controller_node": ("lti_controller", "Controller whose ~/reload_gains is called after a "
-                        "successful synthesis (relative names resolve in this node's namespace).",
-                        {}, _check_node_name),
-    "reload_timeout": (5.0, "Longest wait [s] for the controller's reload_gains answer.",
-                       {"floating_point_range": [FloatingPointRange(from_value=1e-3, to_value=600.0,
-                                                                    step=0.0)]}, _check_timeout),
+    "scenario_file": ParamSpec("", "Scenario YAML to synthesize K for (read at every request).", False, {},
+                               _check_path),
+    "gains_file": ParamSpec("", "Gains file to write (atomically) and that the controller reloads.", False, {},
+                            _check_path),
+    "method": ParamSpec("lbfgs", "Synthesis method: lbfgs, paper_gd or paper_vectorized.", False,
+                        choice_field(METHODS), choice(METHODS)),
+    "n_starts": ParamSpec(0, "Starting gains of lbfgs (0: the scenario's synthesis.n_starts).", False,
+                          int_range(0, 4096), _check_n_starts),
+    "controller_node": ParamSpec("lti_controller", "Controller whose ~/reload_gains is called after a "
+                                 "successful synthesis (relative names resolve in this node's namespace).",
+                                 False, {}, check_frame),
+    "reload_timeout": ParamSpec(5.0, "Longest wait [s] for the controller's reload_gains answer.", False,
+                                float_range(1e-3, 600.0), check_positive),
 }
 
 
@@ -124,9 +102,8 @@ class GainSynthesisNode(Node):
         super().__init__(node_name, **node_kwargs)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         try:
-            for name, (default, description, extra, _) in _PARAMETERS.items():
-                self.declare_parameter(name, default, ParameterDescriptor(description=description,
-                                                                          **extra))
+            for name, spec in _PARAMETERS.items():
+                declare(self, name, spec)
         except Exception:
             self.destroy_node()
             raise
@@ -148,14 +125,7 @@ class GainSynthesisNode(Node):
         return self.get_parameter(name).value
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        for param in params:
-            spec = _PARAMETERS.get(param.name)
-            if spec is None:
-                continue
-            reason = spec[3](param.value)
-            if reason is not None:
-                return SetParametersResult(successful=False, reason=f"{param.name} {reason}")
-        return SetParametersResult(successful=True)
+        return validate(_PARAMETERS, params)
 
     # ------------------------------------------------------------------ service
 
@@ -255,25 +225,8 @@ class GainSynthesisNode(Node):
 
 def main(args=None) -> int:
     """Entry point of the ``gain_synthesis`` executable (exit code 2 on invalid parameters)."""
-    rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
-    code = 0
-    try:
-        node = GainSynthesisNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ParameterException as exc:
-        print(f"gain_synthesis: invalid parameter: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(NODE_NAME, GainSynthesisNode, args,
+                    executor=MultiThreadedExecutor(num_threads=EXECUTOR_THREADS))
 
 
 if __name__ == "__main__":

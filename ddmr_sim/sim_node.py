@@ -38,24 +38,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import time
 from typing import Optional
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from ddmr_lti_controller import model
+from ddmr_lti_controller.ros_common import (ParamSpec, check_frame, check_positive, constraints,
+                                              declare, float_range, int_range, reliable_qos,
+                                              run_node, validate)
 
 NODE_NAME = "epuck_sim"
 
@@ -72,33 +72,17 @@ NONFINITE_WARN_THROTTLE = 1.0
 _NS_PER_S = 1_000_000_000
 
 
-def _float_range(low: float, high: float) -> list:
-    return [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
-
-
-def _int_range(low: int, high: int) -> list:
-    return [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
 
 
 def _time_msg_from_ns(ns: int) -> TimeMsg:
     return TimeMsg(sec=int(ns // _NS_PER_S), nanosec=int(ns % _NS_PER_S))
 
 
-def _reliable_qos(depth: int = 10) -> QoSProfile:
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-
 
 # ----------------------------------------------------------------------------------------
 # Parameter validation. Each checker returns None when the value is acceptable, else the
 # reason (a sentence) why it is not. Type and range are also enforced by the descriptors.
 # ----------------------------------------------------------------------------------------
-
-def _check_positive(value) -> Optional[str]:
-    if not (isinstance(value, float) and math.isfinite(value) and value > 0.0):
-        return f"must be a finite number > 0, got {value!r}"
-    return None
 
 
 def _check_saturation(value) -> Optional[str]:
@@ -132,60 +116,52 @@ def _check_seed(value) -> Optional[str]:
     return None
 
 
-def _check_frame(value) -> Optional[str]:
-    if not value.strip() or any(c.isspace() for c in value):
-        return f"must be a non-empty frame id without whitespace, got {value!r}"
-    return None
-
-
-def _check_any(value) -> Optional[str]:
-    return None
 
 
 # name -> (default, description, read_only, extra descriptor fields, checker)
 _PARAMETERS = {
-    "wheel_radius": (
+    "wheel_radius": ParamSpec(
         0.0205, "Wheel radius r [m].", True,
-        {"floating_point_range": _float_range(1e-4, 1.0)}, _check_positive),
-    "wheel_base": (
+        float_range(1e-4, 1.0), check_positive),
+    "wheel_base": ParamSpec(
         0.052, "Distance l between the two wheels [m].", True,
-        {"floating_point_range": _float_range(1e-4, 10.0)}, _check_positive),
-    "max_wheel_speed": (
+        float_range(1e-4, 10.0), check_positive),
+    "max_wheel_speed": ParamSpec(
         7.0, "Wheel angular speed limit u_max [rad/s] of |u_R|, |u_L| <= u_max.", False,
-        {"floating_point_range": _float_range(1e-3, 1e4)}, _check_positive),
-    "saturation": (
+        float_range(1e-3, 1e4), check_positive),
+    "saturation": ParamSpec(
         "clip", "Wheel saturation: 'clip' each wheel, or 'scale' both (keeps curvature).",
-        False, {"additional_constraints": "one of: clip, scale"}, _check_saturation),
-    "initial_pose": (
+        False, constraints("one of: clip, scale"), _check_saturation),
+    "initial_pose": ParamSpec(
         [-1.5, 0.0, 0.0], "Initial and reset pose [x m, y m, theta rad] in the odom frame "
         "(a runtime change takes effect at the next reset).",
-        False, {"additional_constraints": "exactly 3 finite numbers"}, _check_initial_pose),
-    "rate": (
+        False, constraints("exactly 3 finite numbers"), _check_initial_pose),
+    "rate": ParamSpec(
         50.0, "Simulation step rate [Hz] in real-time mode (step 1/rate s).", True,
-        {"floating_point_range": _float_range(0.1, 1000.0)}, _check_positive),
-    "control_period": (
+        float_range(0.1, 1000.0), check_positive),
+    "control_period": ParamSpec(
         0.4, "Step duration h [s] per received command in lockstep mode.", True,
-        {"floating_point_range": _float_range(1e-3, 100.0)}, _check_positive),
-    "lockstep": (
+        float_range(1e-3, 100.0), check_positive),
+    "lockstep": ParamSpec(
         False, "If true, advance exactly one control_period per command (simulated time).",
-        True, {}, _check_any),
-    "odom_noise": (
+        True, {}),
+    "odom_noise": ParamSpec(
         [0.0, 0.0], "Std. dev. of Gaussian noise on the published pose "
         "[sigma_position m, sigma_heading rad]; the true state is noise-free.", False,
-        {"additional_constraints": "exactly 2 finite numbers >= 0"}, _check_odom_noise),
-    "seed": (
+        constraints("exactly 2 finite numbers >= 0"), _check_odom_noise),
+    "seed": ParamSpec(
         0, "Seed of the odometry noise generator (re-applied on reset).", True,
-        {"integer_range": _int_range(0, 2 ** 31 - 1)}, _check_seed),
-    "cmd_timeout": (
+        int_range(0, 2 ** 31 - 1), _check_seed),
+    "cmd_timeout": ParamSpec(
         0.5, "Real-time mode: a command older than this [s] is replaced by zero.", False,
-        {"floating_point_range": _float_range(1e-3, 3600.0)}, _check_positive),
-    "use_stamped": (
+        float_range(1e-3, 3600.0), check_positive),
+    "use_stamped": ParamSpec(
         False, "Subscribe geometry_msgs/TwistStamped instead of Twist on cmd_vel.", True,
-        {}, _check_any),
-    "odom_frame": (
-        "odom", "header.frame_id of the published odometry.", False, {}, _check_frame),
-    "base_frame": (
-        "base_link", "child_frame_id of the published odometry.", False, {}, _check_frame),
+        {}),
+    "odom_frame": ParamSpec(
+        "odom", "header.frame_id of the published odometry.", False, {}, check_frame),
+    "base_frame": ParamSpec(
+        "base_link", "child_frame_id of the published odometry.", False, {}, check_frame),
 }
 
 
@@ -214,9 +190,8 @@ class EpuckSimNode(Node):
         # runtime changes go through the same checks.
         self.add_on_set_parameters_callback(self._on_set_parameters)
         try:
-            for name, (default, description, read_only, extra, _) in _PARAMETERS.items():
-                self.declare_parameter(name, default, ParameterDescriptor(
-                    description=description, read_only=read_only, **extra))
+            for name, spec in _PARAMETERS.items():
+                declare(self, name, spec)
         except Exception:
             self.destroy_node()
             raise
@@ -250,12 +225,12 @@ class EpuckSimNode(Node):
         self._lockstep_published_at = 0.0  # time.monotonic() [s] of its last (re-)publication
         self._reset_state()
 
-        self._odom_pub = self.create_publisher(Odometry, "odom", _reliable_qos(10))
-        self._clock_pub = (self.create_publisher(ClockMsg, "/clock", _reliable_qos(10))
+        self._odom_pub = self.create_publisher(Odometry, "odom", reliable_qos(10))
+        self._clock_pub = (self.create_publisher(ClockMsg, "/clock", reliable_qos(10))
                            if self._lockstep else None)
         msg_type = TwistStamped if self._use_stamped else Twist
         self._cmd_sub = self.create_subscription(
-            msg_type, "cmd_vel", self._on_cmd_vel, _reliable_qos(10))
+            msg_type, "cmd_vel", self._on_cmd_vel, reliable_qos(10))
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
 
         # Timers run on the steady clock so that they never depend on (our own) /clock.
@@ -298,14 +273,7 @@ class EpuckSimNode(Node):
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Reject any invalid value with a reason naming the parameter."""
-        for param in params:
-            spec = _PARAMETERS.get(param.name)
-            if spec is None:
-                continue
-            reason = spec[4](param.value)
-            if reason is not None:
-                return SetParametersResult(successful=False, reason=f"{param.name} {reason}")
-        return SetParametersResult(successful=True)
+        return validate(_PARAMETERS, params)
 
     def _on_parameters_set(self, params) -> None:
         if self._configured:
@@ -446,23 +414,10 @@ class EpuckSimNode(Node):
         return msg
 
 
-def main(args=None) -> None:
-    """Entry point of the ``epuck_sim`` executable."""
-    rclpy.init(args=args)
-    node = None
-    executor = SingleThreadedExecutor()
-    try:
-        node = EpuckSimNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args=None) -> int:
+    """Entry point of the ``epuck_sim`` executable (exit code 2 on invalid parameters)."""
+    return run_node(NODE_NAME, EpuckSimNode, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
