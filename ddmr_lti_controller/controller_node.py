@@ -88,7 +88,8 @@ from . import model
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .gains_file import GainsFileError, load_gains, validate_gain_vector
 from .ros_common import (ParamSpec, check_frame, check_positive, choice, constraints, declare,
-                         float_range, latched_qos, reliable_qos, run_node, validate)
+                         float_range, latched_qos, reliable_qos, robot_parameters, run_node,
+                         validate)
 
 try:  # optional baseline law; the kanayama mode is offered only if it is importable
     from .baselines import kanayama_wheels
@@ -326,6 +327,7 @@ def _check_kanayama_gains(value) -> Optional[str]:
 # gain_matrix is checked against the features by the node (its default depends on them).
 # Names in _FROM_GAINS_FILE take the gains file's value when gains_file is set.
 _PARAMETERS = {
+    **robot_parameters(),
     "gains_file": ParamSpec(
         "", "Gains file (ROS 2 parameters YAML written by ddmr-synthesize or gain_synthesis). "
         "At start its gain_matrix, features, observed, saturation, wheel_radius, wheel_base, "
@@ -342,19 +344,6 @@ _PARAMETERS = {
         "the order x, y, theta, then 1 for pose_affine). Runtime changes are validated; a "
         "rejected value keeps the old K.",
         False, constraints("2 * features.dim finite numbers")),
-    "saturation": ParamSpec(
-        "clip", "Wheel saturation: 'clip' each wheel, or 'scale' both (keeps curvature).", False,
-        constraints("one of: " + ", ".join(model.SATURATION_MODES)),
-        choice(model.SATURATION_MODES)),
-    "wheel_radius": ParamSpec(
-        0.0205, "Wheel radius r [m].", True,
-        float_range(1e-4, 1.0), check_positive),
-    "wheel_base": ParamSpec(
-        0.052, "Distance l between the two wheels [m].", True,
-        float_range(1e-4, 10.0), check_positive),
-    "max_wheel_speed": ParamSpec(
-        7.0, "Wheel angular speed limit u_max [rad/s]; no command beyond it is ever published.",
-        False, float_range(1e-3, 1e4), check_positive),
     "control_period": ParamSpec(
         0.4, "Control period h [s] (the period K was synthesized for; timer trigger period).",
         True, float_range(1e-3, 100.0), check_positive),

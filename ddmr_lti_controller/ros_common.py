@@ -88,7 +88,32 @@ def choice_field(options) -> dict:
     return constraints("one of: " + ", ".join(options))
 
 
+def robot_parameters() -> dict:
+    """The robot's parameters, named and ranged alike in every node and in the gains file."""
+    from .model import SATURATION_MODES
+    return {
+        "wheel_radius": ParamSpec(0.0205, "Wheel radius r [m].", True, float_range(1e-4, 1.0), check_positive),
+        "wheel_base": ParamSpec(0.052, "Distance l between the two wheels [m].", True,
+                                float_range(1e-4, 10.0), check_positive),
+        "max_wheel_speed": ParamSpec(7.0, "Wheel speed limit u_max [rad/s]: abs(u_R), abs(u_L) <= u_max.",
+                                     False, float_range(1e-3, 1e4), check_positive),
+        "saturation": ParamSpec("clip", "Wheel saturation: 'clip' each wheel, or 'scale' both "
+                                "(keeps the curvature).", False, choice_field(SATURATION_MODES),
+                                choice(SATURATION_MODES)),
+    }
+
+
 # --------------------------------------------------------------------------- declaration
+
+def declare_all(node, table: dict) -> None:
+    """Declare every parameter of ``table``; on an invalid value destroy the node and re-raise."""
+    try:
+        for name, spec in table.items():
+            declare(node, name, spec)
+    except Exception:
+        node.destroy_node()
+        raise
+
 
 def declare(node, name: str, spec: ParamSpec, value=None, ignore_override: bool = False) -> None:
     """Declare ``name`` on ``node`` with the spec's descriptor (``value`` replaces the default)."""

@@ -42,7 +42,7 @@ from std_srvs.srv import Trigger
 from .cli import run_synthesis
 from .gains_file import GainsFileError
 from .scenario import METHODS, ScenarioError, load_scenario
-from .ros_common import (ParamSpec, check_frame, check_positive, choice, choice_field, declare,
+from .ros_common import (ParamSpec, check_frame, check_positive, choice, choice_field, declare_all,
                          float_range, int_range, run_node, validate)
 from .synthesis import SynthesisError
 
@@ -101,12 +101,7 @@ class GainSynthesisNode(Node):
         node_name = node_kwargs.pop("node_name", NODE_NAME)
         super().__init__(node_name, **node_kwargs)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        try:
-            for name, spec in _PARAMETERS.items():
-                declare(self, name, spec)
-        except Exception:
-            self.destroy_node()
-            raise
+        declare_all(self, _PARAMETERS)
         self._group = ReentrantCallbackGroup()
         self._busy = threading.Lock()
         self._reload_clients: dict = {}  # controller name -> Trigger client

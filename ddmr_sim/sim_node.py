@@ -54,8 +54,8 @@ from std_srvs.srv import Trigger
 
 from ddmr_lti_controller import model
 from ddmr_lti_controller.ros_common import (ParamSpec, check_frame, check_positive, constraints,
-                                              declare, float_range, int_range, reliable_qos,
-                                              run_node, validate)
+                                              declare_all, float_range, int_range, reliable_qos,
+                                              robot_parameters, run_node, validate)
 
 NODE_NAME = "epuck_sim"
 
@@ -83,12 +83,6 @@ def _time_msg_from_ns(ns: int) -> TimeMsg:
 # Parameter validation. Each checker returns None when the value is acceptable, else the
 # reason (a sentence) why it is not. Type and range are also enforced by the descriptors.
 # ----------------------------------------------------------------------------------------
-
-
-def _check_saturation(value) -> Optional[str]:
-    if value not in model.SATURATION_MODES:
-        return f"must be one of {list(model.SATURATION_MODES)}, got {value!r}"
-    return None
 
 
 def _check_initial_pose(value) -> Optional[str]:
@@ -120,18 +114,7 @@ def _check_seed(value) -> Optional[str]:
 
 # name -> (default, description, read_only, extra descriptor fields, checker)
 _PARAMETERS = {
-    "wheel_radius": ParamSpec(
-        0.0205, "Wheel radius r [m].", True,
-        float_range(1e-4, 1.0), check_positive),
-    "wheel_base": ParamSpec(
-        0.052, "Distance l between the two wheels [m].", True,
-        float_range(1e-4, 10.0), check_positive),
-    "max_wheel_speed": ParamSpec(
-        7.0, "Wheel angular speed limit u_max [rad/s] of |u_R|, |u_L| <= u_max.", False,
-        float_range(1e-3, 1e4), check_positive),
-    "saturation": ParamSpec(
-        "clip", "Wheel saturation: 'clip' each wheel, or 'scale' both (keeps curvature).",
-        False, constraints("one of: clip, scale"), _check_saturation),
+    **robot_parameters(),
     "initial_pose": ParamSpec(
         [-1.5, 0.0, 0.0], "Initial and reset pose [x m, y m, theta rad] in the odom frame "
         "(a runtime change takes effect at the next reset).",
@@ -189,12 +172,7 @@ class EpuckSimNode(Node):
         # The validating callback is added before declaring, so start-up values and
         # runtime changes go through the same checks.
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        try:
-            for name, spec in _PARAMETERS.items():
-                declare(self, name, spec)
-        except Exception:
-            self.destroy_node()
-            raise
+        declare_all(self, _PARAMETERS)
         self._configured = False
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
