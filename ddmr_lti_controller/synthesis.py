@@ -336,6 +336,11 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0, gai
         history.append(J)
     if not np.isfinite(J):
         raise SynthesisError("lbfgs: non-finite cost")
+    if J >= float(J0[0]) and np.array_equal(np.ravel(K), X0[0]):
+        # a stationary point that is no solution: e.g. every observed feature is zero at the
+        # start pose, so u = K phi = 0 for every K and the robot never moves
+        message += ("; WARNING: no start improved on K0 (zero gradient everywhere tried: does the "
+                    "law give u = 0 along the whole run?)")
     return SynthesisResult(K=np.asarray(K).reshape(shape), J=J, initial_J=float(J0[0]), method="lbfgs",
                            iterations=iterations, rollouts=n_eval, wall_s=time.perf_counter() - t0,
                            converged=bool(converged[best]), cost_history=history, message=message,

@@ -114,3 +114,13 @@ def test_paper_vectorized_R_term_shrinks_gains():
     penalised, _ = synthesize(sc.with_changes(synthesis={"R": 50.0}), method="paper_vectorized")
     assert free.J < free.initial_J
     assert np.linalg.norm(penalised.K) < np.linalg.norm(free.K)
+
+
+def test_degenerate_partial_observation_is_reported():
+    """Observing only x and y from the origin gives u = K phi = 0 for every K: the robot
+    never moves, every gradient is zero, and the result must say so."""
+    sc = load_scenario(CONFIG).with_changes(initial_pose=np.zeros(3), features=Features("pose", ("x", "y")),
+                                            synthesis={"n_starts": 2})
+    res, _ = synthesize(sc)
+    assert res.J == res.initial_J
+    assert "WARNING: no start improved" in res.message
