@@ -2,10 +2,12 @@
 
 A probe node publishes ``nav_msgs/Odometry`` on a fixed schedule (message ``i`` is due at
 ``t0 + i / rate``; a late publish does not shift the later ones) through a real DDS
-publisher (reliable, depth 10, as a robot's odometry) from the main thread, and receives
+publisher (reliable, depth QUEUE_DEPTH = 50) from the main thread, and receives
 the controller's ``TwistStamped`` commands there (``use_stamped``: each command carries
 the stamp of the odometry it answers; the probe's reader keeps 1000, so the probe itself
-never drops an answer, while the controller's odometry reader keeps 10, its own QoS).
+never drops an answer, while the controller's odometry reader keeps ``odom_queue_depth``
+= 50 messages, i.e. 100 ms at 500 Hz; with the default 10 (20 ms) scheduling stalls of the
+shared machine lost about 0.1 % of the messages).
 The controller runs as its own process (the ``lti_controller`` executable, as deployed;
 default) or, with ``--controller thread``, in this process on its own executor and
 thread. 20 answered warm-up messages precede the measured ones. Both ends of the latency
@@ -68,12 +70,18 @@ def percentiles_ms(latency_s: np.ndarray) -> dict:
     return {"p50_ms": float(p[0]), "p95_ms": float(p[1]), "p99_ms": float(p[2]), "max_ms": float(p[3])}
 
 
+#: Queue depth of the odometry publisher and the controller's reader and command writer
+#: [messages]: 100 ms at 500 Hz, to ride out scheduling stalls of the shared 2-core machine
+#: (stalls of up to ~50 ms were seen here; depth 10 is 20 ms and lost about 0.1 % of the messages).
+QUEUE_DEPTH = 50
+
+
 def controller_command(namespace: str) -> list:
     """Command line of the ``lti_controller`` executable for the load run."""
     gains = "[" + ", ".join(repr(float(v)) for v in LOAD_K) + "]"
     return [sys.executable, "-m", "ddmr_lti_controller.controller_node", "--ros-args",
             "-r", f"__ns:={namespace}", "-p", "trigger:=odom", "-p", "use_stamped:=true",
-            "-p", f"gain_matrix:={gains}", "--log-level", "warn"]
+            "-p", f"gain_matrix:={gains}", "-p", f"odom_queue_depth:={QUEUE_DEPTH}", "--log-level", "warn"]
 
 
 def process_cpu_s(pid: int):
@@ -137,14 +145,14 @@ def run_load(n_messages: int, rate: float = 500.0, namespace: str | None = None,
         if controller == "thread":
             ctrl = LtiControllerNode(context=context, namespace=namespace, parameter_overrides=[
                 Parameter("gain_matrix", value=LOAD_K), Parameter("trigger", value="odom"),
-                Parameter("use_stamped", value=True)])
+                Parameter("use_stamped", value=True), Parameter("odom_queue_depth", value=QUEUE_DEPTH)])
             ctrl_exec.add_node(ctrl)
         else:
             proc = subprocess.Popen(controller_command(namespace), stdout=log, stderr=subprocess.STDOUT,
                                     env=dict(os.environ, PYTHONUNBUFFERED="1"))
         probe = rclpy.create_node("load_probe", namespace=namespace, context=context)
         probe_exec.add_node(probe)
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
         pub = probe.create_publisher(Odometry, "odom", qos)
 
         def on_cmd(msg):

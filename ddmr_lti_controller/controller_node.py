@@ -88,7 +88,7 @@ from . import model
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .gains_file import GainsFileError, load_gains, validate_gain_vector
 from .ros_common import (ParamSpec, check_frame, check_positive, choice, constraints, declare,
-                         float_range, latched_qos, reliable_qos, robot_parameters, run_node,
+                         float_range, int_range, latched_qos, reliable_qos, robot_parameters, run_node,
                          validate)
 
 try:  # optional baseline law; the kanayama mode is offered only if it is importable
@@ -372,6 +372,12 @@ _PARAMETERS = {
         0.5, "Largest accepted position change [m] between consecutive odometry messages; "
         "larger jumps are ignored (zero command).", False,
         float_range(1e-6, 1e6), check_positive),
+    "odom_queue_depth": ParamSpec(
+        10, "Depth of the odometry subscription and command publisher queues (reliable, keep "
+        "last): how many messages a stall of the controller may leave waiting without a loss. "
+        "Raise it for high-rate odometry (500 Hz: 10 messages are 20 ms); every queued message "
+        "is answered, so a deep queue also replays old poses after a stall.", True,
+        int_range(1, 10000), check_positive),
     "odom_frame": ParamSpec("odom", "frame_id of the published paths.", False, {}, check_frame),
     "base_frame": ParamSpec("base_link", "frame_id of a TwistStamped command.", False, {}, check_frame),
 }
@@ -419,9 +425,10 @@ class LtiControllerNode(Node):
         self.last_command: Optional[Command] = None
 
         self._cmd_pub = self.create_publisher(
-            TwistStamped if self._use_stamped else Twist, "cmd_vel", reliable_qos(10))
+            TwistStamped if self._use_stamped else Twist, "cmd_vel", reliable_qos(self._queue_depth))
         self._wheel_pub = self.create_publisher(Float64MultiArray, "~/wheel_speeds", reliable_qos(10))
-        self._odom_sub = self.create_subscription(Odometry, "odom", self._on_odom, reliable_qos(10))
+        self._odom_sub = self.create_subscription(Odometry, "odom", self._on_odom,
+                                                  reliable_qos(self._queue_depth))
         self._reload_srv = self.create_service(Trigger, "~/reload_gains", self._on_reload_gains)
         if self._scenario is not None:
             self._desired_pub = self.create_publisher(Path, "~/desired_path", latched_qos())
@@ -499,6 +506,7 @@ class LtiControllerNode(Node):
                                     reference=reference, mode=self._mode,
                                     kanayama_gains=list(get("kanayama_gains")))
         self._odom_timeout = float(get("odom_timeout"))  # [s]
+        self._queue_depth = int(get("odom_queue_depth"))  # [messages]
         self._odom_frame = str(get("odom_frame"))
         self._base_frame = str(get("base_frame"))
 
