@@ -22,5 +22,6 @@ lti_controller:
     scenario_file: ""              # optional: enables ~/desired_path, ~/driven_path, ~/tracking_error
     odom_timeout: 0.5              # [s] no valid odometry -> one zero command, then hold
     max_pose_jump: 0.5             # [m] larger position jumps between odometry messages are ignored
+    odom_queue_depth: 10           # odometry/command queue depth (read-only); raise for high-rate odometry
     odom_frame: odom
     base_frame: base_link
