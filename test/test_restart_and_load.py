@@ -260,8 +260,8 @@ LOAD_SECONDS = 2.5     # [s] -> 1250 messages
 #: p99 bound [s] of odometry publish -> command receipt. Measured p99: 1-6 ms with the
 #: 2 cores otherwise idle, 6-16 ms while another engineer's benchmarks keep them busy (load
 #: average ~1.8), ~30 ms in the worst run seen (load average 2.4; p50 then 3 ms). The
-#: controller's odometry reader keeps 10 messages (20 ms at 500 Hz): a controller that
-#: falls further behind drops messages, which the count check reports, so the latency bound
+#: controller's odometry reader keeps LOAD_QUEUE_DEPTH messages: a controller that falls
+#: further behind drops messages, which the count check reports, so the latency bound
 #: need not be tight to catch a backlog; it has to allow for the probe's own scheduling
 #: delay (publish and receipt are timed on the main thread, which shares 2 cores with the
 #: controller thread and other processes: the kernel can keep a runnable thread waiting
@@ -271,6 +271,12 @@ LOAD_P99_BOUND = 0.050
 LOAD_P50_BOUND = 0.010
 #: the answer to the last odometry message must arrive within this [s] (no backlog).
 LOAD_LAST_BOUND = 0.25
+#: queue depth of the odometry writer and of the controller (``odom_queue_depth``)
+#: [messages]: 100 ms at 500 Hz, the configuration the README gives for high-rate
+#: odometry. With the default 10 (20 ms) a scheduling stall of this shared 2-core
+#: machine (up to ~80 ms seen, the probe and the controller share one GIL here) loses
+#: messages, which is what the count check below would report.
+LOAD_QUEUE_DEPTH = 50
 
 
 def test_load_500hz_every_odometry_answered_without_backlog(ros_context):
@@ -278,10 +284,11 @@ def test_load_500hz_every_odometry_answered_without_backlog(ros_context):
     receives the commands there); the controller spins in its own executor on a second
     thread, as it would in its own process."""
     namespace = "/load_test"
-    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    qos = QoSProfile(depth=LOAD_QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
     ctrl = LtiControllerNode(context=ros_context, namespace=namespace, parameter_overrides=[
         Parameter("gain_matrix", value=[float(v) for v in K_A.ravel()]),
-        Parameter("trigger", value="odom"), Parameter("use_stamped", value=True)])
+        Parameter("trigger", value="odom"), Parameter("use_stamped", value=True),
+        Parameter("odom_queue_depth", value=LOAD_QUEUE_DEPTH)])
     probe = rclpy.create_node("load_probe", namespace=namespace, context=ros_context)
     ctrl_exec = SingleThreadedExecutor(context=ros_context)
     probe_exec = SingleThreadedExecutor(context=ros_context)
@@ -293,7 +300,7 @@ def test_load_500hz_every_odometry_answered_without_backlog(ros_context):
         received.setdefault(stamp_to_ns(msg.header.stamp),
                             (time.perf_counter(), msg.twist.linear.x, msg.twist.angular.z))
 
-    pub = probe.create_publisher(Odometry, "odom", qos)  # reliable, depth 10: a robot's odometry
+    pub = probe.create_publisher(Odometry, "odom", qos)  # reliable, LOAD_QUEUE_DEPTH
     # the probe's reader is measuring equipment: deep enough never to drop an answer itself
     probe.create_subscription(TwistStamped, "cmd_vel", on_cmd,
                               QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
