@@ -34,19 +34,10 @@ from ddmr_lti_controller.controller_node import (CONTROLLER_MODES, ControllerCor
 from ddmr_lti_controller.features import Features  # noqa: E402
 from ddmr_lti_controller.trajectory import Line  # noqa: E402
 from ros_helpers import spin_for, spin_until  # noqa: E402
-from test_controller_node import (K_A, ROBOT, WAIT, ControllerHarness, expected_u, gains_params,  # noqa: E402
+from test_controller_node import (K_A, ROBOT, WAIT, expected_u, gains_params, harness,  # noqa: E402,F401
                                   odom_msg)
 
 NAN, INF = float("nan"), float("inf")
-
-
-@pytest.fixture
-def harness(ros_context):
-    h = ControllerHarness(ros_context)
-    try:
-        yield h
-    finally:
-        h.close()
 
 
 def assert_zero(u, cmd):

@@ -17,6 +17,7 @@ removed and destroyed, executors shut down, then the context.
 """
 from __future__ import annotations
 
+import gc
 import threading
 import time
 
@@ -326,6 +327,13 @@ def test_load_500hz_every_odometry_answered_without_backlog(ros_context):
         sent = np.empty(n)
         poses = [(0.2 + 1e-4 * i, -0.1 + 5e-5 * i, 0.3 + 1e-4 * i) for i in range(n)]  # slow drift
         msgs = [odom_msg(*q, t=1.0 + i * period) for i, q in enumerate(poses)]
+        # The probe and the controller share this process and its GIL. In the full suite the
+        # process holds every earlier test's objects, and a full garbage collection then
+        # stalls both threads for ~100 ms (seen in CI: 80-90 ms publish delays). A deployed
+        # controller is its own process (bench_load.py measures that); here the collector is
+        # paused for the 2.5 s measured window so the test measures the controller.
+        gc.collect()
+        gc.disable()
         t0 = time.perf_counter()
         due = t0 + period * np.arange(n)  # fixed schedule: a late publish does not shift the others
         for i, msg in enumerate(msgs):
@@ -337,6 +345,7 @@ def test_load_500hz_every_odometry_answered_without_backlog(ros_context):
         stamps = [stamp_to_ns(m.header.stamp) for m in msgs]
         spin_until(probe_exec, lambda: len(received) >= n, LOAD_LAST_BOUND + WAIT)
     finally:
+        gc.enable()
         stop.set()
         spinner.join(timeout=WAIT)
         probe_exec.remove_node(probe)
