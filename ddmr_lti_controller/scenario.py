@@ -11,6 +11,7 @@ the key path (``weights.Q[2]: ...``); no other exception escapes
 """
 from __future__ import annotations
 
+import csv
 import math
 import os
 from dataclasses import dataclass, field, replace
@@ -24,6 +25,9 @@ from .trajectory import Circle, FigureEight, Line, Point, Samples, Trajectory, l
 
 METHODS = ("lbfgs", "paper_gd", "paper_vectorized")
 MAX_STEPS = 200_000  # N above this is refused: the rollout stores N x 3 states per start
+#: Largest magnitude accepted for any number of a scenario: far above any physical value of a
+#: mobile robot's scenario (poses [m], weights, speeds), small enough that J stays finite.
+MAX_MAGNITUDE = 1e10
 
 
 class ScenarioError(ValueError):
@@ -143,15 +147,19 @@ def _mapping(node, path, allowed, required=()):
 def _number(value, path, *, positive=False, nonnegative=False, integer=False, low=None, high=None):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         _fail(path, f"expected a number, got {value!r}")
+    if isinstance(value, int) and abs(value) > MAX_MAGNITUDE:
+        _fail(path, f"magnitude above {MAX_MAGNITUDE:g}, got {str(value)[:30]}...")
     if integer:
+        if isinstance(value, float) and not math.isfinite(value):
+            _fail(path, f"expected a finite number, got {value!r}")
         if isinstance(value, float) and not value.is_integer():
             _fail(path, f"expected a whole number, got {value!r}")
-        if not math.isfinite(value):
-            _fail(path, f"expected a finite number, got {value!r}")
         value = int(value)
     value_f = float(value)
     if not math.isfinite(value_f):
         _fail(path, f"expected a finite number, got {value!r}")
+    if abs(value_f) > MAX_MAGNITUDE:
+        _fail(path, f"magnitude above {MAX_MAGNITUDE:g} (not a physical value here), got {value!r}")
     if positive and not value_f > 0:
         _fail(path, f"must be > 0, got {value!r}")
     if nonnegative and not value_f >= 0:
@@ -227,7 +235,7 @@ def parse_trajectory(node, path="trajectory", base_dir=".") -> Trajectory:
         csv_path = os.path.join(base_dir, node["csv"])
         try:
             data = load_samples_csv(csv_path)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, TypeError, UnicodeDecodeError, csv.Error) as exc:
             _fail(f"{path}.csv", str(exc))
     else:
         for key in ("t", "x", "y"):
@@ -318,6 +326,8 @@ def parse_scenario(doc, source: str | None = None) -> Scenario:
     duration = _number(doc["duration"], "duration", positive=True)
     h = _number(doc["control_period"], "control_period", positive=True)
     n = duration / h
+    if not math.isfinite(n) or n > MAX_STEPS + 1:
+        _fail("duration", f"{duration} s / {h} s = {n:.6g} steps exceeds the limit of {MAX_STEPS}")
     if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
         _fail("duration", f"{duration} s is not a whole number (>= 1) of control periods of {h} s")
     if round(n) > MAX_STEPS:

@@ -15,8 +15,8 @@
 ``lbfgs`` (default)
     The exact gradient of the discrete J by the adjoint of :mod:`adjoint`, a
     projected L-BFGS over the same box run for all starts at once (every
-    function evaluation is one batched rollout of all active starts), then a
-    polish of the best start by SciPy's L-BFGS-B.
+    function evaluation is one batched rollout of all active starts); optionally
+    (``polish=True``) a final polish of the best start by SciPy's L-BFGS-B.
 
 Every method reports the same discrete J of :func:`rollout.cost`, so their
 results compare on one scale.
@@ -295,8 +295,8 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0, gai
     """Multi-start L-BFGS on the exact adjoint gradient (method ``lbfgs``).
 
     Start 0 is ``K0``; starts 1.. are uniform in ``[-init_scale, init_scale]``
-    (seeded). All starts share one batched rollout per evaluation. The best
-    start is then polished by SciPy's L-BFGS-B in the same box.
+    (seeded). All starts share one batched rollout per evaluation. With
+    ``polish=True`` the best start is then polished by SciPy's L-BFGS-B in the same box.
     """
     t0 = time.perf_counter()
     shape = np.shape(K0)

@@ -206,7 +206,13 @@ def load_samples_csv(path: str) -> dict:
     missing = [c for c in ("t", "x", "y") if c not in rows[0]]
     if missing:
         raise ValueError(f"{path}: missing column(s) {missing}; header must name t, x, y [, theta]")
-    out = {c: [float(r[c]) for r in rows] for c in ("t", "x", "y")}
-    if "theta" in rows[0]:
-        out["theta"] = [float(r["theta"]) for r in rows]
+    columns = ["t", "x", "y"] + (["theta"] if "theta" in rows[0] else [])
+    out = {c: [] for c in columns}
+    for line, row in enumerate(rows, start=2):
+        for c in columns:
+            cell = row.get(c)
+            try:
+                out[c].append(float(cell))
+            except (TypeError, ValueError):
+                raise ValueError(f"{path}: line {line}: column {c!r} is {cell!r}, not a number") from None
     return out

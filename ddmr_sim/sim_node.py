@@ -302,9 +302,15 @@ class EpuckSimNode(Node):
                 self.get_logger().info("cmd_vel resumed")
             self._stale_reported = False
         else:
+            # real time: the previous command stays until cmd_timeout stops the robot;
+            # lockstep has no clock to time out on, so this step is taken with the wheels stopped
             self.get_logger().warning(
-                f"ignoring non-finite cmd_vel (v={v}, omega={omega}); keeping the previous "
-                "command", throttle_duration_sec=NONFINITE_WARN_THROTTLE)
+                f"ignoring non-finite cmd_vel (v={v}, omega={omega}); "
+                + ("stopping the wheels for this step" if self._lockstep else
+                   "keeping the previous command until cmd_timeout"),
+                throttle_duration_sec=NONFINITE_WARN_THROTTLE)
+            if self._lockstep:
+                self._u = np.zeros(2)
         if self._lockstep:
             self._waiting_for_command = False
             if self._republish_timer is not None and not self._use_stamped:

@@ -102,7 +102,7 @@ def test_trajectory_types_parse(tmp_path):
 
 
 # --------------------------------------------------------------------------- fuzz
-_scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
+_scalars = st.one_of(st.none(), st.booleans(), st.integers(), st.integers(-10**6, 10**6),
                      st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
 _values = st.recursive(_scalars, lambda children: st.one_of(
     st.lists(children, max_size=5), st.dictionaries(st.text(max_size=12), children, max_size=5)), max_leaves=25)
@@ -130,6 +130,63 @@ def test_fuzz_any_document_gives_scenario_or_clear_error(doc):
         assert str(exc)  # a message, never a traceback of another type
     else:
         assert sc.n_steps >= 1 and np.all(np.isfinite(sc.reference()))
+
+
+_paths = st.sampled_from(["duration", "control_period", "initial_pose", "initial_pose.0", "weights.Q",
+                          "weights.Q.2", "weights.P", "robot.wheel_radius", "robot.max_wheel_speed",
+                          "trajectory.start", "trajectory.velocity", "trajectory.velocity.1", "trajectory.type",
+                          "feedback.features", "feedback.observed", "synthesis.seed", "synthesis.n_starts",
+                          "synthesis.initial_gain", "synthesis.gain_bound", "synthesis.step"])
+
+
+def _set_path(doc, path, value):
+    node, keys = doc, path.split(".")
+    for k in keys[:-1]:
+        nxt = node[int(k)] if isinstance(node, list) else node.get(k)
+        if not isinstance(nxt, (dict, list)):
+            return
+        node = nxt
+    last = keys[-1]
+    if isinstance(node, list):
+        if last.isdigit() and int(last) < len(node):
+            node[int(last)] = value
+    else:
+        node[last] = value
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(changes=st.lists(st.tuples(_paths, _values), min_size=1, max_size=3))
+def test_fuzz_nested_values_give_scenario_or_clear_error(changes):
+    doc = paper_doc()
+    for path, value in changes:
+        _set_path(doc, path, value)
+    try:
+        sc = loads_scenario(yaml.safe_dump(doc))
+    except ScenarioError as exc:
+        assert str(exc)
+    else:
+        assert np.all(np.isfinite(sc.reference())) and np.all(np.isfinite(sc.initial_pose))
+
+
+@pytest.mark.parametrize("path,value,message", [
+    ("duration", 1.7976931348623157e308, "duration: magnitude above"),
+    ("control_period", 1e-300, "exceeds the limit"),
+    ("duration", 10 ** 400, "duration: magnitude above"),
+    ("synthesis.seed", 10 ** 400, "synthesis.seed: magnitude above"),
+    ("initial_pose", [1e308, 0.0, 0.0], r"initial_pose\[0\]: magnitude above"),
+])
+def test_extreme_numbers_are_rejected_not_overflowed(path, value, message):
+    doc = _set(paper_doc(), path, value)
+    with pytest.raises(ScenarioError, match=message):
+        loads_scenario(yaml.safe_dump(doc))
+
+
+def test_malformed_csv_row_names_the_line(tmp_path):
+    (tmp_path / "p.csv").write_text("t,x,y\n0,0,0\n1,1\n")
+    doc = dict(paper_doc(), trajectory={"type": "samples", "csv": "p.csv"})
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(ScenarioError, match="line 3: column 'y'"):
+        load_scenario(str(tmp_path / "s.yaml"))
 
 
 @settings(max_examples=200, deadline=None)

@@ -211,6 +211,8 @@ def test_lockstep_saturation_reflected_in_odom_twist(harness, mode):
 
 
 def test_lockstep_non_finite_command_is_ignored(harness):
+    """A non-finite command is never applied; in lockstep (no clock to time out on) its
+    step is taken with the wheels stopped, so a NaN stream cannot keep an old command."""
     harness.start(lockstep=True)
     wait_initial_odom(harness)
     v, w = 0.05, 0.3
@@ -218,20 +220,17 @@ def test_lockstep_non_finite_command_is_ignored(harness):
     harness.lockstep_send(float("nan"), 0.0)
     harness.lockstep_send(0.01, float("inf"))
     last = harness.lockstep_send(float("-inf"), float("nan"))
-    u = applied(v, w)
-    q = INITIAL.copy()
-    for _ in range(4):
-        q = model.step(q, u, ROBOT, H)
+    q = model.step(INITIAL.copy(), applied(v, w), ROBOT, H)  # the only valid command moves it
     np.testing.assert_allclose(harness.sim.pose, q, atol=TOL)
     np.testing.assert_allclose(pose_of(last), q, atol=TOL)
+    assert last.twist.twist.linear.x == 0.0 and last.twist.twist.angular.z == 0.0
+    after = harness.lockstep_send(v, w)  # and a valid command afterwards applies again
+    np.testing.assert_allclose(pose_of(after), model.step(q, applied(v, w), ROBOT, H), atol=TOL)
     for msg in harness.odom:
         values = [msg.pose.pose.position.x, msg.pose.pose.position.y,
                   msg.pose.pose.orientation.z, msg.pose.pose.orientation.w,
                   msg.twist.twist.linear.x, msg.twist.twist.angular.z]
         assert all(math.isfinite(x) for x in values)
-    v_app, w_app = model.wheels_to_twist(u, ROBOT)
-    assert last.twist.twist.linear.x == pytest.approx(float(v_app), abs=TOL)
-    assert last.twist.twist.angular.z == pytest.approx(float(w_app), abs=TOL)
 
 
 def test_lockstep_twist_stamped_input(harness):
