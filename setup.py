@@ -24,8 +24,9 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE_NAME}"]),
         (f"share/{PACKAGE_NAME}", ["package.xml"]),
     ] + _optional_data_files({
-        f"share/{PACKAGE_NAME}/config": "config/*.yaml",
-        f"share/{PACKAGE_NAME}/config/bench": "config/bench/*.yaml",
+        f"share/{PACKAGE_NAME}/config/params": "config/params/*.yaml",
+        f"share/{PACKAGE_NAME}/config/scenarios": "config/scenarios/*.yaml",
+        f"share/{PACKAGE_NAME}/config/scenarios/suite": "config/scenarios/suite/*.yaml",
     }),
     install_requires=["numpy", "scipy", "pyyaml"],
     zip_safe=True,
@@ -44,6 +45,7 @@ setup(
             "ddmr-synthesize = ddmr_lti_controller.cli:synthesize_main",
             "ddmr-evaluate = ddmr_lti_controller.cli:evaluate_main",
             "ddmr-demo = ddmr_lti_controller.demo:main",
+            "ddmr-trigger = ddmr_lti_controller.trigger:main",
         ],
     },
 )

@@ -10,7 +10,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", "43")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CONFIG = os.path.join(ROOT, "config")
+SCENARIOS = os.path.join(ROOT, "config", "scenarios")
 RESULTS = os.path.join(ROOT, "bench", "results")
 sys.path.insert(0, ROOT)
 

@@ -1,6 +1,6 @@
 """The closed loop over DDS: lockstep speed and accuracy, real-time odometry -> command latency.
 
-(a) The paper scenario (``config/epuck_line.yaml``) with ``control_period = 0.05 s``
+(a) The paper scenario (``config/scenarios/epuck_line.yaml``) with ``control_period = 0.05 s``
     (60 s, 1,200 steps). K is synthesized for that scenario with ``lbfgs``
     (:data:`N_STARTS` starts instead of the scenario's 16, to keep the benchmark short),
     then :func:`ddmr_lti_controller.demo.run_loop` drives simulator and controller in
@@ -44,10 +44,10 @@ WALL_GOAL_S = 2.0
 def scenario_with_period(folder: str, h: float) -> str:
     """A copy of the paper scenario file with ``control_period: h`` (so that the controller's
     ``scenario_file`` and the run agree)."""
-    src = os.path.join(_common.CONFIG, "epuck_line.yaml")
+    src = os.path.join(_common.SCENARIOS, "epuck_line.yaml")
     with open(src, encoding="utf-8") as fh:
         text = fh.read()
-    assert "control_period: 0.4" in text, "config/epuck_line.yaml changed: update bench_dds.py"
+    assert "control_period: 0.4" in text, "config/scenarios/epuck_line.yaml changed: update bench_dds.py"
     path = os.path.join(folder, f"epuck_line_h{h:g}.yaml")
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(text.replace("control_period: 0.4", f"control_period: {h!r}"))
@@ -70,7 +70,7 @@ def lockstep(runs: int) -> dict:
     devs = [r["max_trajectory_deviation"] for r in results]
     best = results[int(np.argsort(walls)[len(walls) // 2])]  # the median run
     return {
-        "scenario": "config/epuck_line.yaml with control_period 0.05 s",
+        "scenario": "config/scenarios/epuck_line.yaml with control_period 0.05 s",
         "n_steps": int(scenario.n_steps), "control_period_s": CONTROL_PERIOD,
         "synthesis": {"method": "lbfgs", "n_starts": N_STARTS, "J": summary["J"],
                       "iterations": summary.get("iterations"), "wall_s": synth_wall,

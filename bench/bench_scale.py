@@ -45,7 +45,7 @@ def eval_cost(problem, K, repeats):
 
 
 def main():
-    base = load_scenario(f"{_common.CONFIG}/epuck_line.yaml")
+    base = load_scenario(f"{_common.SCENARIOS}/epuck_line.yaml")
     rows, U_coarse = [], None
     rng = np.random.default_rng(SEED)
     K_probe = rng.uniform(-2.0, 2.0, size=(N_STARTS, 2, base.features.dim))
@@ -89,7 +89,7 @@ def main():
         print(f"N {prev['N']} -> {cur['N']} (x{g['N_ratio']:.0f}): wall/rollout x{g['synthesis_wall_per_rollout_ratio']:.2f}, "
               f"batched evaluation x{g['batched_evaluation_ratio']:.2f}, synthesis wall x{g['synthesis_wall_ratio']:.2f}, "
               f"J* wall/evaluation x{g['J_star_wall_per_evaluation_ratio']:.2f}")
-    out = {"machine": _common.machine(), "scenario": "config/epuck_line.yaml (60 s)", "rows": rows}
+    out = {"machine": _common.machine(), "scenario": "config/scenarios/epuck_line.yaml (60 s)", "rows": rows}
     print("wrote", _common.write_json("scale.json", out))
     return out
 

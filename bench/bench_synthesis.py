@@ -24,7 +24,7 @@ def first_reach(history, target):
 
 
 def main():
-    sc = load_scenario(f"{_common.CONFIG}/epuck_line.yaml")
+    sc = load_scenario(f"{_common.SCENARIOS}/epuck_line.yaml")
     pb = Problem.from_scenario(sc)
     K0 = sc.initial_gain()
     cfg = sc.synthesis

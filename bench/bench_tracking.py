@@ -1,6 +1,6 @@
 """Tracking benchmark: every suite trajectory x initial pose x controller, against the optimum J*.
 
-For each case of ``config/bench/suite.yaml`` (trajectory x initial pose) and each
+For each case of ``config/scenarios/suite/suite.yaml`` (trajectory x initial pose) and each
 controller
 
 - ``lti_pose``        u = sat(K q), K 2x3, synthesised by ``lbfgs`` (scenario defaults),
@@ -33,7 +33,7 @@ from ddmr_lti_controller.rollout import Problem, cost, position_error_integral, 
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.synthesis import synthesize
 
-SUITE = os.path.join(_common.CONFIG, "bench", "suite.yaml")
+SUITE = os.path.join(_common.SCENARIOS, "suite", "suite.yaml")
 # (name, features, observed)
 LTI = (("lti_pose", "pose", ("x", "y", "theta")),
        ("lti_affine", "pose_affine", ("x", "y", "theta")),

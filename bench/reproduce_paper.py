@@ -23,7 +23,7 @@ RUNS = [  # (label, method, features)
 
 
 def main():
-    base = load_scenario(os.path.join(_common.CONFIG, "epuck_line.yaml"))
+    base = load_scenario(os.path.join(_common.SCENARIOS, "epuck_line.yaml"))
     rows = []
     for label, method, feats in RUNS:
         sc = base.with_changes(features=Features(feats))

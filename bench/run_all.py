@@ -17,6 +17,7 @@ BENCHES = [
     ("scale", "bench_scale.py"),           # cost against N
     ("dds", "bench_dds.py"),               # lockstep over DDS, latency
     ("load", "bench_load.py"),             # 60 s of odometry at 500 Hz
+    ("realtime", "bench_realtime.py"),     # 10 real-time robot pairs: timing margin, keep-alive
 ]
 
 

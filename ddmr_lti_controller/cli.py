@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from .gains_file import Gains, GainsFileError, load_gains, write_gains
+from .gains_file import NODE_NAME, Gains, GainsFileError, load_gains, write_gains
 from .rollout import Problem, metrics
 from .scenario import METHODS, ScenarioError, load_scenario
 from .synthesis import SynthesisError, synthesize
@@ -26,12 +26,13 @@ def gains_for(scenario, K) -> Gains:
 
 
 def run_synthesis(scenario, gains_path: str | None = None, method: str | None = None,
-                  n_starts: int | None = None, progress=None):
+                  n_starts: int | None = None, progress=None, node_name: str = NODE_NAME):
     """Synthesize K for a loaded scenario, optionally write the gains file.
 
     Returns ``(summary, result, problem)``; ``summary`` is the JSON object of
-    ``ddmr-synthesize --json``. Raises :class:`SynthesisError` on failure, in
-    which case no file is touched.
+    ``ddmr-synthesize --json``. The gains file is written for the controller node
+    ``node_name`` (key ``/**/<node_name>``). Raises :class:`SynthesisError` on failure,
+    in which case no file is touched.
     """
     overrides = {} if n_starts is None else {"n_starts": n_starts}
     result, problem = synthesize(scenario, method=method, progress=progress, **overrides)
@@ -41,15 +42,36 @@ def run_synthesis(scenario, gains_path: str | None = None, method: str | None = 
     if gains_path:
         header = (f"ddmr_lti_controller gains: method {result.method}, J = {summary['J']:.6g}, "
                   f"E = {summary['E']:.6g} m s\nscenario: {scenario.source or '-'}")
-        write_gains(gains_path, gains_for(scenario, result.K), header=header)
+        write_gains(gains_path, gains_for(scenario, result.K), header=header, node_name=node_name)
         summary["gains_file"] = gains_path
     return summary, result, problem
 
 
-def _progress_printer(stream):
-    def progress(iteration, J, rollouts):
-        print(f"iteration {iteration:5d}  J = {J:.6g}  rollouts = {rollouts}", file=stream, flush=True)
-    return progress
+class Progress:
+    """Synthesis progress as ONE line that rewrites itself (carriage return) on a terminal.
+
+    Nothing is written when ``stream`` is not a terminal (a log file, a pipe, CI), so
+    ``--json`` output and logs stay clean. :meth:`close` ends the line.
+    """
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.enabled = bool(getattr(stream, "isatty", lambda: False)())
+        self._width = 0
+
+    def __call__(self, iteration, J, rollouts):
+        if not self.enabled:
+            return
+        text = f"iteration {iteration:5d}  J = {J:.6g}  rollouts = {rollouts}"
+        self.stream.write("\r" + text.ljust(self._width))
+        self.stream.flush()
+        self._width = max(self._width, len(text))
+
+    def close(self):
+        if self.enabled and self._width:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._width = 0
 
 
 def _print_summary(summary: dict, as_json: bool):
@@ -72,7 +94,8 @@ def synthesize_main(argv=None) -> int:
     ap.add_argument("--starts", type=int, help="override synthesis.n_starts (lbfgs)")
     ap.add_argument("--json", action="store_true", help="print one JSON object to stdout")
     ap.add_argument("--plot", help="write the Fig. 3 style plot to this PNG")
-    ap.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    ap.add_argument("--quiet", action="store_true",
+                    help="no progress line on stderr (there is none either when stderr is not a terminal)")
     args = ap.parse_args(argv)
     if args.starts is not None and args.starts < 1:
         print("ddmr-synthesize: --starts must be >= 1", file=sys.stderr)
@@ -82,9 +105,14 @@ def synthesize_main(argv=None) -> int:
     except ScenarioError as exc:
         print(f"ddmr-synthesize: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    progress = None if args.quiet else _progress_printer(sys.stderr)
+    progress = None if args.quiet else Progress(sys.stderr)
     try:
-        summary, result, problem = run_synthesis(scenario, args.output, args.method, args.starts, progress)
+        try:
+            summary, result, problem = run_synthesis(scenario, args.output, args.method, args.starts,
+                                                     progress)
+        finally:
+            if progress is not None:
+                progress.close()  # end the progress line before any other output
     except SynthesisError as exc:
         print(f"ddmr-synthesize: synthesis failed: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -24,11 +24,19 @@ Heading
 Triggers
     ``trigger: odom`` (default, used with the lockstep simulator) answers every
     odometry message with exactly one command; a ``TwistStamped`` command then
-    carries the stamp of the odometry it answers. ``trigger: timer`` publishes every
-    ``control_period`` seconds (steady clock) from the latest accepted odometry
-    (real-time operation).
+    carries the stamp of the odometry it answers. ``trigger: timer`` computes a new
+    command every ``control_period`` seconds (steady clock) from the latest accepted
+    odometry (real-time operation), and re-publishes the command in force every
+    ``cmd_keepalive_period`` seconds in between (keep-alive). The command is the
+    same over the whole period (zero-order hold, as K was synthesised), but a
+    receiver that stops the robot when no command came for a while (``epuck_sim``
+    ``cmd_timeout``, ``diff_drive_controller`` ``cmd_vel_timeout``, 0.5 s each by
+    default) is then fed every 0.1 s instead of every 0.4 s, so a late timer on a
+    loaded machine does not stop the robot.
 
 Gains
+    A controller in ``lti`` mode needs a gain: it fails at start when neither
+    ``gains_file`` nor ``gain_matrix`` is given (it never drives with K = 0).
     At start K comes from ``gains_file`` when it is given: the file's
     ``gain_matrix``, ``features``, ``observed``, ``saturation``, ``wheel_radius``,
     ``wheel_base``, ``max_wheel_speed`` and ``control_period`` then override any
@@ -87,9 +95,10 @@ from std_srvs.srv import Trigger
 from . import model
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .gains_file import GainsFileError, load_gains, validate_gain_vector
-from .ros_common import (ParamSpec, check_frame, check_positive, choice, constraints, declare,
-                         float_range, int_range, latched_qos, reliable_qos, robot_parameters, run_node,
-                         validate)
+from .resources import ResourceError, resolve_path
+from .ros_common import (ParamSpec, check_frame, check_nonnegative, check_positive, choice,
+                         constraints, declare, float_range, int_range, latched_qos, reliable_qos,
+                         robot_parameters, run_node, validate)
 
 try:  # optional baseline law; the kanayama mode is offered only if it is importable
     from .baselines import kanayama_wheels
@@ -329,9 +338,11 @@ def _check_kanayama_gains(value) -> Optional[str]:
 _PARAMETERS = {
     **robot_parameters(),
     "gains_file": ParamSpec(
-        "", "Gains file (ROS 2 parameters YAML written by ddmr-synthesize or gain_synthesis). "
-        "At start its gain_matrix, features, observed, saturation, wheel_radius, wheel_base, "
-        "max_wheel_speed and control_period override these parameters; ~/reload_gains re-reads it.",
+        "", "Gains file (ROS 2 parameters YAML written by ddmr-synthesize or gain_synthesis; "
+        "package://<pkg>/<path> and ~/ are resolved). At start its gain_matrix, features, "
+        "observed, saturation, wheel_radius, wheel_base, max_wheel_speed and control_period "
+        "override these parameters; ~/reload_gains re-reads it. Without gains_file, gain_matrix "
+        "must be given.",
         False, {}),
     "features": ParamSpec(
         "pose", "Feature map phi(q): 'pose' (phi = C q) or 'pose_affine' (phi = [C q, 1]).", True,
@@ -340,9 +351,10 @@ _PARAMETERS = {
         list(POSE_COMPONENTS), "Observed pose components (non-empty subset of x, y, theta).", True,
         constraints("non-empty subset of x, y, theta"), _check_observed),
     "gain_matrix": ParamSpec(
-        None, "Gain K, row-major, 2 x features.dim values (columns: the observed components in "
-        "the order x, y, theta, then 1 for pose_affine). Runtime changes are validated; a "
-        "rejected value keeps the old K.",
+        Parameter.Type.DOUBLE_ARRAY, "Gain K, row-major, 2 x features.dim values (columns: the observed components in "
+        "the order x, y, theta, then 1 for pose_affine). Not set by default: without gains_file "
+        "the node refuses to start. Runtime changes are validated; a rejected value keeps the "
+        "old K.",
         False, constraints("2 * features.dim finite numbers")),
     "control_period": ParamSpec(
         0.4, "Control period h [s] (the period K was synthesized for; timer trigger period).",
@@ -354,6 +366,11 @@ _PARAMETERS = {
         "odom", "'odom': answer every odometry message with exactly one command (lockstep); "
         "'timer': publish every control_period from the latest odometry (real time).", True,
         constraints("one of: odom, timer"), choice(TRIGGERS)),
+    "cmd_keepalive_period": ParamSpec(
+        0.1, "trigger timer: re-publish the command in force every this many seconds between "
+        "two control updates, so that a receiver's command timeout (epuck_sim cmd_timeout, "
+        "diff_drive_controller cmd_vel_timeout) does not stop the robot while the controller "
+        "runs; 0 disables.", True, float_range(0.0, 100.0), check_nonnegative),
     "controller_mode": ParamSpec(
         "lti", "Control law: 'lti' (u = sat(K phi(q))) or 'kanayama' (baseline; needs "
         "scenario_file).", True,
@@ -421,7 +438,8 @@ class LtiControllerNode(Node):
         self._holding = False        # timed out: zero published, waiting for odometry
         # timer trigger: (pose, t, stamp) of the latest accepted odometry
         self._latest: Optional[tuple] = None
-        self.command_count = 0       # commands published since start
+        self.command_count = 0       # commands published since start (keep-alives not counted)
+        self.keepalive_count = 0     # keep-alive re-publications (trigger timer)
         self.last_command: Optional[Command] = None
 
         self._cmd_pub = self.create_publisher(
@@ -437,9 +455,13 @@ class LtiControllerNode(Node):
             self._driven = Path()
         self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=self._wall_clock)
-        self._control_timer = (self.create_timer(self._control_period, self._on_control_tick,
-                                                 clock=self._wall_clock)
-                               if self._trigger == "timer" else None)
+        self._control_timer = self._keepalive_timer = None
+        if self._trigger == "timer":
+            self._control_timer = self.create_timer(self._control_period, self._on_control_tick,
+                                                    clock=self._wall_clock)
+            if 0.0 < self._keepalive_period < self._control_period:
+                self._keepalive_timer = self.create_timer(self._keepalive_period, self._on_keepalive,
+                                                          clock=self._wall_clock)
         source = f"gains_file {self._gains_source}" if self._gains_source else "parameter gain_matrix"
         self.get_logger().info(
             f"LTI controller ready ({self._mode}, trigger {self._trigger}, h={self._control_period} s); "
@@ -448,6 +470,9 @@ class LtiControllerNode(Node):
             f"u_max={self._core.robot.max_wheel_speed} rad/s")
         if self._mode == "lti" and not np.any(self._core.K):
             self.get_logger().warning("K is all zero: the controller commands zero wheel speeds")
+        if self._keepalive_timer is not None:
+            self.get_logger().info(f"keep-alive: the command in force is re-published every "
+                                   f"{self._keepalive_period} s between control updates")
 
     # ------------------------------------------------------------------ parameters
 
@@ -462,16 +487,15 @@ class LtiControllerNode(Node):
         self._gains_source = None
         if path:
             try:
-                file_values = load_gains(path).parameters()
-            except GainsFileError as exc:
+                file_values = load_gains(resolve_path(path), self.get_name()).parameters()
+            except (GainsFileError, ResourceError) as exc:
                 raise InvalidParameterValueException("gains_file", path, f"gains_file {exc}") from None
             self._gains_source = path
         for name in ("features", "observed"):
             self._declare(name, file_values.get(name), ignore_override=name in file_values)
         self._features = Features(str(self.get_parameter("features").value),
                                   tuple(self.get_parameter("observed").value))
-        default_k = [0.0] * (2 * self._features.dim)
-        self._declare("gain_matrix", file_values.get("gain_matrix", default_k),
+        self._declare("gain_matrix", file_values.get("gain_matrix"),
                       ignore_override="gain_matrix" in file_values)
         for name in _PARAMETERS:
             if not self.has_parameter(name):
@@ -492,8 +516,8 @@ class LtiControllerNode(Node):
         if scenario_file:
             from .scenario import ScenarioError, load_scenario
             try:
-                self._scenario = load_scenario(scenario_file)
-            except ScenarioError as exc:
+                self._scenario = load_scenario(resolve_path(scenario_file))
+            except (ScenarioError, ResourceError) as exc:
                 raise InvalidParameterValueException("scenario_file", scenario_file,
                                                      f"scenario_file {exc}") from None
             reference = self._reference
@@ -501,11 +525,24 @@ class LtiControllerNode(Node):
             raise InvalidParameterValueException(
                 "controller_mode", self._mode,
                 "controller_mode kanayama needs scenario_file for the reference trajectory")
-        self._core = ControllerCore(np.asarray(get("gain_matrix"), float), self._features, robot,
+        gain = self.get_parameter_or("gain_matrix", None)
+        if gain is None or gain.value is None:
+            if self._mode == "lti":
+                raise InvalidParameterValueException(
+                    "gain_matrix", None,
+                    "no gains: set gains_file (a gains file written by ddmr-synthesize or the "
+                    "gain_synthesis service) or gain_matrix (K row-major, 2 x "
+                    f"{self._features.dim} values for features {self._features.kind} "
+                    f"{list(self._features.observed)}); the controller does not drive with K = 0")
+            K = np.zeros(2 * self._features.dim)  # kanayama mode: K is not used
+        else:
+            K = np.asarray(gain.value, float)
+        self._core = ControllerCore(K, self._features, robot,
                                     str(get("saturation")), float(get("max_pose_jump")),
                                     reference=reference, mode=self._mode,
                                     kanayama_gains=list(get("kanayama_gains")))
         self._odom_timeout = float(get("odom_timeout"))  # [s]
+        self._keepalive_period = float(get("cmd_keepalive_period"))  # [s]
         self._queue_depth = int(get("odom_queue_depth"))  # [messages]
         self._odom_frame = str(get("odom_frame"))
         self._base_frame = str(get("base_frame"))
@@ -524,10 +561,10 @@ class LtiControllerNode(Node):
         """gain_matrix is checked against the features (its length depends on them)."""
         if param.name != "gain_matrix":
             return None
-        if self._features is None:  # declared before the features exist: checked in _configure
-            return ""
+        if param.value is None:  # not set: allowed at declaration (checked after it), never later
+            return "" if getattr(self, "_core", None) is None else "gain_matrix cannot be unset"
         try:
-            validate_gain_vector(list(param.value) if param.value is not None else [], self._features)
+            validate_gain_vector(list(param.value), self._features)
         except ValueError as exc:
             return str(exc)
         return ""
@@ -589,8 +626,8 @@ class LtiControllerNode(Node):
         if not path:
             return False, "gains_file is not set"
         try:
-            gains = load_gains(path)
-        except GainsFileError as exc:
+            gains = load_gains(resolve_path(path), self.get_name())
+        except (GainsFileError, ResourceError) as exc:
             return False, str(exc)
         robot = self._core.robot
         mismatches = []
@@ -646,6 +683,12 @@ class LtiControllerNode(Node):
             return
         self._command_from(*self._latest)
 
+    def _on_keepalive(self) -> None:
+        """Re-publish the command in force (trigger timer), unless holding after a timeout."""
+        if self._holding or self.last_command is None or self._latest is None:
+            return
+        self._publish(self.last_command, keepalive=True)
+
     def _command_from(self, pose: np.ndarray, t: float, stamp) -> None:
         cmd = self._core.law(pose, t)
         if not cmd.valid:
@@ -669,11 +712,12 @@ class LtiControllerNode(Node):
                 "zero command published, holding until odometry returns")
             self._publish(self._core.zero("odometry timeout"))
 
-    def _publish(self, cmd: Command, stamp=None) -> None:
+    def _publish(self, cmd: Command, stamp=None, keepalive: bool = False) -> None:
         """Publish a command (already guaranteed finite and within +-max_wheel_speed).
 
         ``stamp`` (TwistStamped only): the stamp of the odometry the command answers;
-        None stamps it with the node clock.
+        None stamps it with the node clock. ``keepalive``: a re-publication of the command
+        in force (counted in :attr:`keepalive_count`, not :attr:`command_count`).
         """
         twist = Twist()
         twist.linear.x = cmd.v
@@ -686,6 +730,9 @@ class LtiControllerNode(Node):
         else:
             msg = twist
         self._cmd_pub.publish(msg)
+        if keepalive:
+            self.keepalive_count += 1
+            return
         self._wheel_pub.publish(Float64MultiArray(data=[float(cmd.u[0]), float(cmd.u[1])]))
         self.command_count += 1
         self.last_command = cmd

@@ -5,7 +5,7 @@
     ddmr-demo [SCENARIO] [--json] [--plot PNG] [--realtime] [--gains PATH]
 
 1. Synthesizes K for the scenario (default: the paper scenario
-   ``config/epuck_line.yaml``) with ``lbfgs`` and writes a gains file (in a
+   ``config/scenarios/epuck_line.yaml``) with ``lbfgs`` and writes a gains file (in a
    temporary folder unless ``--gains`` names one).
 2. Starts the simulator (:class:`ddmr_sim.sim_node.EpuckSimNode`) and the
    controller (:class:`ddmr_lti_controller.controller_node.LtiControllerNode`,
@@ -50,6 +50,7 @@ import numpy as np
 
 from . import model
 from .gains_file import Gains, GainsFileError, load_gains
+from .resources import scenario_path
 from .rollout import Problem, cost, metrics, position_error_integral
 from .scenario import Scenario, ScenarioError, load_scenario
 from .synthesis import SynthesisError
@@ -64,17 +65,8 @@ STALL_TIMEOUT = 10.0
 
 
 def default_scenario_path() -> str:
-    """The paper scenario: the repository's ``config/`` first, else the installed share folder."""
-    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                        "config", "epuck_line.yaml")
-    if os.path.isfile(here):
-        return here
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return os.path.join(get_package_share_directory("ddmr_lti_controller"), "config",
-                            "epuck_line.yaml")
-    except Exception:  # noqa: BLE001 - not installed either: report the repository path
-        return here
+    """The paper scenario shipped with the package (``config/scenarios/epuck_line.yaml``)."""
+    return scenario_path("epuck_line.yaml")
 
 
 def configure_environment(environ=os.environ) -> dict:
@@ -224,8 +216,6 @@ def run_loop(scenario: Scenario, gains_path: str, *, realtime: bool = False, con
         nodes.append(sim)
         for node in nodes:
             executor.add_node(node)
-        ticks = max(1, int(round(h * rate)))  # simulator ticks per control period (real time)
-
         def lockstep_samples():
             return by_step
 
@@ -239,7 +229,8 @@ def run_loop(scenario: Scenario, gains_path: str, *, realtime: bool = False, con
         def done():
             if realtime:
                 i0 = realtime_start()
-                return i0 is not None and len(odometry) >= i0 + n_steps * ticks + 1
+                return (i0 is not None
+                        and odometry[-1][0] >= odometry[i0][0] + round(n_steps * h * 1e9))
             samples = lockstep_samples()
             return (len(samples) >= n_steps + 1 and len(wheels) >= n_steps
                     and all(k in samples for k in range(n_steps + 1)))
@@ -255,8 +246,14 @@ def run_loop(scenario: Scenario, gains_path: str, *, realtime: bool = False, con
                 raise LoopError(f"no odometry for {stall_timeout} s after {len(odometry)} message(s)")
         wall = time.monotonic() - t_start
         if realtime:
+            # the simulator integrates the elapsed time of each tick: sample t_k = t_0 + k h by
+            # the stamps, the odometry nearest to each
             i0 = realtime_start()
-            picked = [odometry[i0 + k * ticks] for k in range(n_steps + 1)]
+            stamps = np.array([rec[0] for rec in odometry[i0:]], dtype=np.int64)
+            wanted = stamps[0] + np.round(np.arange(n_steps + 1) * h * 1e9).astype(np.int64)
+            idx = np.clip(np.searchsorted(stamps, wanted), 1, stamps.size - 1)
+            idx -= (wanted - stamps[idx - 1]) < (stamps[idx] - wanted)
+            picked = [odometry[i0 + int(i)] for i in idx]
         else:
             samples = lockstep_samples()
             picked = [samples[k] for k in range(n_steps + 1)]
@@ -352,7 +349,7 @@ def main(argv=None) -> int:
         "Synthesize K, run the controller against the simulator over DDS (one process) and compare "
         "with the offline prediction."))
     ap.add_argument("scenario", nargs="?", default=None,
-                    help="scenario YAML (default: the paper scenario config/epuck_line.yaml)")
+                    help="scenario YAML (default: the paper scenario config/scenarios/epuck_line.yaml)")
     ap.add_argument("--json", action="store_true", help="print one JSON object to stdout")
     ap.add_argument("--plot", help="write an x-y plot (reference, prediction, DDS run) to this PNG")
     ap.add_argument("--realtime", action="store_true",

@@ -1,28 +1,34 @@
 """The gains file: K and everything needed to apply it, as a ROS 2 parameters file.
 
 The file is a standard ``--params-file`` document for the ``lti_controller``
-node::
+node, under a wildcard key so that it applies in any namespace::
 
-    lti_controller:
+    /**/lti_controller:
       ros__parameters:
         gain_matrix: [k11, k12, k13, k21, k22, k23]   # K row-major, 2 x dim
-        features: pose                                # or pose_affine
-        observed: [x, y, theta]                       # partial observation: a subset
-        saturation: clip
+        features: "pose"                              # or "pose_affine"
+        observed: ["x", "y", "theta"]                 # partial observation: a subset
+        saturation: "clip"
         wheel_radius: 0.0205                          # [m]
         wheel_base: 0.052                             # [m]
         max_wheel_speed: 7.0                          # [rad/s]
         control_period: 0.4                           # [s]
 
+Every string value is double-quoted: rcl's own parser (behind ``--ros-args
+--params-file``) reads YAML 1.1 scalars, in which an unquoted ``y`` is a boolean,
+so ``observed: [x, y, theta]`` would be refused. Quoted, rcl and PyYAML read the
+same values.
+
 It is written atomically (temporary file in the same folder, fsync, then
 ``os.replace``), so a reader sees either the old file or the new one, never a
-partial one, even if the writer is killed mid-write.
+partial one, even if the writer is killed mid-write. The file gets the mode
+that the umask gives a new file (``0o666 & ~umask``), as ``open()`` would.
 """
 from __future__ import annotations
 
 import math
 import os
-import tempfile
+import secrets
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,7 +37,8 @@ import yaml
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .model import SATURATION_MODES, RobotParams
 
-NODE_KEYS = ("lti_controller", "/lti_controller", "/**")
+#: Node name the gains file is written for (the controller's default name).
+NODE_NAME = "lti_controller"
 
 
 class GainsFileError(ValueError):
@@ -119,8 +126,38 @@ def gains_from_parameters(params: dict, where: str = "gains") -> Gains:
     return Gains(K, features, saturation, robot, numbers["control_period"])
 
 
-def load_gains(path: str) -> Gains:
-    """Read and validate a gains file; raises :class:`GainsFileError` with the reason."""
+def node_key(node_name: str = NODE_NAME) -> str:
+    """The wildcard key ``/**/<node_name>`` under which a gains file is written.
+
+    ``/**/`` matches every namespace, so ``-r __ns:=/robot_1`` keeps the file in force.
+    """
+    return f"/**/{node_name.rstrip('/').rsplit('/', 1)[-1]}"
+
+
+def _parameters_section(doc: dict, node_name: str = NODE_NAME):
+    """The ``ros__parameters`` mapping of the controller in a parameters document, or None.
+
+    Keys tried, in this order: ``/**/<name>``, ``<name>``, ``/<name>``, ``/**``, any key
+    whose last segment is ``<name>``; failing all, the document's only node section
+    (a gains file written for a controller of another name).
+    """
+    name = node_name.rstrip("/").rsplit("/", 1)[-1]
+    sections = {k: v["ros__parameters"] for k, v in doc.items()
+                if isinstance(k, str) and isinstance(v, dict) and "ros__parameters" in v}
+    for key in (node_key(name), name, f"/{name}", "/**"):
+        if key in sections:
+            return sections[key]
+    for key, params in sections.items():
+        if key.rstrip("/").rsplit("/", 1)[-1] == name:
+            return params
+    return next(iter(sections.values())) if len(sections) == 1 else None
+
+
+def load_gains(path: str, node_name: str = NODE_NAME) -> Gains:
+    """Read and validate a gains file; raises :class:`GainsFileError` with the reason.
+
+    ``node_name`` picks the section when the file holds several (see :func:`_parameters_section`).
+    """
     try:
         with open(path, encoding="utf-8") as fh:
             doc = yaml.safe_load(fh)
@@ -129,12 +166,12 @@ def load_gains(path: str) -> Gains:
     except (yaml.YAMLError, UnicodeDecodeError, ValueError) as exc:
         raise GainsFileError(f"{path}: malformed YAML: {exc}") from None
     if not isinstance(doc, dict):
-        raise GainsFileError(f"{path}: expected a mapping with an 'lti_controller' entry, got "
+        raise GainsFileError(f"{path}: expected a mapping with a '{node_key()}' entry, got "
                              f"{type(doc).__name__}")
-    node = next((doc[k] for k in NODE_KEYS if k in doc), None)
-    if not isinstance(node, dict) or "ros__parameters" not in node:
-        raise GainsFileError(f"{path}: no 'lti_controller: ros__parameters:' section")
-    return gains_from_parameters(node["ros__parameters"], where=path)
+    params = _parameters_section(doc, node_name)
+    if params is None:
+        raise GainsFileError(f"{path}: no '{node_key(node_name)}: ros__parameters:' section")
+    return gains_from_parameters(params, where=path)
 
 
 def atomic_write_text(path: str, text: str) -> None:
@@ -144,7 +181,7 @@ def atomic_write_text(path: str, text: str) -> None:
     """
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
+    fd, tmp = _create_temp(folder, os.path.basename(path))
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
@@ -167,20 +204,78 @@ def atomic_write_text(path: str, text: str) -> None:
         os.close(dir_fd)
 
 
-def dump_gains(gains: Gains, header: str = "") -> str:
-    """The YAML text of a gains file (``header`` lines become comments)."""
+def _create_temp(folder: str, name: str, attempts: int = 100):
+    """Create ``folder/.<name>.<random>.tmp`` exclusively; return ``(fd, path)``.
+
+    Mode ``0o666`` is reduced by the process umask, so the file ends up with the
+    permissions any new file would get (``tempfile.mkstemp`` would force ``0o600``).
+    """
+    for _ in range(attempts):
+        tmp = os.path.join(folder, f".{name}.{secrets.token_hex(6)}.tmp")
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name for {name} in {folder}")
+
+
+class _Quoted(str):
+    """A string value emitted double-quoted (see :func:`dump_parameters`)."""
+
+
+def _quote_values(node):
+    if isinstance(node, dict):
+        return {k: _quote_values(v) for k, v in node.items()}
+    if isinstance(node, (list, tuple)):
+        return [_quote_values(v) for v in node]
+    if isinstance(node, str):
+        return _Quoted(node)
+    return node
+
+
+class _ParamsDumper(yaml.SafeDumper):
+    """SafeDumper that double-quotes :class:`_Quoted` values (keys stay plain).
+
+    A sequence of scalars is written in flow style (``[a, b]``), as the shipped files
+    are, even when its items are quoted.
+    """
+
+    def represent_sequence(self, tag, sequence, flow_style=None):
+        node = super().represent_sequence(tag, sequence, flow_style)
+        node.flow_style = all(isinstance(item, yaml.ScalarNode) for item in node.value)
+        return node
+
+
+_ParamsDumper.add_representer(
+    _Quoted, lambda dumper, value: dumper.represent_scalar("tag:yaml.org,2002:str", str(value),
+                                                           style='"'))
+
+
+def dump_parameters(doc: dict, header: str = "") -> str:
+    """YAML text of a ROS 2 parameters document that rcl and PyYAML read alike.
+
+    Every string *value* is double-quoted, so that rcl's YAML 1.1 scalar rules
+    (``y``, ``on``, ``no`` ... are booleans there) cannot change its type; sequences
+    are written in flow style. ``header`` lines become comments.
+    """
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
-    body = yaml.safe_dump({"lti_controller": {"ros__parameters": gains.parameters()}},
-                          default_flow_style=None, sort_keys=False)
+    body = yaml.dump(_quote_values(doc), Dumper=_ParamsDumper, default_flow_style=None,
+                     sort_keys=False, width=100)
     return "\n".join(lines + [body])
 
 
-def write_gains(path: str, gains: Gains, header: str = "") -> None:
+def dump_gains(gains: Gains, header: str = "", node_name: str = NODE_NAME) -> str:
+    """The YAML text of a gains file for node ``node_name`` (``header`` lines become comments)."""
+    return dump_parameters({node_key(node_name): {"ros__parameters": gains.parameters()}}, header)
+
+
+def write_gains(path: str, gains: Gains, header: str = "", node_name: str = NODE_NAME) -> None:
     """Validate and write a gains file atomically. Non-finite K is refused before anything is written."""
     validate_gain_vector(np.ravel(gains.K), gains.features)
-    text = dump_gains(gains, header)
+    text = dump_gains(gains, header, node_name)
     # the text must load back to the same K: never write what the controller would refuse
-    check = gains_from_parameters(yaml.safe_load(text)["lti_controller"]["ros__parameters"], where=path)
+    check = gains_from_parameters(yaml.safe_load(text)[node_key(node_name)]["ros__parameters"],
+                                  where=path)
     if not np.array_equal(check.K, gains.K):
         raise GainsFileError(f"{path}: gains did not survive the YAML round trip")
     atomic_write_text(path, text)

@@ -68,6 +68,13 @@ def check_positive(value) -> Optional[str]:
     return None
 
 
+def check_nonnegative(value) -> Optional[str]:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or value < 0:
+        return f"must be a finite number >= 0, got {value!r}"
+    return None
+
+
 def check_frame(value) -> Optional[str]:
     if not value.strip() or any(c.isspace() for c in value):
         return f"must be a non-empty name without whitespace, got {value!r}"
@@ -116,7 +123,11 @@ def declare_all(node, table: dict) -> None:
 
 
 def declare(node, name: str, spec: ParamSpec, value=None, ignore_override: bool = False) -> None:
-    """Declare ``name`` on ``node`` with the spec's descriptor (``value`` replaces the default)."""
+    """Declare ``name`` on ``node`` with the spec's descriptor (``value`` replaces the default).
+
+    A spec whose default is a :class:`rclpy.parameter.Parameter.Type` declares a statically
+    typed parameter that is not set unless an override (``-p``, ``--params-file``) sets it.
+    """
     node.declare_parameter(name, spec.default if value is None else value,
                            ParameterDescriptor(description=spec.description, read_only=spec.read_only,
                                                **spec.extra),
@@ -145,17 +156,23 @@ def validate(table: dict, params, special: Optional[Callable] = None) -> SetPara
     return SetParametersResult(successful=True)
 
 
-def run_node(name: str, make_node: Callable, args=None, executor=None) -> int:
+def run_node(name: str, make_node: Callable, args=None,
+             make_executor: Optional[Callable] = None) -> int:
     """Body of every node's ``main()``: init, spin, and always destroy and shut down.
+
+    ``make_executor()`` builds the executor (default: a SingleThreadedExecutor) *after*
+    ``rclpy.init``: an executor binds to the default context when it is created, so one
+    made before ``init`` cannot spin.
 
     Returns the process exit code: 0, or 2 when a parameter is invalid (the message,
     which names the parameter, goes to stderr).
     """
     rclpy.init(args=args)
     node = None
-    executor = executor if executor is not None else SingleThreadedExecutor()
+    executor = None
     code = 0
     try:
+        executor = (make_executor or SingleThreadedExecutor)()
         node = make_node()
         executor.add_node(node)
         executor.spin()
@@ -165,7 +182,8 @@ def run_node(name: str, make_node: Callable, args=None, executor=None) -> int:
         print(f"{name}: invalid parameter: {exc}", file=sys.stderr)
         code = 2
     finally:
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

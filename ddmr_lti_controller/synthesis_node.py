@@ -9,9 +9,9 @@ Service ``~/synthesize`` (``std_srvs/Trigger``):
    ``message = "busy"``),
 3. writes ``gains_file`` atomically (:func:`gains_file.write_gains`; a failed
    synthesis leaves the file exactly as it was),
-4. makes the running controller use the new K without a restart by calling its
-   ``<controller_node>/reload_gains`` service (asynchronous call, answer awaited
-   for at most ``reload_timeout`` seconds). Reloading from the file was chosen over
+4. makes the running controllers use the new K without a restart by calling the
+   ``<name>/reload_gains`` service of each name in ``controller_nodes`` (asynchronous
+   calls, each answer awaited for at most ``reload_timeout`` seconds). Reloading from the file was chosen over
    setting ``gain_matrix`` remotely because the file also carries the features,
    saturation and robot parameters the K was made for, and the controller checks
    them; its answer is logged. The synthesis counts as successful once the file is
@@ -19,8 +19,13 @@ Service ``~/synthesize`` (``std_srvs/Trigger``):
    file).
 
 The response carries the result: ``message`` is the JSON summary that
-``ddmr-synthesize --json`` prints (including ``gains_file``), or the reason of the
+``ddmr-synthesize --json`` prints (including ``gains_file``, plus ``reload``: one
+``{controller, success, message}`` per notified controller), or the reason of the
 failure.
+
+Paths accept ``package://<pkg>/<path>`` and ``~/`` (:mod:`ddmr_lti_controller.resources`);
+the shipped ``config/params/gain_synthesis.yaml`` names the shipped paper scenario and
+writes ``~/.ros/ddmr_lti_controller/epuck_line_gains.yaml``.
 
 The service callback waits for its worker, so the node must be spun by a
 :class:`rclpy.executors.MultiThreadedExecutor` (as :func:`main` does); the service
@@ -41,9 +46,10 @@ from std_srvs.srv import Trigger
 
 from .cli import run_synthesis
 from .gains_file import GainsFileError
+from .resources import ResourceError, resolve_path
 from .scenario import METHODS, ScenarioError, load_scenario
-from .ros_common import (ParamSpec, check_frame, check_positive, choice, choice_field, declare_all,
-                         float_range, int_range, run_node, validate)
+from .ros_common import (ParamSpec, check_frame, check_positive, choice, choice_field, constraints,
+                         declare_all, float_range, int_range, run_node, validate)
 from .synthesis import SynthesisError
 
 NODE_NAME = "gain_synthesis"
@@ -58,6 +64,17 @@ def _check_path(value) -> Optional[str]:
     return None
 
 
+def _check_names(value) -> Optional[str]:
+    names = list(value)
+    if not names:
+        return "must name at least one controller node"
+    for name in names:
+        reason = check_frame(name)
+        if reason is not None:
+            return f"entry {name!r} {reason}"
+    return None
+
+
 def _check_n_starts(value) -> Optional[str]:
     if not 0 <= value <= 4096:
         return f"must be in 0..4096 (0: the scenario's synthesis.n_starts), got {value}"
@@ -66,17 +83,18 @@ def _check_n_starts(value) -> Optional[str]:
 
 # All may change at runtime (they are read at every request).
 _PARAMETERS = {
-    "scenario_file": ParamSpec("", "Scenario YAML to synthesize K for (read at every request).", False, {},
-                               _check_path),
-    "gains_file": ParamSpec("", "Gains file to write (atomically) and that the controller reloads.", False, {},
-                            _check_path),
+    "scenario_file": ParamSpec("", "Scenario YAML to synthesize K for (read at every request; "
+                               "package://<pkg>/<path> and ~/ are resolved).", False, {}, _check_path),
+    "gains_file": ParamSpec("", "Gains file to write (atomically) and that the controllers reload "
+                            "(package://<pkg>/<path> and ~/ are resolved).", False, {}, _check_path),
     "method": ParamSpec("lbfgs", "Synthesis method: lbfgs, paper_gd or paper_vectorized.", False,
                         choice_field(METHODS), choice(METHODS)),
     "n_starts": ParamSpec(0, "Starting gains of lbfgs (0: the scenario's synthesis.n_starts).", False,
                           int_range(0, 4096), _check_n_starts),
-    "controller_node": ParamSpec("lti_controller", "Controller whose ~/reload_gains is called after a "
-                                 "successful synthesis (relative names resolve in this node's namespace).",
-                                 False, {}, check_frame),
+    "controller_nodes": ParamSpec(["lti_controller"], "Controllers whose ~/reload_gains is called "
+                                  "after a successful synthesis (relative names resolve in this node's "
+                                  "namespace).", False, constraints("non-empty list of node names"),
+                                  _check_names),
     "reload_timeout": ParamSpec(5.0, "Longest wait [s] for the controller's reload_gains answer.", False,
                                 float_range(1e-3, 600.0), check_positive),
 }
@@ -106,13 +124,23 @@ class GainSynthesisNode(Node):
         self._busy = threading.Lock()
         self._reload_clients: dict = {}  # controller name -> Trigger client
         self._clients_lock = threading.Lock()
-        self.last_reload: Optional[tuple] = None  # (success, message) of the last notification
+        #: ``[(controller, success, message), ...]`` of the last notification (None: never notified)
+        self.last_reload: Optional[list] = None
         self._service = self.create_service(Trigger, "~/synthesize", self._on_synthesize,
                                             callback_group=self._group)
         self.get_logger().info(
-            f"gain synthesis ready: scenario_file={self._param('scenario_file')!r}, "
-            f"gains_file={self._param('gains_file')!r}, method={self._param('method')}, "
-            f"controller_node={self._param('controller_node')!r}")
+            f"gain synthesis ready: scenario_file={self._describe_path('scenario_file')}, "
+            f"gains_file={self._describe_path('gains_file')}, method={self._param('method')}, "
+            f"controller_nodes={list(self._param('controller_nodes'))}")
+
+    def _describe_path(self, name: str) -> str:
+        """``'value'``, plus `` (= resolved)`` when the value is a package:// or ~ path."""
+        value = str(self._param(name))
+        try:
+            resolved = resolve_path(value)
+        except ResourceError as exc:
+            return f"{value!r} (unresolved: {exc})"
+        return repr(value) if resolved == value else f"{value!r} (= {resolved})"
 
     # ------------------------------------------------------------------ parameters
 
@@ -160,11 +188,13 @@ class GainSynthesisNode(Node):
         if not gains_file:
             outcome["message"] = "gains_file is not set"
             return
+        controllers = [str(c) for c in self._param("controller_nodes")]
         try:
-            scenario = load_scenario(scenario_file)
+            scenario = load_scenario(resolve_path(scenario_file))
             self.get_logger().info(f"synthesizing K for {scenario_file} ({method})...")
-            summary, result, _ = run_synthesis(scenario, gains_file, method, n_starts)
-        except ScenarioError as exc:
+            summary, result, _ = run_synthesis(scenario, resolve_path(gains_file), method, n_starts,
+                                               node_name=controllers[0])
+        except (ScenarioError, ResourceError) as exc:
             outcome["message"] = f"scenario error: {exc}"
             return
         except SynthesisError as exc:
@@ -176,13 +206,18 @@ class GainSynthesisNode(Node):
         except Exception as exc:  # noqa: BLE001 - never let the worker die silently
             outcome["message"] = f"synthesis failed: {type(exc).__name__}: {exc}"
             return
-        outcome["success"], outcome["message"] = True, json.dumps(summary)
         self.get_logger().info(f"wrote {gains_file}: J = {summary['J']:.6g}, K = {summary['K']}")
-        try:
-            self.last_reload = self._notify_controller()
-        except Exception as exc:  # noqa: BLE001 - the file is written; report, do not fail
-            self.last_reload = (False, f"notifying the controller failed: {type(exc).__name__}: {exc}")
-            self.get_logger().error(self.last_reload[1])
+        reloads = []
+        for name in controllers:
+            try:
+                ok, message = self._notify_controller(name)
+            except Exception as exc:  # noqa: BLE001 - the file is written; report, do not fail
+                ok, message = False, f"notifying the controller failed: {type(exc).__name__}: {exc}"
+                self.get_logger().error(message)
+            reloads.append((name, ok, message))
+        self.last_reload = reloads
+        summary["reload"] = [{"controller": n, "success": ok, "message": m} for n, ok, m in reloads]
+        outcome["success"], outcome["message"] = True, json.dumps(summary)
 
     def _reload_client(self, name: str):
         with self._clients_lock:
@@ -192,9 +227,8 @@ class GainSynthesisNode(Node):
                                                                 callback_group=self._group)
             return self._reload_clients[name]
 
-    def _notify_controller(self) -> tuple[bool, str]:
-        """Ask the controller to reload the gains file; wait for its answer (bounded)."""
-        name = str(self._param("controller_node"))
+    def _notify_controller(self, name: str) -> tuple[bool, str]:
+        """Ask controller ``name`` to reload the gains file; wait for its answer (bounded)."""
         timeout = float(self._param("reload_timeout"))  # [s]
         client = self._reload_client(name)
         if not client.wait_for_service(timeout_sec=min(timeout, 1.0)):
@@ -221,7 +255,7 @@ class GainSynthesisNode(Node):
 def main(args=None) -> int:
     """Entry point of the ``gain_synthesis`` executable (exit code 2 on invalid parameters)."""
     return run_node(NODE_NAME, GainSynthesisNode, args,
-                    executor=MultiThreadedExecutor(num_threads=EXECUTOR_THREADS))
+                    make_executor=lambda: MultiThreadedExecutor(num_threads=EXECUTOR_THREADS))
 
 
 if __name__ == "__main__":

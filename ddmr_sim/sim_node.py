@@ -13,9 +13,14 @@ through the usual ROS 2 interfaces:
 Two stepping modes exist:
 
 real time (``lockstep: false``)
-    A wall timer at ``rate`` [Hz] advances the state by ``1/rate`` [s] with the last
-    command (zero when none arrived or when it is older than ``cmd_timeout`` [s]) and
-    publishes one odometry message per tick, stamped with the node clock.
+    A wall timer at ``rate`` [Hz] advances the state with the last command (zero when
+    none arrived or when it is older than ``cmd_timeout`` [s]) by the time that
+    actually elapsed since the previous tick (steady clock), at most
+    ``max_time_step`` [s], and publishes one odometry message per tick, stamped with
+    the node clock. A late tick therefore does not slow the simulated robot down; a
+    tick later than ``max_time_step`` integrates only that much (the robot then lags
+    the wall clock) and every tick later than two periods is reported in a throttled
+    warning.
 lockstep (``lockstep: true``)
     Every received command advances the state by exactly one ``control_period`` [s]
     and publishes exactly one odometry message stamped with the simulated time
@@ -69,6 +74,9 @@ LOCKSTEP_STALL_REPUBLISH_PERIOD = 1.0
 #: Minimum interval [s] between two warnings about non-finite commands.
 NONFINITE_WARN_THROTTLE = 1.0
 
+#: Minimum interval [s] between two warnings about late real-time ticks.
+LATE_WARN_THROTTLE = 5.0
+
 _NS_PER_S = 1_000_000_000
 
 
@@ -120,7 +128,7 @@ _PARAMETERS = {
         "(a runtime change takes effect at the next reset).",
         False, constraints("exactly 3 finite numbers"), _check_initial_pose),
     "rate": ParamSpec(
-        50.0, "Simulation step rate [Hz] in real-time mode (step 1/rate s).", True,
+        50.0, "Simulation tick rate [Hz] in real-time mode (one odometry message per tick).", True,
         float_range(0.1, 1000.0), check_positive),
     "control_period": ParamSpec(
         0.4, "Step duration h [s] per received command in lockstep mode.", True,
@@ -138,6 +146,10 @@ _PARAMETERS = {
     "cmd_timeout": ParamSpec(
         0.5, "Real-time mode: a command older than this [s] is replaced by zero.", False,
         float_range(1e-3, 3600.0), check_positive),
+    "max_time_step": ParamSpec(
+        0.1, "Real-time mode: longest time [s] integrated at one tick; each tick integrates the "
+        "time elapsed since the previous one, up to this (a later tick is reported).", True,
+        float_range(1e-3, 10.0), check_positive),
     "use_stamped": ParamSpec(
         False, "Subscribe geometry_msgs/TwistStamped instead of Twist on cmd_vel.", True,
         {}),
@@ -180,6 +192,7 @@ class EpuckSimNode(Node):
         self._lockstep = bool(self._param("lockstep"))
         self._use_stamped = bool(self._param("use_stamped"))
         self._rate = float(self._param("rate"))
+        self._max_time_step = float(self._param("max_time_step"))  # [s]
         self._control_period = float(self._param("control_period"))
         self._seed = int(self._param("seed"))
         self._robot = model.RobotParams(
@@ -199,6 +212,9 @@ class EpuckSimNode(Node):
         self._waiting_for_command = True
         self._rng = np.random.default_rng(self._seed)
         self.stale_commands = 0        # lockstep + use_stamped: answers to stale odometry dropped
+        self._last_tick = None         # real time: time.monotonic() [s] of the previous tick
+        self.late_ticks = 0            # real time: ticks later than two periods
+        self.lost_time = 0.0           # real time: elapsed time [s] not integrated (beyond the cap)
         self._last_lockstep = None     # lockstep: (ClockMsg, Odometry) of the current step
         self._lockstep_published_at = 0.0  # time.monotonic() [s] of its last (re-)publication
         self._reset_state()
@@ -260,6 +276,7 @@ class EpuckSimNode(Node):
     # ------------------------------------------------------------------ state
 
     def _reset_state(self) -> None:
+        self._last_tick = None
         self._q = self._initial_pose.copy()
         self._u = np.zeros(2)
         self._cmd_wall_time = None
@@ -319,7 +336,28 @@ class EpuckSimNode(Node):
             self._steps += 1
             self._publish_lockstep_odom()
 
+    def _tick_duration(self) -> float:
+        """Time [s] to integrate at this tick: the elapsed time since the previous tick, capped."""
+        now = time.monotonic()
+        period = 1.0 / self._rate
+        elapsed = period if self._last_tick is None else now - self._last_tick
+        self._last_tick = now
+        if elapsed > 2.0 * period:
+            self.late_ticks += 1
+            lost = max(0.0, elapsed - self._max_time_step)
+            self.lost_time += lost
+            self.get_logger().warning(
+                f"real-time tick {elapsed * 1e3:.1f} ms after the previous one (period "
+                f"{period * 1e3:.1f} ms): "
+                + (f"integrating max_time_step = {self._max_time_step} s, the simulation falls "
+                   f"{lost:.3f} s behind the wall clock" if lost > 0.0
+                   else "the elapsed time is integrated")
+                + f"; {self.late_ticks} late tick(s) so far",
+                throttle_duration_sec=LATE_WARN_THROTTLE)
+        return min(elapsed, self._max_time_step)
+
     def _on_realtime_tick(self) -> None:
+        dt = self._tick_duration()
         u = self._u
         if self._cmd_wall_time is None:
             u = np.zeros(2)
@@ -330,7 +368,7 @@ class EpuckSimNode(Node):
                     f"no cmd_vel for more than cmd_timeout={self._cmd_timeout} s: "
                     "commands are stale, the robot stopped")
                 self._stale_reported = True
-        self._q = model.step(self._q, u, self._robot, 1.0 / self._rate)
+        self._q = model.step(self._q, u, self._robot, dt)
         self._publish_odom(self.get_clock().now().to_msg(), u)
 
     def _republish_lockstep_odom(self) -> None:

@@ -18,7 +18,7 @@ from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.synthesis import lbfgs_synthesis
 from ddmr_lti_controller.trajectory import Circle
 
-LINE_YAML = os.path.join(os.path.dirname(__file__), "..", "config", "epuck_line.yaml")
+LINE_YAML = os.path.join(os.path.dirname(__file__), "..", "config", "scenarios", "epuck_line.yaml")
 ROBOT = model.RobotParams()
 
 

@@ -10,7 +10,7 @@ import yaml
 
 from ddmr_lti_controller.cli import evaluate_main, synthesize_main
 
-CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "epuck_line.yaml")
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "scenarios", "epuck_line.yaml")
 KEYS = {"J", "initial_J", "E", "final_position_error", "max_wheel_speed", "K", "features", "method",
         "iterations", "rollouts", "wall_s", "converged", "cost_history"}
 
@@ -22,13 +22,13 @@ def test_synthesize_json_and_evaluate_recompute_J_exactly(tmp_path, capsys):
     out, err = capsys.readouterr()
     summary = json.loads(out)
     assert KEYS <= set(summary)
-    assert "iteration" in err  # progress on stderr
+    assert err == ""  # stderr is not a terminal: no progress output at all
     assert plot.stat().st_size > 10_000
     assert evaluate_main([CONFIG, "--gains", str(gains), "--json"]) == 0
     evaluated = json.loads(capsys.readouterr().out)
     assert evaluated["J"] == summary["J"]  # bit-identical: same K, same rollout
     assert evaluated["E"] == summary["E"]
-    params = yaml.safe_load(gains.read_text())["lti_controller"]["ros__parameters"]
+    params = yaml.safe_load(gains.read_text())["/**/lti_controller"]["ros__parameters"]
     assert len(params["gain_matrix"]) == 6 and params["features"] == "pose"
 
 
@@ -67,3 +67,47 @@ def test_installed_script_runs(tmp_path):
         pytest.skip("ddmr-synthesize is not installed next to this interpreter")
     proc = subprocess.run([exe, "/nonexistent.yaml"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "cannot read" in proc.stderr
+
+
+def test_progress_is_one_updating_line_on_a_terminal(tmp_path):
+    """On a terminal the progress is one line rewritten with carriage returns, ended by a
+    newline before the summary; ``--quiet`` prints none."""
+    import pty
+    import select
+
+    exe = shutil.which("ddmr-synthesize", path=os.path.dirname(sys.executable))
+    if exe is None:
+        pytest.skip("ddmr-synthesize is not installed next to this interpreter")
+    doc = yaml.safe_load(open(CONFIG))
+    doc["duration"] = 8.0
+    doc["synthesis"] = {"n_starts": 2}
+    sc = tmp_path / "s.yaml"
+    sc.write_text(yaml.safe_dump(doc))
+    outputs = {}
+    for quiet in (False, True):
+        master, slave = pty.openpty()
+        proc = subprocess.Popen([exe, str(sc), "--json"] + (["--quiet"] if quiet else []),
+                                stdout=subprocess.PIPE, stderr=slave, text=False)
+        os.close(slave)
+        chunks = []
+        while True:
+            ready, _, _ = select.select([master], [], [], 60.0)
+            if not ready:
+                break
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # the child closed the terminal
+                break
+            if not data:
+                break
+            chunks.append(data)
+        out, _ = proc.communicate(timeout=60)
+        os.close(master)
+        assert proc.returncode == 0
+        json.loads(out)  # stdout is the summary alone
+        outputs[quiet] = b"".join(chunks).decode()
+    progress = outputs[False]
+    assert progress.count("\r") >= 2, progress  # rewritten in place, more than once
+    assert progress.count("\n") == 1 and progress.endswith("\n"), repr(progress[-200:])
+    assert "iteration" in progress and "J = " in progress
+    assert outputs[True] == ""

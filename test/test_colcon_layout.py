@@ -82,7 +82,61 @@ def test_python_packages_installed(install_dir):
 
 
 def test_config_files_installed(install_dir):
-    configs = sorted(p.name for p in (REPO / "config").glob("*.yaml"))
+    configs = sorted(p.relative_to(REPO / "config") for p in (REPO / "config").rglob("*.yaml"))
+    assert len(configs) >= 9
     installed = install_dir / PACKAGE / "share" / PACKAGE / "config"
     for name in configs:
         assert (installed / name).is_file(), f"config/{name} not installed"
+
+
+# What `ros2 run ddmr_lti_controller <exe> ARGS` does after `source install/setup.bash`:
+# find the package prefix in the ament index (AMENT_PREFIX_PATH, set by setup.bash) and
+# execute <prefix>/lib/ddmr_lti_controller/<exe> ARGS. ros2cli is not on these registries,
+# so the same resolution is done here with ament_index_python, in a bash that sourced the
+# README's setup file.
+ROS2_RUN = """
+set -e
+source "$1/setup.bash"
+prefix=$(python3 -c 'from ament_index_python.packages import get_package_prefix as p; print(p("ddmr_lti_controller"))')
+share=$(python3 -c 'from ament_index_python.packages import get_package_share_directory as s; print(s("ddmr_lti_controller"))')
+echo "prefix=$prefix"
+echo "share=$share"
+shift
+exe=$1; shift
+exec "$prefix/lib/ddmr_lti_controller/$exe" "$@"
+"""
+
+
+def test_readme_source_line_and_ros2_run_resolution(install_dir, tmp_path):
+    """``source install/setup.bash`` (the README's line) exists and makes the package
+    resolvable; the executable found there starts from the installed parameter file, reads
+    the installed scenario through ``package://`` and answers ``~/synthesize``."""
+    from ros_helpers import BIN, NodeProcess, ros_env, run_tool
+
+    assert (install_dir / "setup.bash").is_file(), "colcon-bash did not write install/setup.bash"
+    home = tmp_path / "home"
+    home.mkdir()
+    env = ros_env(home, PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}")
+    env.pop("AMENT_PREFIX_PATH", None)
+    script = tmp_path / "ros2_run.sh"
+    script.write_text(ROS2_RUN)
+    ns = f"/colcon_{os.getpid()}"
+    share = install_dir / PACKAGE / "share" / PACKAGE
+    node = NodeProcess(["bash", script, install_dir, "gain_synthesis", "--ros-args", "--params-file",
+                        share / "config" / "params" / "gain_synthesis.yaml", "-r", f"__ns:={ns}"],
+                       env, tmp_path / "gain_synthesis.log", cwd=str(tmp_path))
+    try:
+        out = node.wait_for("ready")
+        assert f"prefix={install_dir / PACKAGE}" in out and f"share={share}" in out, out
+        # the installed code resolves package:// to the installed share directory
+        assert f"(= {share / 'config' / 'scenarios' / 'epuck_line.yaml'})" in out, out
+        call = run_tool([os.path.join(BIN, "ddmr-trigger"), f"{ns}/gain_synthesis/synthesize",
+                         "--timeout", "180"], env, timeout=240, cwd=str(tmp_path))
+        assert call.returncode == 0 and call.stdout.startswith("success: true"), \
+            call.stdout + call.stderr + node.output()[-2000:]
+        written = home / ".ros" / "ddmr_lti_controller" / "epuck_line_gains.yaml"
+        assert written.is_file()
+        assert node.stop() == 0, node.output()[-2000:]
+        assert "Traceback" not in node.output()
+    finally:
+        node.kill()

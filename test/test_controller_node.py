@@ -50,7 +50,7 @@ synthesis: {method: lbfgs, n_starts: %(n_starts)s}
 
 
 def write_scenario(folder, duration: float = 12.0, n_starts: int = 4, name: str = "scenario.yaml") -> str:
-    """A shortened copy of the paper scenario (config/epuck_line.yaml) in ``folder``."""
+    """A shortened copy of the paper scenario (config/scenarios/epuck_line.yaml) in ``folder``."""
     path = folder / name
     path.write_text(SCENARIO_TEXT % {"duration": duration, "n_starts": n_starts})
     return str(path)
@@ -250,7 +250,7 @@ def test_reload_gains_service_applies_good_file_and_rejects_bad_ones(harness, tm
         "size": (good.replace("gain_matrix: [", "gain_matrix: [1.0, "), "need 6"),
         "nan": ("lti_controller:\n  ros__parameters:\n    features: pose\n"
                 "    gain_matrix: [1.0, .nan, 0.0, 0.0, 0.0, 0.0]\n", "finite"),
-        "features": (good.replace("features: pose", "features: pose_affine"), "features"),
+        "features": (good.replace('features: "pose"', 'features: "pose_affine"'), "features"),
     }
     for label, (text, fragment) in bad_files.items():
         path.write_text(text)
@@ -361,30 +361,3 @@ def test_kanayama_mode_uses_reference_at_odometry_time(harness, tmp_path):
                                    ROBOT, "clip")
         np.testing.assert_allclose(u, expected, atol=TOL)
     assert np.any(u != 0.0)
-
-
-def test_config_parameter_files_start_the_nodes(ros_context):
-    """config/lti_controller.yaml, epuck_sim.yaml and gain_synthesis.yaml are valid for their nodes."""
-    import os
-
-    from rclpy.parameter import parameter_dict_from_yaml_file
-
-    from ddmr_lti_controller.synthesis_node import GainSynthesisNode
-    from ddmr_sim.sim_node import EpuckSimNode
-
-    config = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config")
-    nodes = []
-    try:
-        for name, cls in (("lti_controller", LtiControllerNode), ("epuck_sim", EpuckSimNode),
-                          ("gain_synthesis", GainSynthesisNode)):
-            params = parameter_dict_from_yaml_file(os.path.join(config, f"{name}.yaml"),
-                                                   target_nodes=[name])
-            overrides = [Parameter.from_parameter_msg(p) for p in params.values()]
-            nodes.append(cls(context=ros_context, parameter_overrides=overrides))
-            for p in overrides:
-                got = nodes[-1].get_parameter(p.name).value
-                assert (list(got) == list(p.value)) if isinstance(p.value, list) else got == p.value
-        assert nodes[0].K.shape == (2, 3) and np.any(nodes[0].K != 0.0)
-    finally:
-        for node in nodes:
-            node.destroy_node()

@@ -260,9 +260,29 @@ def test_dds_round_faulty_messages_never_give_unsafe_commands(harness):
     ("scenario_file", "/nonexistent/scenario.yaml"),
 ])
 def test_invalid_parameter_at_start_fails_naming_it(ros_context, name, value):
+    overrides = [Parameter(name, value=value)]
+    if name != "gain_matrix":  # valid gains, so that the one invalid value is what fails
+        overrides += gains_params(K_A)
     with pytest.raises((InvalidParameterValueException, InvalidParameterTypeException)) as info:
-        LtiControllerNode(context=ros_context, parameter_overrides=[Parameter(name, value=value)])
+        LtiControllerNode(context=ros_context, parameter_overrides=overrides)
     assert name in str(info.value)
+
+
+@pytest.mark.parametrize("features", [[], [Parameter("features", value="pose_affine")]])
+def test_no_gains_at_start_fails_naming_both_sources(ros_context, features):
+    """Neither gains_file nor gain_matrix: the controller refuses to start (it would drive
+    with K = 0), and the message names both ways to give it a gain."""
+    with pytest.raises(InvalidParameterValueException) as info:
+        LtiControllerNode(context=ros_context, parameter_overrides=features)
+    text = str(info.value)
+    assert "gains_file" in text and "gain_matrix" in text and "no gains" in text, text
+    assert ("2 x 4" if features else "2 x 3") in text
+    # the Kanayama baseline needs no K
+    node = LtiControllerNode(context=ros_context, parameter_overrides=features + [
+        Parameter("controller_mode", value="kanayama"),
+        Parameter("scenario_file", value=os.path.join(os.path.dirname(os.path.dirname(
+            os.path.abspath(__file__))), "config", "scenarios", "epuck_line.yaml"))])
+    node.destroy_node()
 
 
 def test_invalid_parameter_at_runtime_rejected_old_value_kept(harness):

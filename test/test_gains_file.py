@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from ddmr_lti_controller.features import Features
-from ddmr_lti_controller.gains_file import Gains, GainsFileError, load_gains, validate_gain_vector, write_gains
+from ddmr_lti_controller.gains_file import (Gains, GainsFileError, dump_gains, load_gains,
+                                            validate_gain_vector, write_gains)
 from ddmr_lti_controller.model import RobotParams
 
 
@@ -30,6 +31,35 @@ def test_round_trip_is_exact(tmp_path, features):
     assert "ros__parameters" in path.read_text()
 
 
+def test_written_for_any_node_name_and_namespace(tmp_path):
+    """The section key is /**/<node>: a file written for another controller name loads, and
+    with several sections the controller's own is picked."""
+    g = make_gains()
+    path = tmp_path / "g.yaml"
+    write_gains(str(path), g, node_name="/robot_1/ctrl")
+    assert path.read_text().count("/**/ctrl:") == 1
+    np.testing.assert_array_equal(load_gains(str(path)).K, g.K)
+    other = make_gains(K=np.ones((2, 3)))
+    path.write_text(path.read_text() + dump_gains(other))
+    np.testing.assert_array_equal(load_gains(str(path), node_name="ctrl").K, g.K)
+    np.testing.assert_array_equal(load_gains(str(path)).K, other.K)  # lti_controller's section
+
+
+def test_file_mode_follows_the_umask(tmp_path):
+    old = os.umask(0o027)
+    try:
+        write_gains(str(tmp_path / "a.yaml"), make_gains())
+    finally:
+        os.umask(old)
+    assert (tmp_path / "a.yaml").stat().st_mode & 0o777 == 0o640
+    os.umask(0o022)
+    try:
+        write_gains(str(tmp_path / "b.yaml"), make_gains())
+    finally:
+        os.umask(old)
+    assert (tmp_path / "b.yaml").stat().st_mode & 0o777 == 0o644
+
+
 def test_validate_gain_vector_reasons():
     with pytest.raises(ValueError, match="has 5 values; features 'pose' .* need 6"):
         validate_gain_vector([1, 2, 3, 4, 5], Features("pose"))
@@ -41,7 +71,8 @@ def test_validate_gain_vector_reasons():
 @pytest.mark.parametrize("text,reason", [
     ("lti_controller: {ros__parameters: {gain_matrix: [1, 2\n", "malformed YAML"),
     ("- 1\n", "expected a mapping"),
-    ("other_node: {ros__parameters: {}}\n", "no 'lti_controller: ros__parameters:' section"),
+    ("node_a: {ros__parameters: {}}\nnode_b: {ros__parameters: {}}\n",
+     "no '/\\*\\*/lti_controller: ros__parameters:' section"),
     ("lti_controller: {ros__parameters: {features: pose}}\n", "missing key"),
     ("lti_controller: {ros__parameters: {features: pose, gain_matrix: [1, 2, 3]}}\n", "has 3 values"),
     ("lti_controller: {ros__parameters: {features: pose, gain_matrix: [1, 2, 3, 4, 5, .nan]}}\n", "must be finite"),

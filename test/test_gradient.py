@@ -10,7 +10,7 @@ from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.rollout import Problem, cost, simulate
 from ddmr_lti_controller.scenario import load_scenario
 
-CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "epuck_line.yaml")
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "scenarios", "epuck_line.yaml")
 
 
 def paper_problem(**changes):

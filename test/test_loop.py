@@ -1,6 +1,6 @@
 """Closed loop over DDS: simulator + controller in one process reproduce the offline prediction.
 
-* lockstep, the whole paper scenario (config/epuck_line.yaml, 150 steps): the largest
+* lockstep, the whole paper scenario (config/scenarios/epuck_line.yaml, 150 steps): the largest
   position difference from :func:`rollout.simulate` is below 1e-6 m;
 * real time (simulator at 50 Hz of wall time, controller timer at the control period):
   the final position is within 2 cm of the prediction. To keep the test short this uses
@@ -29,7 +29,7 @@ from ddmr_lti_controller.scenario import load_scenario  # noqa: E402
 from test_controller_node import write_scenario  # noqa: E402
 
 PAPER = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config",
-                     "epuck_line.yaml")
+                     "scenarios", "epuck_line.yaml")
 
 
 def synthesized(scenario, folder) -> tuple[str, object]:

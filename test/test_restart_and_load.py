@@ -388,7 +388,9 @@ def test_every_numeric_parameter_has_an_enforced_range(ros_context, cls):
     """Scalar numbers: a range in the descriptor, containing the default, enforced at runtime
     (writable) or at start (read-only). Number arrays (rclpy applies no range to arrays):
     their constraints are stated in ``additional_constraints`` and checked by the node."""
-    node = cls(context=ros_context)
+    base = ([Parameter("gain_matrix", value=[float(v) for v in K_A.ravel()])]
+            if cls is LtiControllerNode else [])  # a controller needs a gain to start
+    node = cls(context=ros_context, parameter_overrides=base)
     checked = []
     try:
         for name in node.list_parameters([], 0).names:
@@ -415,6 +417,6 @@ def test_every_numeric_parameter_has_an_enforced_range(ros_context, cls):
     assert checked, f"{cls.__name__} declares no numeric parameter?"
     for name, read_only, beyond in checked:  # every one (read-only too) is enforced at start
         with pytest.raises(InvalidParameterValueException) as info:
-            cls(context=ros_context, parameter_overrides=[Parameter(name, value=beyond)])
+            cls(context=ros_context, parameter_overrides=base + [Parameter(name, value=beyond)])
         assert name in str(info.value)
     print(f"\n{cls.__name__}: ranges checked for {[c[0] for c in checked]}")

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from ddmr_lti_controller.scenario import ScenarioError, load_scenario, loads_scenario, parse_scenario
 
-CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "epuck_line.yaml")
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "scenarios", "epuck_line.yaml")
 
 
 def paper_doc():

@@ -301,9 +301,10 @@ def test_odom_noise_only_on_published_pose(harness):
 
 # ------------------------------------------------------------------------- real time
 
-def test_realtime_constant_command_consistent_with_elapsed_steps(harness):
-    rate = 50.0
-    harness.start(rate=rate)
+def test_realtime_constant_command_moves_along_the_heading(harness):
+    """Real time over DDS: a constant command moves the robot straight along x, every
+    odometry message carries the applied twist, and the position never goes back."""
+    harness.start(rate=50.0)
     wait_initial_odom(harness)
     v = 0.05  # [m/s], straight ahead from heading 0
     timer = harness.probe.create_timer(0.1, lambda: harness.send(v, 0.0))
@@ -311,25 +312,49 @@ def test_realtime_constant_command_consistent_with_elapsed_steps(harness):
 
     def moving():
         return [m for m in harness.odom if m.twist.twist.linear.x > 0.0]
-    assert spin_until(harness.executor, moving, WAIT)
-    start = len(moving())
-    t0 = time.monotonic()
-    spin_for(harness.executor, 0.5)
-    elapsed = time.monotonic() - t0  # [s]
-    timer.cancel()
+    assert spin_until(harness.executor, lambda: len(moving()) >= 10, WAIT)
     harness.probe.destroy_timer(timer)
-    ticks = len(moving()) - start
-    # The step count follows the wall time at `rate` (a loaded machine may skip periods,
-    # the timer never runs ahead).
-    assert 0.2 * elapsed * rate <= ticks <= elapsed * rate + 2
-    # Every tick advances exactly v / rate along x; stationary ticks do not move.
-    last = harness.odom[-1]
-    n_moving = len(moving())
-    if last.twist.twist.linear.x == 0.0:
-        pytest.fail("robot stopped although commands kept coming")
-    assert last.pose.pose.position.x == pytest.approx(INITIAL[0] + n_moving * v / rate, abs=1e-9)
-    assert last.pose.pose.position.y == pytest.approx(0.0, abs=1e-12)
-    assert last.twist.twist.linear.x == pytest.approx(v, abs=TOL)
+    xs = [m.pose.pose.position.x for m in moving()]
+    assert all(b > a for a, b in zip(xs, xs[1:])), xs  # every moving tick advances
+    for m in moving():
+        assert m.pose.pose.position.y == pytest.approx(0.0, abs=1e-12)
+        assert m.twist.twist.linear.x == pytest.approx(v, abs=TOL)
+
+
+class _FakeClock:
+    """Stands in for ``time.monotonic`` in the simulator module: advanced by the test."""
+
+    def __init__(self, t: float = 1000.0):
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_realtime_tick_integrates_the_elapsed_time_within_the_cap(harness, monkeypatch):
+    """Each real-time tick integrates the time elapsed since the previous tick (steady
+    clock), at most max_time_step; later ticks are counted, and the lost time reported."""
+    import ddmr_sim.sim_node as sim_module
+
+    sim = harness.start(rate=50.0, max_time_step=0.1, cmd_timeout=100.0)
+    sim._step_timer.cancel()  # the test drives the ticks itself
+    clock = _FakeClock()
+    monkeypatch.setattr(sim_module.time, "monotonic", clock)
+    v, w = 0.05, 0.4
+    u = applied(v, w)
+    sim._on_cmd_vel(twist(v, w))
+    q = sim.pose
+    expected = q.copy()
+    sim._on_realtime_tick()  # first tick after start: one nominal period
+    expected = model.step(expected, u, ROBOT, 0.02)
+    for dt in (0.02, 0.037, 0.02, 0.09, 0.25, 0.02):  # on time, late, within the cap, beyond it
+        clock.t += dt
+        sim._on_realtime_tick()
+        expected = model.step(expected, u, ROBOT, min(dt, 0.1))
+    # (the tick durations are differences of clock readings near 1000 s: round-off ~1e-13 s)
+    np.testing.assert_allclose(sim.pose, expected, rtol=0, atol=1e-12)
+    assert sim.late_ticks == 2  # 0.09 and 0.25 s are more than two periods of 0.02 s
+    assert sim.lost_time == pytest.approx(0.15, abs=1e-12)
 
 
 def test_realtime_stops_after_cmd_timeout(harness):

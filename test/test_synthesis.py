@@ -11,7 +11,7 @@ from ddmr_lti_controller.synthesis import (SynthesisError, batched_projected_lbf
                                            synthesize)
 from ddmr_lti_controller.trajectory import Point
 
-CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "epuck_line.yaml")
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "config", "scenarios", "epuck_line.yaml")
 
 
 def test_batched_lbfgs_solves_box_constrained_quadratics():

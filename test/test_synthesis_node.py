@@ -68,7 +68,9 @@ def test_synthesize_rewrites_file_and_running_controller_uses_new_K(setup):
     assert K_new.shape == (2, 3) and not np.allclose(K_new, K_A)
     np.testing.assert_array_equal(load_gains(gains_path).K, K_new)
     # the controller was told before the answer came back
-    assert synth.last_reload is not None and synth.last_reload[0], synth.last_reload
+    assert synth.last_reload is not None and synth.last_reload[0][1], synth.last_reload
+    assert summary["reload"] == [{"controller": "lti_controller", "success": True,
+                                  "message": synth.last_reload[0][2]}]
     np.testing.assert_array_equal(ctrl.K, K_new)
     q = (-1.2, 0.3, 0.4)
     u, _ = h.exchange(odom_msg(*q))
@@ -90,7 +92,7 @@ def test_second_call_while_running_answers_busy(setup, monkeypatch):
 
     monkeypatch.setattr(synthesis_node, "run_synthesis", slow_run_synthesis)
     synth = start_synthesis(h, scenario_file=scenario, gains_file=gains_path,
-                            controller_node="no_such_controller", reload_timeout=0.2)
+                            controller_nodes=["no_such_controller"], reload_timeout=0.2)
     client = h.probe.create_client(Trigger, SERVICE)
     try:
         assert spin_until(h.executor, client.service_is_ready, WAIT)
@@ -104,7 +106,7 @@ def test_second_call_while_running_answers_busy(setup, monkeypatch):
         assert first.result().success, first.result().message
         assert not synth.busy
         # no controller running: the file is written anyway, the notification failed softly
-        assert synth.last_reload is not None and not synth.last_reload[0]
+        assert synth.last_reload is not None and not synth.last_reload[0][1]
         assert not np.allclose(load_gains(gains_path).K, K_A)
     finally:
         release.set()
@@ -140,7 +142,8 @@ def test_failing_synthesis_leaves_file_byte_identical(setup, tmp_path, monkeypat
 
 
 @pytest.mark.parametrize("name,value", [("method", "newton"), ("n_starts", -1),
-                                        ("controller_node", ""), ("reload_timeout", 0.0)])
+                                        ("controller_nodes", [""]),
+                                        ("controller_nodes", ["a b"]), ("reload_timeout", 0.0)])
 def test_invalid_parameters_rejected(ros_context, name, value):
     with pytest.raises(InvalidParameterValueException) as info:
         GainSynthesisNode(context=ros_context, parameter_overrides=[Parameter(name, value=value)])

@@ -1,4 +1,4 @@
-"""The tracking benchmark suite (config/bench/suite.yaml) and the lower bound J*.
+"""The tracking benchmark suite (config/scenarios/suite/suite.yaml) and the lower bound J*.
 
 Fast (a few seconds): every suite scenario loads and compiles from every initial
 pose; on a 12 s circle (30 steps) the open-loop optimum J*, warm-started from the
@@ -19,7 +19,7 @@ from ddmr_lti_controller.rollout import Problem, cost, simulate
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.synthesis import synthesize
 
-BENCH = os.path.join(os.path.dirname(__file__), "..", "config", "bench")
+BENCH = os.path.join(os.path.dirname(__file__), "..", "config", "scenarios", "suite")
 SUITE = os.path.join(BENCH, "suite.yaml")
 POSES = ("offset", "on_track", "heading_90")
 

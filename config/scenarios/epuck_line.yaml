@@ -8,5 +8,5 @@ initial_pose: [-1.5, 0.0, 0.0]
 duration: 60.0
 control_period: 0.4
 weights: {P: [2, 2, 80], Q: [40, 40, 60]}
-feedback: {features: pose, saturation: clip}
-synthesis: {method: lbfgs}
+feedback: {features: "pose", saturation: "clip"}
+synthesis: {method: "lbfgs"}

@@ -6,5 +6,5 @@ initial_pose: [-0.5, 0.0, 0.0]
 duration: 30.0
 control_period: 0.4
 weights: {P: [200, 200, 80], Q: [40, 40, 10]}
-feedback: {features: pose_affine, saturation: clip}
-synthesis: {method: lbfgs}
+feedback: {features: "pose_affine", saturation: "clip"}
+synthesis: {method: "lbfgs"}
