@@ -13,7 +13,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export MPLBACKEND := Agg
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test lint demo bench clean
 
 venv: $(STAMP)
 
@@ -28,6 +28,11 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 
 test: venv
 	$(VPY) -m pytest -q test
+
+# the ament linters alone (make test runs them too, as test/test_flake8.py and test_pep257.py)
+lint: venv
+	$(VENV)/bin/ament_flake8
+	$(VENV)/bin/ament_pep257 . test
 
 # make demo: synthesise K for the paper's scenario and drive it over DDS; keeps the gains
 # file and the x-y plot in $(DEMO_OUT)/.

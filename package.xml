@@ -8,7 +8,7 @@
     (offline adjoint-based gain synthesis, ROS 2 controller node) and a kinematic
     e-puck simulator node.
   </description>
-  <maintainer email="maintainer@example.com">ddmr_lti_controller maintainers</maintainer>
+  <maintainer email="maintainers@users.noreply.ddmrlticontroller.example">Ddmrlticontroller maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
@@ -25,6 +25,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
 

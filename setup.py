@@ -1,9 +1,22 @@
 """Setup script of the ``ddmr_lti_controller`` ament_python package."""
+import re
 from glob import glob
 
 from setuptools import setup
 
 PACKAGE_NAME = "ddmr_lti_controller"
+
+
+def _from_package_xml(tag: str) -> str:
+    """``<tag>`` of package.xml, the one place the version and the maintainer are written."""
+    with open("package.xml", encoding="utf-8") as fh:
+        match = re.search(rf"<{tag}(?:\s[^>]*)?>([^<]*)</{tag}>", fh.read())
+    return match.group(1).strip()
+
+
+def _maintainer_email() -> str:
+    with open("package.xml", encoding="utf-8") as fh:
+        return re.search(r'<maintainer email="([^"]+)"', fh.read()).group(1)
 
 
 def _optional_data_files(patterns):
@@ -18,8 +31,8 @@ def _optional_data_files(patterns):
 
 setup(
     name=PACKAGE_NAME,
-    version="0.1.0",
-    packages=[PACKAGE_NAME, "ddmr_sim"],
+    version=_from_package_xml("version"),
+    packages=[PACKAGE_NAME, f"{PACKAGE_NAME}.ros", f"{PACKAGE_NAME}.tools", "ddmr_sim"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE_NAME}"]),
         (f"share/{PACKAGE_NAME}", ["package.xml"]),
@@ -30,8 +43,8 @@ setup(
     }),
     install_requires=["numpy", "scipy", "pyyaml"],
     zip_safe=True,
-    maintainer="ddmr_lti_controller maintainers",
-    maintainer_email="maintainer@example.com",
+    maintainer=_from_package_xml("maintainer"),
+    maintainer_email=_maintainer_email(),
     description=(
         "LTI trajectory-tracking controller with adjoint-based gain synthesis for a "
         "differential-drive robot, and a kinematic e-puck simulator."
@@ -39,13 +52,13 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "lti_controller = ddmr_lti_controller.controller_node:main",
-            "gain_synthesis = ddmr_lti_controller.synthesis_node:main",
+            "lti_controller = ddmr_lti_controller.ros.controller_node:main",
+            "gain_synthesis = ddmr_lti_controller.ros.synthesis_node:main",
             "epuck_sim = ddmr_sim.sim_node:main",
-            "ddmr-synthesize = ddmr_lti_controller.cli:synthesize_main",
-            "ddmr-evaluate = ddmr_lti_controller.cli:evaluate_main",
-            "ddmr-demo = ddmr_lti_controller.demo:main",
-            "ddmr-trigger = ddmr_lti_controller.trigger:main",
+            "ddmr-synthesize = ddmr_lti_controller.tools.cli:synthesize_main",
+            "ddmr-evaluate = ddmr_lti_controller.tools.cli:evaluate_main",
+            "ddmr-demo = ddmr_lti_controller.tools.demo:main",
+            "ddmr-trigger = ddmr_lti_controller.tools.trigger:main",
         ],
     },
 )

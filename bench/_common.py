@@ -4,30 +4,34 @@ import os
 import platform
 import sys
 
-# DDS never leaves this machine, whatever the caller's environment says.
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", "43")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from ddmr_lti_controller.gains import atomic_write_text  # noqa: E402
+from ddmr_lti_controller.ros.environment import configure_environment  # noqa: E402
+
+# DDS never leaves this machine, whatever the caller's environment says (before rclpy).
+configure_environment(domain_id="43", force_localhost=True)
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIOS = os.path.join(ROOT, "config", "scenarios")
 RESULTS = os.path.join(ROOT, "bench", "results")
-sys.path.insert(0, ROOT)
 
 
 def machine() -> str:
+    """Return the machine, cores and Python version, for the result files."""
     return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def write_json(name: str, data) -> str:
-    from ddmr_lti_controller.gains_file import atomic_write_text
+    """Write ``bench/results/<name>`` atomically; return its path."""
     path = os.path.join(RESULTS, name)
     atomic_write_text(path, json.dumps(data, indent=1) + "\n")
     return path
 
 
 def write_text(name: str, text: str) -> str:
-    from ddmr_lti_controller.gains_file import atomic_write_text
+    """Write ``bench/results/<name>`` atomically; return its path."""
     path = os.path.join(RESULTS, name)
     atomic_write_text(path, text)
     return path

@@ -1,4 +1,5 @@
-"""Load: odometry at 500 Hz into ``lti_controller`` (trigger odom) for 60 s (30,000 messages).
+"""
+Load: odometry at 500 Hz into ``lti_controller`` (trigger odom) for 60 s (30,000 messages).
 
 A probe node publishes ``nav_msgs/Odometry`` on a fixed schedule (message ``i`` is due at
 ``t0 + i / rate``; a late publish does not shift the later ones) through a real DDS
@@ -47,27 +48,23 @@ WARMUP_STAMP0_NS, WARMUP_END_NS = 100_000_000, 1_000_000_000
 
 
 def _odometry(i: int, rate: float, stamp0_ns: int = 1_000_000_000):
-    """Odometry number ``i``: a slow drift (never a rejected jump), stamped ``stamp0 + i / rate``."""
-    from nav_msgs.msg import Odometry
+    """
+    Odometry number ``i``.
 
-    from ddmr_lti_controller import model
+    A slow drift (never a rejected jump), stamped ``stamp0 + i / rate``.
+    """
+    from ddmr_lti_controller.ros.conversions import odometry_msg
 
-    msg = Odometry()
     ns = stamp0_ns + round(i * 1e9 / rate)
-    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-    msg.header.frame_id, msg.child_frame_id = "odom", "base_link"
-    x, y, yaw = 0.2 + 2e-5 * i, -0.1 + 1e-5 * i, 0.3 + 1e-5 * i
-    msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
-    o = msg.pose.pose.orientation
-    o.x, o.y, o.z, o.w = model.quaternion_from_yaw(yaw)
-    return msg, ns
+    return odometry_msg((0.2 + 2e-5 * i, -0.1 + 1e-5 * i, 0.3 + 1e-5 * i), ns), ns
 
 
 def percentiles_ms(latency_s: np.ndarray) -> dict:
     if latency_s.size == 0:
         return {k: None for k in ("p50_ms", "p95_ms", "p99_ms", "max_ms")}
     p = np.percentile(latency_s, [50, 95, 99, 100]) * 1e3
-    return {"p50_ms": float(p[0]), "p95_ms": float(p[1]), "p99_ms": float(p[2]), "max_ms": float(p[3])}
+    return {"p50_ms": float(p[0]), "p95_ms": float(p[1]), "p99_ms": float(p[2]),
+            "max_ms": float(p[3])}
 
 
 #: Queue depth of the odometry publisher and the controller's reader and command writer
@@ -79,9 +76,10 @@ QUEUE_DEPTH = 50
 def controller_command(namespace: str) -> list:
     """Command line of the ``lti_controller`` executable for the load run."""
     gains = "[" + ", ".join(repr(float(v)) for v in LOAD_K) + "]"
-    return [sys.executable, "-m", "ddmr_lti_controller.controller_node", "--ros-args",
+    return [sys.executable, "-m", "ddmr_lti_controller.ros.controller_node", "--ros-args",
             "-r", f"__ns:={namespace}", "-p", "trigger:=odom", "-p", "use_stamped:=true",
-            "-p", f"gain_matrix:={gains}", "-p", f"odom_queue_depth:={QUEUE_DEPTH}", "--log-level", "warn"]
+            "-p", f"gain_matrix:={gains}", "-p", f"odom_queue_depth:={QUEUE_DEPTH}",
+            "--log-level", "warn"]
 
 
 def process_cpu_s(pid: int):
@@ -107,7 +105,8 @@ def stop_process(proc: subprocess.Popen, timeout: float = WAIT) -> None:
 
 def run_load(n_messages: int, rate: float = 500.0, namespace: str | None = None,
              controller: str = "process") -> dict:
-    """Publish ``n_messages`` odometry messages at ``rate`` [Hz] into a controller; measure.
+    """
+    Publish ``n_messages`` odometry messages at ``rate`` [Hz] into a controller; measure.
 
     ``controller='process'``: the controller runs as its own process (the ``lti_controller``
     executable, as deployed); ``'thread'``: in this process, spun by its own executor on a
@@ -124,7 +123,8 @@ def run_load(n_messages: int, rate: float = 500.0, namespace: str | None = None,
     from rclpy.parameter import Parameter
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from ddmr_lti_controller.controller_node import LtiControllerNode, stamp_to_ns
+    from ddmr_lti_controller.ros.controller_node import LtiControllerNode
+    from ddmr_lti_controller.ros.conversions import stamp_to_ns
 
     namespace = namespace or f"/bench_load_{os.getpid()}"
     period = 1.0 / rate
@@ -145,10 +145,12 @@ def run_load(n_messages: int, rate: float = 500.0, namespace: str | None = None,
         if controller == "thread":
             ctrl = LtiControllerNode(context=context, namespace=namespace, parameter_overrides=[
                 Parameter("gain_matrix", value=LOAD_K), Parameter("trigger", value="odom"),
-                Parameter("use_stamped", value=True), Parameter("odom_queue_depth", value=QUEUE_DEPTH)])
+                Parameter("use_stamped", value=True),
+                Parameter("odom_queue_depth", value=QUEUE_DEPTH)])
             ctrl_exec.add_node(ctrl)
         else:
-            proc = subprocess.Popen(controller_command(namespace), stdout=log, stderr=subprocess.STDOUT,
+            proc = subprocess.Popen(controller_command(namespace), stdout=log,
+                                    stderr=subprocess.STDOUT,
                                     env=dict(os.environ, PYTHONUNBUFFERED="1"))
         probe = rclpy.create_node("load_probe", namespace=namespace, context=context)
         probe_exec.add_node(probe)
@@ -173,7 +175,8 @@ def run_load(n_messages: int, rate: float = 500.0, namespace: str | None = None,
                 while not stop.is_set():
                     ctrl_exec.spin_once(timeout_sec=0.05)
 
-            spinner = threading.Thread(target=spin_controller, name="controller_executor", daemon=True)
+            spinner = threading.Thread(target=spin_controller, name="controller_executor",
+                                       daemon=True)
             spinner.start()
         deadline = time.monotonic() + 3 * WAIT  # a process: Python start-up + discovery
         while not (pub.get_subscription_count() > 0 and cmd_sub.get_publisher_count() > 0):
@@ -260,15 +263,18 @@ def run_load(n_messages: int, rate: float = 500.0, namespace: str | None = None,
         "latency_last_tenth": percentiles_ms(last_tenth[~np.isnan(last_tenth)]),
         "wall_s": wall_s, "active_s": active_s, "cpu_s": cpu_s,
         "cpu_percent_of_one_core": 100.0 * cpu_s / active_s,
-        "controller_process_cpu_s": (ctrl_cpu1 - ctrl_cpu0) if None not in (ctrl_cpu0, ctrl_cpu1) else None,
+        "controller_process_cpu_s": ((ctrl_cpu1 - ctrl_cpu0)
+                                     if None not in (ctrl_cpu0, ctrl_cpu1) else None),
     }
 
 
 def print_figures(r: dict, title: str) -> None:
     lat = r["latency"]
-    print(f"{title}: {r['sent']} odometry messages at {r['rate_hz']:g} Hz in {r['publish_s']:.2f} s "
+    print(f"{title}: {r['sent']} odometry messages at {r['rate_hz']:g} Hz "
+          f"in {r['publish_s']:.2f} s "
           f"(achieved {r['achieved_rate_hz']:.1f} Hz)")
-    print(f"  controller received {r['controller_received']}, answers received {r['answers_received']}, "
+    print(f"  controller received {r['controller_received']}, "
+          f"answers received {r['answers_received']}, "
           f"lost {r['lost']}, duplicate answers {r['duplicate_answers']}")
     final = "n/a" if r["backlog_final_s"] is None else f"{r['backlog_final_s'] * 1e3:.3f} ms"
     print(f"  backlog: at most {r['backlog_max_messages']} message(s) outstanding; "
@@ -284,12 +290,14 @@ def print_figures(r: dict, title: str) -> None:
           f"({r['cpu_percent_of_one_core']:.0f} % of one core)")
     if r.get("controller_process_cpu_s") is not None:
         c = r["controller_process_cpu_s"]
-        print(f"  CPU of the controller process: {c:.1f} s ({100.0 * c / r['active_s']:.0f} % of one core, "
+        print(f"  CPU of the controller process: {c:.1f} s "
+              f"({100.0 * c / r['active_s']:.0f} % of one core, "
               f"{1e6 * c / r['sent']:.0f} us per message)")
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description="Odometry at a fixed rate into lti_controller (trigger odom).")
+    ap = argparse.ArgumentParser(
+        description="Odometry at a fixed rate into lti_controller (trigger odom).")
     ap.add_argument("--seconds", type=float, default=60.0, help="duration [s] (default 60)")
     ap.add_argument("--rate", type=float, default=500.0, help="odometry rate [Hz] (default 500)")
     ap.add_argument("--controller", choices=("process", "thread"), default="process",

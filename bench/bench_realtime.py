@@ -1,4 +1,5 @@
-"""Real-time timing margin: many robot pairs on this machine, with and without the keep-alive.
+"""
+Real-time timing margin: many robot pairs on this machine, with and without the keep-alive.
 
 ``--robots`` (default 10) pairs of ``epuck_sim`` + ``lti_controller`` processes, each pair
 in its own namespace, beside ``--hogs`` (default 2) busy-loop processes that keep both
@@ -145,7 +146,8 @@ def main(argv=None) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench_rt_") as home:
         gains = os.path.join(home, ".ros", "ddmr_lti_controller", "epuck_line_gains.yaml")
         subprocess.run([os.path.join(BIN, "ddmr-synthesize"),
-                        os.path.join(_common.SCENARIOS, "epuck_line.yaml"), "-o", gains, "--quiet"],
+                        os.path.join(_common.SCENARIOS, "epuck_line.yaml"), "-o", gains,
+                        "--quiet"],
                        check=True, stdout=subprocess.DEVNULL)
         hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
                 for _ in range(args.hogs)]
@@ -158,12 +160,14 @@ def main(argv=None) -> dict:
                 hog.wait()
     for r in results:
         print(f"{r['config']:13s}: {r['robots']} pairs for {r['seconds']:g} s, "
-              f"{r['commands_received']} commands; gap between commands p50 {r['gap_p50_s'] * 1e3:.0f} ms, "
+              f"{r['commands_received']} commands; "
+              f"gap between commands p50 {r['gap_p50_s'] * 1e3:.0f} ms, "
               f"p99 {r['gap_p99_s'] * 1e3:.0f} ms, max {r['gap_max_s'] * 1e3:.0f} ms; "
               f"{r['gaps_over_cmd_timeout']} gap(s) > cmd_timeout {CMD_TIMEOUT} s on "
               f"{r['robots_with_gap_over_cmd_timeout']} robot(s); simulators stopped "
               f"{r['simulator_stops']} time(s) ({r['robots_stopped']} robot(s)); "
-              f"late-tick warnings {r['late_tick_warnings']}; load {r['load_average_1min'][1]:.1f}")
+              f"late-tick warnings {r['late_tick_warnings']}; "
+              f"load {r['load_average_1min'][1]:.1f}")
     ka, nk = results
     ratio = nk["gap_max_s"] / ka["gap_max_s"]
     print(f"worst gap without / with the keep-alive: {ratio:.2f}x; margin to cmd_timeout with it: "

@@ -1,4 +1,5 @@
-"""Synthesis speed on the paper's Sec. IV scenario (issue: lbfgs vs the paper's method).
+"""
+Synthesis speed on the paper's Sec. IV scenario (issue: lbfgs vs the paper's method).
 
 Prints, from one run:
 - wall time of ``lbfgs`` with 16 starts (median of 5 runs), and its rollouts;
@@ -61,7 +62,8 @@ def main():
         "lbfgs_16_starts": {"wall_s_median_of_5": wall16, "wall_s_all": walls, "J": res16.J,
                             "rollouts": res16.rollouts, "iterations": res16.iterations},
         "paper_gd": {"step": default_step("paper_gd", sc.robot), "iterations": gd.iterations,
-                     "best_J": target, "final_J": gd.J, "rollouts_to_best_J": gd_rollouts, "wall_s": gd_wall},
+                     "best_J": target, "final_J": gd.J, "rollouts_to_best_J": gd_rollouts,
+                     "wall_s": gd_wall},
         "lbfgs_1_start": {"J": single.J, "rollouts_to_paper_gd_best_J": lb_rollouts,
                           "rollouts": single.rollouts, "wall_s": single_wall},
         "rollout_ratio": (gd_rollouts / lb_rollouts) if lb_rollouts else None,
@@ -71,14 +73,18 @@ def main():
     print(f"machine: {out['machine']}")
     print(f"lbfgs, 16 starts, paper scenario: wall {wall16:.3f} s (median of 5: "
           f"{', '.join(f'{w:.3f}' for w in walls)}), J = {res16.J:.6f}, {res16.rollouts} rollouts")
-    print(f"paper_gd (step {out['paper_gd']['step']:g}, 5000 iterations, {gd_wall:.1f} s): best J = {target:.4f} "
+    print(f"paper_gd (step {out['paper_gd']['step']:g}, 5000 iterations, {gd_wall:.1f} s): "
+          f"best J = {target:.4f} "
           f"after {gd_rollouts} rollouts")
-    print(f"lbfgs, 1 start from the same K0: reaches J <= {target:.4f} after {lb_rollouts} rollouts "
+    print(f"lbfgs, 1 start from the same K0: reaches J <= {target:.4f} "
+          f"after {lb_rollouts} rollouts "
           f"(final J = {single.J:.6f} after {single.rollouts} rollouts)")
     if out["rollout_ratio"]:
-        print(f"rollout ratio paper_gd / lbfgs (1 start) to the same J: {out['rollout_ratio']:.1f}x")
+        print(f"rollout ratio paper_gd / lbfgs (1 start) to the same J: "
+              f"{out['rollout_ratio']:.1f}x")
     if out["rollout_ratio_16_starts"]:
-        print(f"rollout ratio paper_gd / lbfgs (16 starts, all their rollouts counted) to the same J: "
+        print(f"rollout ratio paper_gd / lbfgs (16 starts, all their rollouts counted) "
+              f"to the same J: "
               f"{out['rollout_ratio_16_starts']:.1f}x ({lb16_rollouts} rollouts)")
     print("wrote", _common.write_json("synthesis.json", out))
     return out

@@ -1,4 +1,5 @@
-"""Tracking benchmark: every suite trajectory x initial pose x controller, against the optimum J*.
+"""
+Tracking benchmark: every suite trajectory x initial pose x controller, against the optimum J*.
 
 For each case of ``config/scenarios/suite/suite.yaml`` (trajectory x initial pose) and each
 controller
@@ -6,12 +7,13 @@ controller
 - ``lti_pose``        u = sat(K q), K 2x3, synthesised by ``lbfgs`` (scenario defaults),
 - ``lti_affine``      u = sat(K [q, 1]), K 2x4,
 - ``lti_partial_xy``  u = sat(K [x, y]), K 2x2 (heading not observed),
-- ``kanayama``        Kanayama's law with gains tuned on the same J (:func:`baselines.tune_kanayama`),
+- ``kanayama``        Kanayama's law with gains tuned on the same J
+                      (:func:`kanayama.tune_kanayama`),
 - ``kanayama_textbook`` Kanayama's law with the textbook gains (zeta 0.7, a 1 rad/s),
 
 it reports J, E, the final position error, the peak wheel speed and the synthesis
 (tuning) wall time, and the optimal lower bound J* of the case: the open-loop optimum
-over all wheel-speed sequences within the limits (:func:`baselines.optimal_lower_bound`),
+over all wheel-speed sequences within the limits (:func:`lower_bound.optimal_lower_bound`),
 warm-started from the inputs of the case's best controller, so J* <= every J.
 
 The odometry-noise case (suite ``noise``) evaluates the noise-free gains with
@@ -21,13 +23,13 @@ Writes bench/results/tracking.json, tracking.md and tracking_<trajectory>.png.
 """
 import os
 import time
-from dataclasses import dataclass, field
 
 import _common  # noqa: F401  (environment first)
 import numpy as np
 import yaml
 
-from ddmr_lti_controller import baselines as bl
+from ddmr_lti_controller import kanayama as kan
+from ddmr_lti_controller import lower_bound as lb
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.rollout import Problem, cost, position_error_integral, simulate
 from ddmr_lti_controller.scenario import load_scenario
@@ -40,11 +42,12 @@ LTI = (("lti_pose", "pose", ("x", "y", "theta")),
        ("lti_partial_xy", "pose", ("x", "y")))
 CONTROLLERS = [name for name, _, _ in LTI] + ["kanayama", "kanayama_textbook"]
 POSE_ORDER = ("offset", "on_track", "heading_90")
-# J*: L-BFGS-B (baselines.optimal_lower_bound) in chunks of `chunk_iterations`, each chunk restarted
-# from the previous optimum (a fresh L-BFGS memory: one long run stalls early, e.g. 237 iterations
-# on line/offset, 38.3 against 31.2 after restarts). At least 2 and at most `max_chunks` chunks; stop
-# when a chunk lowers J* by less than `rel_stop` (relative). The last chunk's relative decrease
-# is recorded (jstar_last_rel_decrease): how far from converged J* may still be.
+# J*: L-BFGS-B (lower_bound.optimal_lower_bound) in chunks of `chunk_iterations`, each chunk
+# restarted from the previous optimum (a fresh L-BFGS memory: one long run stalls early, e.g. 237
+# iterations on line/offset, 38.3 against 31.2 after restarts). At least 2 and at most
+# `max_chunks` chunks; stop when a chunk lowers J* by less than `rel_stop` (relative). The last
+# chunk's relative decrease is recorded (jstar_last_rel_decrease): how far from converged J* may
+# still be.
 JSTAR = {"chunk_iterations": 2500, "max_chunks": 6, "rel_stop": 1e-3}
 JSTAR_ZERO = 1e-6                  # J* below this is "zero": J/J* is not reported
 KANAYAMA_TUNING = {"n_starts": 8, "seed": 0, "max_iterations": 200}
@@ -56,7 +59,7 @@ ZETA, A = 0.7, 1.0
 # --------------------------------------------------------------------------- suite
 
 def load_suite(path=SUITE):
-    """The suite: ``{trajectory: (scenario, {pose_name: pose})}`` and the noise block."""
+    """Return the suite: ``{trajectory: (scenario, {pose_name: pose})}`` and the noise block."""
     with open(path, encoding="utf-8") as fh:
         doc = yaml.safe_load(fh)
     base = os.path.dirname(path)
@@ -72,7 +75,7 @@ def load_suite(path=SUITE):
 def textbook_for(scenario):
     """Textbook Kanayama gains and a note (the fixed-point case has v_r = 0)."""
     try:
-        return bl.scenario_textbook_gains(scenario, ZETA, A), ""
+        return kan.scenario_textbook_gains(scenario, ZETA, A), ""
     except ValueError:
         return (np.array([2.0 * ZETA * A, 0.0, 0.0]),
                 "v_r = 0: only k_x acts (omega = omega_r + v_r(...) = 0, the law cannot turn)")
@@ -100,20 +103,21 @@ def run_controllers(sc):
         res, pb = synthesize(s)
         ro = simulate(pb, res.K)
         out[name] = dict(first(summarise(pb, ro)), synthesis_s=res.wall_s, rollouts=res.rollouts,
-                         iterations=res.iterations, converged=res.converged, gains=np.asarray(res.K).tolist(),
+                         iterations=res.iterations, converged=res.converged,
+                         gains=np.asarray(res.K).tolist(),
                          features=kind, observed=list(observed), problem=pb, K=np.asarray(res.K),
                          states=ro.states[0], inputs=ro.inputs[0])
     pb = Problem.from_scenario(sc)
-    v_ref, w_ref = bl.reference_twist(sc)
+    v_ref, w_ref = kan.reference_twist(sc)
     tb, note = textbook_for(sc)
-    tune = bl.tune_kanayama(sc, textbook=tb, **KANAYAMA_TUNING)
+    tune = kan.tune_kanayama(sc, textbook=tb, **KANAYAMA_TUNING)
     for name, gains, extra in (
             ("kanayama", tune.gains, {"synthesis_s": tune.wall_s, "rollouts": tune.rollouts,
                                       "iterations": tune.iterations}),
             ("kanayama_textbook", tb, {"synthesis_s": 0.0, "rollouts": 0, "iterations": 0})):
-        ro = bl.simulate_kanayama(pb, v_ref, w_ref, gains)
+        ro = kan.simulate_kanayama(pb, v_ref, w_ref, gains)
         out[name] = dict(first(summarise(pb, ro)), **extra, gains=np.asarray(gains).tolist(),
-                         gain_names=list(bl.GAIN_NAMES), problem=pb, v_ref=v_ref, w_ref=w_ref,
+                         gain_names=list(kan.GAIN_NAMES), problem=pb, v_ref=v_ref, w_ref=w_ref,
                          states=ro.states[0], inputs=ro.inputs[0])
         if note:
             out[name]["note"] = note
@@ -121,65 +125,22 @@ def run_controllers(sc):
     return out
 
 
-@dataclass
-class LowerBound:
-    J_star: float
-    inputs: np.ndarray
-    states: np.ndarray
-    iterations: int
-    evaluations: int
-    wall_s: float
-    converged: bool
-    chunks: list = field(default_factory=list)   # J* after each chunk
-    last_rel_decrease: float = 0.0
-    warm_start: str = ""
-
-
 def lower_bound(sc, ctrl):
     """J* warm-started from the inputs of the best controller of the case, restarted in chunks."""
     best = min(ctrl, key=lambda c: ctrl[c]["J"])
-    U, prev = ctrl[best]["inputs"], ctrl[best]["J"]
-    out = None
-    for i in range(JSTAR["max_chunks"]):
-        opt = bl.optimal_lower_bound(sc, U0=U, max_iterations=JSTAR["chunk_iterations"])
-        dec = max(prev - opt.J_star, 0.0) / prev if prev > 0 else 0.0
-        if out is None:
-            out = LowerBound(opt.J_star, opt.inputs, opt.states, 0, 0, 0.0, False, warm_start=best)
-        out.J_star, out.inputs, out.states = opt.J_star, opt.inputs, opt.states
-        out.iterations += opt.iterations
-        out.evaluations += opt.evaluations
-        out.wall_s += opt.wall_s
-        out.converged = opt.converged
-        out.chunks.append(opt.J_star)
-        out.last_rel_decrease = dec
-        U, prev = opt.inputs, opt.J_star
-        if opt.J_star < JSTAR_ZERO or (i >= 1 and dec < JSTAR["rel_stop"]):
-            break
-    return out, best
+    opt = lb.chunked_lower_bound(sc, ctrl[best]["inputs"], ctrl[best]["J"], zero=JSTAR_ZERO,
+                                 **JSTAR)
+    return opt, best
 
 
 def feedforward_residuals(sc):
-    """How well a constant K reproduces the reference's own wheel speeds, per LTI feature map.
-
-    ``min_K sum_k |u_ref(t_k) - K phi(q_ref(t_k))|^2 / sum_k |u_ref(t_k)|^2`` (least squares,
-    unsaturated): 0 means some constant K drives the reference exactly when started on it;
-    1 means no K does better than u = 0. The point (u_ref = 0) gives 0.
-    """
-    from ddmr_lti_controller import model
-    v, w = bl.reference_twist(sc)
-    U = model.twist_to_wheels(v, w, sc.robot)[:-1]   # (N, 2)
-    ref = sc.reference()[:-1]
-    den = float(np.sum(U * U))
-    out = {}
-    for name, kind, observed in LTI:
-        Phi = Features(kind, observed).value(ref)           # (N, m)
-        X, *_ = np.linalg.lstsq(Phi, U, rcond=None)
-        out[name] = float(np.sum((U - Phi @ X) ** 2) / den) if den > 0 else 0.0
-    return out
+    """Feed-forward fit of each LTI feature map (:func:`lower_bound.feedforward_residual`)."""
+    return {name: lb.feedforward_residual(sc, Features(kind, observed))
+            for name, kind, observed in LTI}
 
 
 def best_label(ctrl):
-    """The controller with the lowest J, or the tied ones ('a = b'), or 'all' when every J ~ 0."""
+    """Return the lowest-J controller, or the tied ones ('a = b'), or 'all' when every J ~ 0."""
     Jmin = min(ctrl[c]["J"] for c in CONTROLLERS)
     tied = [c for c in CONTROLLERS if ctrl[c]["J"] - Jmin <= max(JSTAR_ZERO, 1e-9 * Jmin)]
     if len(tied) == len(CONTROLLERS):
@@ -191,24 +152,10 @@ def ratio(J, J_star):
     return None if J_star < JSTAR_ZERO else J / J_star
 
 
-def kanayama_spectral_radius(problem, v_ref, w_ref, gains, k=10, eps=1e-7):
-    """Spectral radius of the sampled Kanayama loop linearised on the reference at step k.
-
-    ``q -> F(q, sat(T^-1 [v, omega](q, q^d_k, v_r, omega_r)))`` differentiated by central
-    differences at ``q = q^d(t_k)``. For a line this is the same at every k; > 1 means
-    the reference is locally unstable for the sampled loop (errors grow by that factor
-    per period), whatever the noise-free J says.
-    """
-    from ddmr_lti_controller import model
-    robot, ref = problem.robot, problem.reference[k]
-
-    def step(q):
-        u = bl.kanayama_wheels(q, ref, v_ref[k], w_ref[k], gains, robot, problem.saturation)
-        vw = u @ robot.wheel_to_twist.T
-        return model.arc_step(q[None], vw[None, 0], vw[None, 1], problem.h)[0]
-
-    M = np.column_stack([(step(ref + eps * e) - step(ref - eps * e)) / (2 * eps) for e in np.eye(3)])
-    return float(np.max(np.abs(np.linalg.eigvals(M))))
+def kanayama_spectral_radius(problem, v_ref, w_ref, gains):
+    """Spectral radius of the sampled Kanayama loop linearised on the reference (step 10)."""
+    law = kan.kanayama_law(problem, v_ref, w_ref, np.asarray(gains, float))
+    return lb.linearised_spectral_radius(problem, law)
 
 
 def noise_case(noise, ctrl, jstar):
@@ -224,16 +171,19 @@ def noise_case(noise, ctrl, jstar):
         if name.startswith("lti"):
             ro = simulate(c["problem"], np.repeat(c["K"][None], R, axis=0), measurement_noise=n)
         else:
-            ro = bl.simulate_kanayama(c["problem"], c["v_ref"], c["w_ref"], np.tile(c["gains"], (R, 1)),
-                                      measurement_noise=n)
+            ro = kan.simulate_kanayama(c["problem"], c["v_ref"], c["w_ref"],
+                                       np.tile(c["gains"], (R, 1)), measurement_noise=n)
         m = summarise(c["problem"], ro)
         rows.append({
             "case": f"{noise['trajectory']}/odometry_noise", "trajectory": noise["trajectory"],
-            "initial_pose_name": "odometry_noise", "initial_pose": np.asarray(sc.initial_pose).tolist(),
+            "initial_pose_name": "odometry_noise",
+            "initial_pose": np.asarray(sc.initial_pose).tolist(),
             "controller": name,
             "J": float(np.mean(m["J"])), "J_std": float(np.std(m["J"], ddof=1)),
-            "J_star": jstar.J_star, "J_over_J_star": ratio(float(np.mean(m["J"])), jstar.J_star),
-            "J_star_note": "noise-free J* of the same scenario (reference only, not a bound on the noisy J)",
+            "J_star": jstar.J_star,
+            "J_over_J_star": ratio(float(np.mean(m["J"])), jstar.J_star),
+            "J_star_note": "noise-free J* of the same scenario "
+                           "(reference only, not a bound on the noisy J)",
             "E": float(np.mean(m["E"])), "E_std": float(np.std(m["E"], ddof=1)),
             "final_position_error": float(np.mean(m["final_position_error"])),
             "final_position_error_std": float(np.std(m["final_position_error"], ddof=1)),
@@ -274,8 +224,8 @@ def plot_trajectory(traj, cases, filename):
     for ax, (pose_name, case) in zip(axes, cases.items()):
         ref = case["reference"]
         ax.plot(ref[:, 0], ref[:, 1], "k-", lw=2.2, label="desired")
-        ax.plot(case["jstar_states"][:, 0], case["jstar_states"][:, 1], "-", color="0.6", lw=3, alpha=0.6,
-                label="J* optimum (open loop)")
+        ax.plot(case["jstar_states"][:, 0], case["jstar_states"][:, 1], "-", color="0.6", lw=3,
+                alpha=0.6, label="J* optimum (open loop)")
         lines = [f"J* {case['J_star']:.3g}"]
         for i, name in enumerate(CONTROLLERS):
             p = case["controllers"][name]["states"]
@@ -283,7 +233,8 @@ def plot_trajectory(traj, cases, filename):
             lines.append(f"{name} {case['controllers'][name]['J']:.3g}")
         q0 = case["initial_pose"]
         ax.plot(q0[0], q0[1], "ko", ms=5)
-        ax.arrow(q0[0], q0[1], 0.08 * np.cos(q0[2]), 0.08 * np.sin(q0[2]), head_width=0.025, color="k")
+        ax.arrow(q0[0], q0[1], 0.08 * np.cos(q0[2]), 0.08 * np.sin(q0[2]), head_width=0.025,
+                 color="k")
         # view: the reference, the start and the optimum, 0.3 m margin; paths leaving it are cut
         pts = np.vstack([ref[:, :2], case["jstar_states"][:, :2], q0[None, :2]])
         lo, hi = pts.min(axis=0) - 0.3, pts.max(axis=0) + 0.3
@@ -294,11 +245,13 @@ def plot_trajectory(traj, cases, filename):
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.grid(alpha=0.3)
-        ax.text(0.02, 0.98, "J:\n" + "\n".join(lines), transform=ax.transAxes, va="top", ha="left",
-                fontsize=6.5, family="monospace", bbox={"facecolor": "white", "alpha": 0.75, "lw": 0})
+        ax.text(0.02, 0.98, "J:\n" + "\n".join(lines), transform=ax.transAxes, va="top",
+                ha="left", fontsize=6.5, family="monospace",
+                bbox={"facecolor": "white", "alpha": 0.75, "lw": 0})
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
-    fig.suptitle(f"{traj}: x-y paths (view: 0.3 m around the reference and the optimum; paths leaving it are cut)",
+    fig.suptitle(f"{traj}: x-y paths (view: 0.3 m around the reference and the optimum; "
+                 "paths leaving it are cut)",
                  fontsize=10)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
     fig.savefig(filename, dpi=100)
@@ -314,21 +267,26 @@ def markdown(rows, summary, noise_rows, meta):
          f"`bench/bench_tracking.py` on {meta['machine']}, total {meta['total_s']:.0f} s "
          f"(timings noisy unless the machine was quiet).", "",
          "- J: the scenario's cost (discrete (12)); E = int |p - p^d| dt [m s]; final error "
-         "|p_N - p^d_N| [m]; max abs(u): peak wheel speed [rad/s] (limit 7); synthesis: wall time of the "
-         "synthesis or tuning [s] (textbook Kanayama: closed form, 0).",
+         "|p_N - p^d_N| [m]; max abs(u): peak wheel speed [rad/s] (limit 7); synthesis: wall time "
+         "of the synthesis or tuning [s] (textbook Kanayama: closed form, 0).",
          "- J*: the optimum of the same J over every wheel-speed sequence with |u| <= u_max "
-         "(`baselines.optimal_lower_bound`), warm-started from the inputs of the case's best controller and "
-         f"restarted from its own result in chunks of {JSTAR['chunk_iterations']} L-BFGS-B iterations "
-         f"(2 to {JSTAR['max_chunks']} chunks, stop when a chunk gains < {JSTAR['rel_stop']:g} relative). "
-         "J* <= every J of its case by construction (J/J* >= 1). It is a local optimum: the true lower bound "
-         "may be lower still, never higher, so the ratios are, if anything, optimistic for the controllers.",
-         f"- J/J* is not given when J* < {JSTAR_ZERO:g} (a controller tracks exactly). Where J* is small "
-         "(on_track cases) large ratios can mean millimetre errors: read J and the final error there. In the "
-         "heading_90 cases J* ~ 14.8 is almost all the unavoidable first-sample term "
-         "w_0 Q_theta (pi/2)^2 / 2 = 0.2 * 60 * 2.467 / 2 = 14.80, so J - J* is the informative number.",
-         f"- LTI gains: `lbfgs`, scenario defaults (16 starts, 300 iterations), K0 = 1e-6. Kanayama: "
-         f"`tune_kanayama` ({KANAYAMA_TUNING['n_starts']} starts, same J); textbook: zeta = {ZETA}, a = {A} rad/s "
-         f"(raised to 1.25 max|omega_r|). point has v_r = 0: Kanayama's angular feedback vanishes, only k_x acts "
+         "(`lower_bound.optimal_lower_bound`), warm-started from the inputs of the case's best "
+         "controller and restarted from its own result in chunks of "
+         f"{JSTAR['chunk_iterations']} L-BFGS-B iterations "
+         f"(2 to {JSTAR['max_chunks']} chunks, stop when a chunk gains < "
+         f"{JSTAR['rel_stop']:g} relative). "
+         "J* <= every J of its case by construction (J/J* >= 1). It is a local optimum: the true "
+         "lower bound may be lower still, never higher, so the ratios are, if anything, "
+         "optimistic for the controllers.",
+         f"- J/J* is not given when J* < {JSTAR_ZERO:g} (a controller tracks exactly). "
+         "Where J* is small (on_track cases) large ratios can mean millimetre errors: read J and "
+         "the final error there. In the heading_90 cases J* ~ 14.8 is almost all the unavoidable "
+         "first-sample term w_0 Q_theta (pi/2)^2 / 2 = 0.2 * 60 * 2.467 / 2 = 14.80, so J - J* "
+         "is the informative number.",
+         f"- LTI gains: `lbfgs`, scenario defaults (16 starts, 300 iterations), K0 = 1e-6. "
+         f"Kanayama: `tune_kanayama` ({KANAYAMA_TUNING['n_starts']} starts, same J); "
+         f"textbook: zeta = {ZETA}, a = {A} rad/s (raised to 1.25 max|omega_r|). "
+         f"point has v_r = 0: Kanayama's angular feedback vanishes, only k_x acts "
          f"(textbook k_x = 1.4 1/s).", "",
          "## Summary (J/J*; J itself where J* ~ 0)", "",
          "| case | best | " + " | ".join(CONTROLLERS) + " | J* |",
@@ -338,159 +296,68 @@ def markdown(rows, summary, noise_rows, meta):
         for c in CONTROLLERS:
             r = s["ratios"][c]
             cells.append(fmt_r(r) if r is not None else f"J = {fmt(s['J'][c])}")
-        L.append(f"| {s['case']} | {s['best']} | " + " | ".join(cells) + f" | {fmt(s['J_star'], 4)} |")
-    L += ["", "Feed-forward fit: the relative least-squares residual of u_ref(t_k) ~ K phi(q_ref(t_k)) "
-          "over the whole reference (0: a constant K reproduces the reference's own wheel speeds; 1: "
-          "no K does better than u = 0).", "",
+        L.append(f"| {s['case']} | {s['best']} | " + " | ".join(cells)
+                 + f" | {fmt(s['J_star'], 4)} |")
+    L += ["", "Feed-forward fit: the relative least-squares residual of "
+          "u_ref(t_k) ~ K phi(q_ref(t_k)) "
+          "over the whole reference (0: a constant K reproduces the reference's own wheel speeds; "
+          "1: no K does better than u = 0).", "",
           "| trajectory | " + " | ".join(n for n, _, _ in LTI) + " |", "|---|" + "---|" * len(LTI)]
     seen = set()
     for s in summary:
         if s["trajectory"] not in seen:
             seen.add(s["trajectory"])
-            L.append(f"| {s['trajectory']} | " + " | ".join(f"{s['ff'][n]:.3f}" for n, _, _ in LTI) + " |")
+            L.append(f"| {s['trajectory']} | "
+                     + " | ".join(f"{s['ff'][n]:.3f}" for n, _, _ in LTI) + " |")
     L += ["", "## All cases", "",
-          "| case | controller | J | J* | J/J* | J - J* | E [m s] | final error [m] | max abs(u) [rad/s] | "
+          "| case | controller | J | J* | J/J* | J - J* | E [m s] | final error [m] | "
+          "max abs(u) [rad/s] | "
           "synthesis [s] |",
           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         L.append(f"| {r['case']} | {r['controller']} | {fmt(r['J'])} | {fmt(r['J_star'], 4)} | "
                  f"{fmt_r(r['J_over_J_star'])} | {fmt(r['J_minus_J_star'])} | {fmt(r['E'])} | "
-                 f"{fmt(r['final_position_error'], 4)} | {r['max_wheel_speed']:.2f} | {r['synthesis_s']:.2f} |")
+                 f"{fmt(r['final_position_error'], 4)} | {r['max_wheel_speed']:.2f} | "
+                 f"{r['synthesis_s']:.2f} |")
     L += ["", "J* per case: iterations, chunks, relative decrease in the last chunk (how far from "
           "converged it may still be), wall time.", "",
-          "| case | J* | warm start | iterations | J* after each chunk | last decrease | wall [s] |",
+          "| case | J* | warm start | iterations | J* after each chunk | last decrease | "
+          "wall [s] |",
           "|---|---|---|---|---|---|---|"]
     for s in summary:
         r = next(r for r in rows if r["case"] == s["case"])
-        L.append(f"| {s['case']} | {fmt(s['J_star'], 4)} | {r['jstar_warm_start']} | {r['jstar_iterations']} | "
+        L.append(f"| {s['case']} | {fmt(s['J_star'], 4)} | {r['jstar_warm_start']} | "
+                 f"{r['jstar_iterations']} | "
                  + ", ".join(fmt(v, 4) for v in r["jstar_chunks"]) +
                  f" | {r['jstar_last_rel_decrease']:.1e} | {r['jstar_wall_s']:.1f} |")
     if noise_rows:
         nr = noise_rows[0]
         L += ["", "## Odometry noise", "",
-              f"{nr['trajectory']} scenario (initial pose {nr['initial_pose']}), gains synthesised noise-free; "
+              f"{nr['trajectory']} scenario (initial pose {nr['initial_pose']}), "
+              f"gains synthesised noise-free; "
               f"the law sees q_k + n_k, n_k ~ N(0, diag({nr['odom_noise_sigma'][0]:g} m, "
-              f"{nr['odom_noise_sigma'][0]:g} m, {np.degrees(nr['odom_noise_sigma'][2]):g} deg)^2) i.i.d. "
-              f"per step, {nr['realisations']} realisations (seed {nr['seed']}, the same for every controller). "
-              f"J* = {nr['J_star']:.4f} is the noise-free optimum of the scenario, a reference only "
-              f"(not a bound for the noisy J). Mean +- std (sample std) over the realisations.", "",
+              f"{nr['odom_noise_sigma'][0]:g} m, "
+              f"{np.degrees(nr['odom_noise_sigma'][2]):g} deg)^2) i.i.d. "
+              f"per step, {nr['realisations']} realisations "
+              f"(seed {nr['seed']}, the same for every controller). "
+              f"J* = {nr['J_star']:.4f} is the noise-free optimum of the scenario, a reference "
+              f"only (not a bound for the noisy J). Mean +- std (sample std) over the "
+              f"realisations.", "",
               "| controller | J (noisy) | J noise-free | J/J* (mean) | final error [m] | "
               "final error noise-free [m] | E [m s] | max abs(u) [rad/s] |",
               "|---|---|---|---|---|---|---|---|"]
         for r in noise_rows:
-            L.append(f"| {r['controller']} | {r['J']:.3f} +- {r['J_std']:.3f} | {r['noise_free_J']:.3f} | "
-                     f"{fmt_ratio(r['J_over_J_star'], r['J_star'])} | {r['final_position_error']:.4f} +- "
-                     f"{r['final_position_error_std']:.4f} | {r['noise_free_final_position_error']:.4f} | "
+            L.append(f"| {r['controller']} | {r['J']:.3f} +- {r['J_std']:.3f} | "
+                     f"{r['noise_free_J']:.3f} | "
+                     f"{fmt_ratio(r['J_over_J_star'], r['J_star'])} | "
+                     f"{r['final_position_error']:.4f} +- "
+                     f"{r['final_position_error_std']:.4f} | "
+                     f"{r['noise_free_final_position_error']:.4f} | "
                      f"{r['E']:.3f} +- {r['E_std']:.3f} | {r['max_wheel_speed']:.2f} |")
-    L += ["", "## Findings", ""] + findings(rows, summary, noise_rows) + [""]
     L += ["Figures: " + ", ".join(f"`tracking_{t}.png`" for t in meta["trajectories"]) +
-          " (x-y paths of every controller and of the J* optimum, one panel per initial pose).", ""]
+          " (x-y paths of every controller and of the J* optimum, one panel per initial pose).",
+          ""]
     return "\n".join(L)
-
-
-def findings(rows, summary, noise_rows):
-    """Plain statements computed from the numbers (so they stay true when the bench is re-run)."""
-    by = {(r["case"], r["controller"]): r for r in rows}
-    out = []
-    trajs = list(dict.fromkeys(s["trajectory"] for s in summary))
-    lti = [n for n, _, _ in LTI]
-    cm = lambda case, c: by[(case, c)]["final_position_error"] * 100  # noqa: E731
-
-    def best_lti(case):
-        return min(lti, key=lambda c: by[(case, c)]["J"])
-
-    wins = {}
-    for s in summary:
-        wins.setdefault(s["best"], []).append(s["case"])
-    out.append("- Lowest J per case: " + "; ".join(f"{c} in {len(v)} of {len(summary)} ({', '.join(v)})"
-                                                  for c, v in wins.items()) + ".")
-    for t in trajs:
-        parts = []
-        for s in (s for s in summary if s["trajectory"] == t):
-            c, b = s["case"], best_lti(s["case"])
-            parts.append(f"{s['pose']}: best LTI {b} J = {fmt(by[(c, b)]['J'])} ({cm(c, b):.1f} cm at the end), "
-                         f"tuned Kanayama J = {fmt(by[(c, 'kanayama')]['J'])} ({cm(c, 'kanayama'):.1f} cm), "
-                         f"J* = {fmt(s['J_star'], 4)}")
-        out.append(f"- {t}: " + "; ".join(parts) + ".")
-    ff = {s["trajectory"]: s["ff"] for s in summary}
-    out.append("- Whether a constant K can reproduce the reference's own wheel speeds u_ref(t) = K phi(q_ref(t)) "
-               "(relative least-squares residual, 0 = exactly): " +
-               "; ".join(f"{t} " + ", ".join(f"{n} {ff[t][n]:.3f}" for n in lti) for t in trajs) +
-               ". Only where the residual is 0 can the LTI law follow the reference exactly once on it; "
-               "elsewhere a tracking error remains even from an exact start (the on_track rows).")
-    circ = [s for s in summary if s["trajectory"] == "circle"]
-    if circ:
-        out.append(
-            "- Circle: the pure linear law u = sat(K q) does not follow it: " +
-            ", ".join(f"{s['pose']} J = {fmt(by[(s['case'], 'lti_pose')]['J'])} "
-                      f"({cm(s['case'], 'lti_pose'):.0f} cm at the end)" for s in circ) +
-            ". Along a circle x, y are a cosine and a sine and the unwrapped heading grows linearly, "
-            "while the wheel speeds must be constant and non-zero; no constant K maps {cos, sin, t} to a "
-            "non-zero constant. The affine law u = sat(K [q, 1]) reproduces the circle from an exact start "
-            "(its bias gives the constant wheel speeds) but its correction of an initial error is poor: " +
-            ", ".join(f"{s['pose']} J = {fmt(by[(s['case'], 'lti_affine')]['J'])} "
-                      f"({cm(s['case'], 'lti_affine'):.1f} cm)" for s in circ) +
-            "; tuned Kanayama: " + ", ".join(f"{s['pose']} J = {fmt(by[(s['case'], 'kanayama')]['J'])}"
-                                             for s in circ) + ".")
-    part = [(s["case"], by[(s["case"], "lti_partial_xy")], by[(s["case"], "lti_pose")]) for s in summary]
-    worse = [c for c, p, f in part if p["J"] > 1.05 * f["J"] + JSTAR_ZERO]
-    out.append(f"- lti_partial_xy (heading not observed) has a J more than 5 % above lti_pose in {len(worse)} of "
-               f"{len(part)} cases.")
-    stuck = [c for c, p, _ in part if p["max_wheel_speed"] < 1e-9 and p["J"] > JSTAR_ZERO]
-    if stuck:
-        out.append(f"- lti_partial_xy never moves in {', '.join(stuck)}: the start is at x = y = 0, where "
-                   f"u = K [x, y] = 0 for every K, so the gradient is zero and the synthesis stops at its "
-                   f"start. A linear law depends on where the world origin is placed.")
-    imp = [by[(s["case"], "kanayama_textbook")]["J"] / by[(s["case"], "kanayama")]["J"]
-           for s in summary if by[(s["case"], "kanayama")]["J"] > JSTAR_ZERO]
-    if imp:
-        out.append(f"- Tuning Kanayama's gains on J lowers its J against the textbook gains by a factor "
-                   f"{min(imp):.2f} to {max(imp):.1f} (median {np.median(imp):.2f}).")
-    pt = [s for s in summary if s["trajectory"] == "point" and s["pose"] == "heading_90"]
-    if pt:
-        c = pt[0]["case"]
-        out.append(f"- point (v_r = 0): Kanayama's law is v = k_x e_x, omega = 0, it cannot turn; in {c} "
-                   f"J = {fmt(by[(c, 'kanayama')]['J'])} ({cm(c, 'kanayama'):.0f} cm at the end) against "
-                   f"lti_pose {fmt(by[(c, 'lti_pose')]['J'])} and J* {fmt(pt[0]['J_star'], 4)}.")
-    if noise_rows:
-        nb = {r["controller"]: r for r in noise_rows}
-        kg = nb["kanayama"]["gains"]
-        out.append("- Odometry noise (1 cm, 1 deg, gains synthesised noise-free): mean J / noise-free J: " +
-                   ", ".join(f"{c} {nb[c]['J'] / nb[c]['noise_free_J']:.2f}" for c in CONTROLLERS) +
-                   "; final error " + ", ".join(f"{c} {nb[c]['final_position_error'] * 100:.1f} +- "
-                                                  f"{nb[c]['final_position_error_std'] * 100:.1f} cm"
-                                                  for c in CONTROLLERS) +
-                   f". The J-tuned Kanayama gains (k_x, k_y, k_theta) = ({kg[0]:.3g}, {kg[1]:.4g}, {kg[2]:.4g}) "
-                   f"make the sampled loop linearised on the line unstable (spectral radius "
-                   f"{nb['kanayama']['linearised_spectral_radius']:.3f}; textbook gains "
-                   f"{nb['kanayama_textbook']['linearised_spectral_radius']:.3f}); the 60 s noise-free run from the "
-                   f"offset start barely excites that mode, so the noise-free J does not penalise it, but noise "
-                   f"does and the mean noisy J is "
-                   f"{nb['kanayama']['J'] / nb['kanayama_textbook']['J']:.1f}x that of the textbook gains.")
-    e_diff = []
-    for s in summary:
-        if s["J_star"] < JSTAR_ZERO:
-            continue
-        bj = min(CONTROLLERS, key=lambda c: by[(s["case"], c)]["J"])
-        be = min(CONTROLLERS, key=lambda c: by[(s["case"], c)]["E"])
-        if by[(s["case"], be)]["E"] < 0.8 * by[(s["case"], bj)]["E"]:
-            e_diff.append(f"{s['case']} ({be} E = {fmt(by[(s['case'], be)]['E'])} m s, J = "
-                          f"{fmt(by[(s['case'], be)]['J'])}; {bj} E = {fmt(by[(s['case'], bj)]['E'])} m s, "
-                          f"J = {fmt(by[(s['case'], bj)]['J'])})")
-    if e_diff:
-        out.append("- J and the position error E rank differently where the heading weight dominates: the "
-                   "lowest-E controller has a 20 % or more lower E than the lowest-J one in " + "; ".join(e_diff) + ".")
-    worst = max(summary, key=lambda s: s["jstar_last_rel_decrease"])
-    above = [f"{(s['jstar_chunks'][0] / s['J_star'] - 1) * 100:.1f} % ({s['case']})" for s in summary
-             if s["J_star"] >= JSTAR_ZERO and s["jstar_chunks"][0] > 1.01 * s["J_star"]]
-    first_chunk = ("The first chunk alone (one L-BFGS-B run from the best controller's inputs) ends " +
-                   ", ".join(above) + " above the final J*: the restarts matter." if above else
-                   "The first chunk alone (one L-BFGS-B run) is within 1 % of the final J* in every case.")
-    out.append(f"- J* <= every J of its case (to round-off, 1e-15): "
-               f"{'yes, in every case' if all(s['bound_holds'] for s in summary) else 'NO'}. "
-               f"J* is a local optimum, slow to converge: the largest relative decrease in a final chunk is "
-               f"{worst['jstar_last_rel_decrease']:.1e} ({worst['case']}). " + first_chunk)
-    return out
 
 
 # --------------------------------------------------------------------------- main
@@ -501,7 +368,8 @@ def main():
     rows, summary, by_traj, cache = [], [], {}, {}
     for traj, (sc0, poses) in cases.items():
         by_traj[traj] = {}
-        for pose_name in sorted(poses, key=lambda p: POSE_ORDER.index(p) if p in POSE_ORDER else 99):
+        for pose_name in sorted(poses,
+                                key=lambda p: POSE_ORDER.index(p) if p in POSE_ORDER else 99):
             pose = poses[pose_name]
             case = f"{traj}/{pose_name}"
             sc = sc0.with_changes(initial_pose=pose)
@@ -510,19 +378,25 @@ def main():
             ff = feedforward_residuals(sc)
             opt, seed_from = lower_bound(sc, ctrl)
             cache[(sc0.source, tuple(pose))] = (ctrl, opt)
-            bound_holds = all(opt.J_star <= ctrl[c]["J"] * (1 + 1e-12) + 1e-15 for c in CONTROLLERS)
+            bound_holds = all(opt.J_star <= ctrl[c]["J"] * (1 + 1e-12) + 1e-15
+                              for c in CONTROLLERS)
             jstar_info = {"jstar_iterations": opt.iterations, "jstar_converged": opt.converged,
                           "jstar_wall_s": opt.wall_s, "jstar_chunks": opt.chunks,
-                          "jstar_last_rel_decrease": opt.last_rel_decrease, "jstar_settings": dict(JSTAR),
+                          "jstar_last_rel_decrease": opt.last_rel_decrease,
+                          "jstar_settings": dict(JSTAR),
                           "jstar_warm_start": seed_from, "jstar_evaluations": opt.evaluations}
             for c in CONTROLLERS:
                 d = ctrl[c]
                 row = {"case": case, "trajectory": traj, "initial_pose_name": pose_name,
-                       "initial_pose": pose.tolist(), "controller": c, "J": d["J"], "J_star": opt.J_star,
-                       "J_over_J_star": ratio(d["J"], opt.J_star), "J_minus_J_star": d["J"] - opt.J_star,
+                       "initial_pose": pose.tolist(), "controller": c, "J": d["J"],
+                       "J_star": opt.J_star,
+                       "J_over_J_star": ratio(d["J"], opt.J_star),
+                       "J_minus_J_star": d["J"] - opt.J_star,
                        "E": d["E"],
-                       "final_position_error": d["final_position_error"], "max_wheel_speed": d["max_wheel_speed"],
-                       "synthesis_s": d["synthesis_s"], "rollouts": d["rollouts"], "iterations": d["iterations"],
+                       "final_position_error": d["final_position_error"],
+                       "max_wheel_speed": d["max_wheel_speed"],
+                       "synthesis_s": d["synthesis_s"], "rollouts": d["rollouts"],
+                       "iterations": d["iterations"],
                        "gains": d["gains"]}
                 if c in ff:
                     row["feedforward_residual"] = ff[c]
@@ -533,15 +407,22 @@ def main():
                 rows.append(row)
             best = best_label(ctrl)
             summary.append({"case": case, "trajectory": traj, "pose": pose_name, "best": best,
-                            "J_star": opt.J_star, "jstar_converged": opt.converged, "bound_holds": bound_holds,
-                            "jstar_last_rel_decrease": opt.last_rel_decrease, "ff": ff, "jstar_chunks": opt.chunks,
+                            "J_star": opt.J_star, "jstar_converged": opt.converged,
+                            "bound_holds": bound_holds,
+                            "jstar_last_rel_decrease": opt.last_rel_decrease, "ff": ff,
+                            "jstar_chunks": opt.chunks,
                             "J": {c: ctrl[c]["J"] for c in CONTROLLERS},
                             "ratios": {c: ratio(ctrl[c]["J"], opt.J_star) for c in CONTROLLERS}})
-            by_traj[traj][pose_name] = {"controllers": ctrl, "J_star": opt.J_star, "jstar_states": opt.states,
-                                        "reference": ctrl["lti_pose"]["problem"].reference, "initial_pose": pose}
-            print(f"{case:24s} J* = {opt.J_star:10.4f} ({opt.iterations} it in {len(opt.chunks)} chunks, "
+            by_traj[traj][pose_name] = {"controllers": ctrl, "J_star": opt.J_star,
+                                        "jstar_states": opt.states,
+                                        "reference": ctrl["lti_pose"]["problem"].reference,
+                                        "initial_pose": pose}
+            print(f"{case:24s} J* = {opt.J_star:10.4f} "
+                  f"({opt.iterations} it in {len(opt.chunks)} chunks, "
                   f"last -{opt.last_rel_decrease:.1e}, {opt.wall_s:.1f} s)  " + "  ".join(
-                      f"{c} {ctrl[c]['J']:.3g}" + (f" ({ctrl[c]['J'] / opt.J_star:.2f}x)" if opt.J_star >= JSTAR_ZERO else "")
+                      f"{c} {ctrl[c]['J']:.3g}"
+                      + (f" ({ctrl[c]['J'] / opt.J_star:.2f}x)"
+                         if opt.J_star >= JSTAR_ZERO else "")
                       for c in CONTROLLERS) + f"  [{time.perf_counter() - t0:.1f} s]", flush=True)
 
     # odometry noise: reuse the noise-free controllers of the matching case, else synthesise them
@@ -556,7 +437,8 @@ def main():
     noise_rows = noise_case(noise, ctrl, opt)
     for r in noise_rows:
         print(f"{r['case']:24s} {r['controller']:18s} J = {r['J']:.3f} +- {r['J_std']:.3f} "
-              f"(noise-free {r['noise_free_J']:.3f}), final error {r['final_position_error'] * 100:.2f} +- "
+              f"(noise-free {r['noise_free_J']:.3f}), "
+              f"final error {r['final_position_error'] * 100:.2f} +- "
               f"{r['final_position_error_std'] * 100:.2f} cm")
 
     for traj, c in by_traj.items():
@@ -568,7 +450,6 @@ def main():
     print("wrote", _common.write_json("tracking.json", rows + noise_rows))
     md = markdown(rows, summary, noise_rows, meta)
     print("wrote", _common.write_text("tracking.md", md))
-    print("\n".join(findings(rows, summary, noise_rows)))
     print(f"total {total:.1f} s")
     return rows + noise_rows
 

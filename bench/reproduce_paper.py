@@ -1,4 +1,5 @@
-"""Reproduce Sec. IV of the paper with every synthesis method; write the README table and Fig. 3.
+"""
+Reproduce Sec. IV of the paper with every synthesis method; write the README table and Fig. 3.
 
 Writes bench/results/reproduction.md, bench/results/reproduction.json and
 docs/fig3_<method>.png.
@@ -31,21 +32,32 @@ def main():
         m = metrics(pb, res.K)
         end = np.linalg.norm(m["states"][-1, :2] - np.array([1.0, 2.0]))
         rows.append({"method": label, "features": feats, "initial_J": res.initial_J, "J": m["J"],
-                     "E": m["E"], "distance_to_end_point": float(end), "max_wheel_speed": m["max_wheel_speed"],
+                     "E": m["E"], "distance_to_end_point": float(end),
+                     "max_wheel_speed": m["max_wheel_speed"],
                      "iterations": res.iterations, "rollouts": res.rollouts, "wall_s": res.wall_s,
                      "converged": res.converged, "K": np.asarray(res.K).tolist()})
-        fname = os.path.join(_common.ROOT, "docs", f"fig3_{label.split()[0]}{'_affine' if feats != 'pose' else ''}.png")
+        fname = os.path.join(_common.ROOT, "docs",
+                             f"fig3_{label.split()[0]}"
+                             f"{'_affine' if feats != 'pose' else ''}.png")
         plot_synthesis(pb, res.K, res.cost_history, fname,
                        title=f"Sec. IV scenario, {label}: J = {m['J']:.2f}",
-                       history_label="batched evaluation (all starts)" if method == "lbfgs" else "iteration")
-        print(f"{label:22s} J0 = {res.initial_J:9.2f}  J = {m['J']:8.3f}  end error = {end * 100:5.2f} cm  "
-              f"max|u| = {m['max_wheel_speed']:.3f}  it = {res.iterations}  wall = {res.wall_s:.2f} s")
-    lines = ["| method | features | initial J | final J | E [m s] | distance to (1, 2) [cm] | max abs(u) [rad/s] | iterations | rollouts | wall [s] |",
+                       history_label=("batched evaluation (all starts)" if method == "lbfgs"
+                                      else "iteration"))
+        print(f"{label:22s} J0 = {res.initial_J:9.2f}  J = {m['J']:8.3f}  "
+              f"end error = {end * 100:5.2f} cm  "
+              f"max|u| = {m['max_wheel_speed']:.3f}  it = {res.iterations}  "
+              f"wall = {res.wall_s:.2f} s")
+    lines = ["| method | features | initial J | final J | E [m s] | distance to (1, 2) [cm] | "
+             "max abs(u) [rad/s] | iterations | rollouts | wall [s] |",
              "|---|---|---|---|---|---|---|---|---|---|",
-             "| paper (Sec. IV, Fig. 3) | 2x3 (K0 printed 2x4) | not printed | 4.5 | not printed | about 10 (experiment) | <= 7 | not printed | not printed | not printed |"]
+             "| paper (Sec. IV, Fig. 3) | 2x3 (K0 printed 2x4) | not printed | 4.5 | "
+             "not printed | about 10 (experiment) | <= 7 | not printed | not printed | "
+             "not printed |"]
     for r in rows:
-        lines.append(f"| {r['method']} | {r['features']} | {r['initial_J']:.1f} | {r['J']:.3f} | {r['E']:.3f} | "
-                     f"{r['distance_to_end_point'] * 100:.2f} | {r['max_wheel_speed']:.3f} | {r['iterations']} | "
+        lines.append(f"| {r['method']} | {r['features']} | {r['initial_J']:.1f} | "
+                     f"{r['J']:.3f} | {r['E']:.3f} | "
+                     f"{r['distance_to_end_point'] * 100:.2f} | {r['max_wheel_speed']:.3f} | "
+                     f"{r['iterations']} | "
                      f"{r['rollouts']} | {r['wall_s']:.2f} |")
     text = "\n".join(lines) + "\n"
     print(text)

@@ -1,4 +1,5 @@
-"""Run every benchmark under bench/ (``make bench``), one process each, and say how long each took.
+"""
+Run every benchmark under bench/ (``make bench``), one process each, and say how long each took.
 
 Each script prints its own figures and writes bench/results/<name>.json (and .md/.png
 where it has tables or plots). ``python bench/run_all.py NAME ...`` runs a subset.
@@ -13,7 +14,7 @@ import _common  # noqa: F401  (loopback-only DDS for every child process too)
 BENCHES = [
     ("synthesis", "bench_synthesis.py"),   # lbfgs vs the paper's method (speed, rollouts)
     ("reproduction", "reproduce_paper.py"),  # Sec. IV table and Fig. 3
-    ("tracking", "bench_tracking.py"),     # baselines, J*, trajectory suite
+    ("tracking", "bench_tracking.py"),     # Kanayama, J*, trajectory suite
     ("scale", "bench_scale.py"),           # cost against N
     ("dds", "bench_dds.py"),               # lockstep over DDS, latency
     ("load", "bench_load.py"),             # 60 s of odometry at 500 Hz

@@ -1,4 +1,5 @@
-"""Exact gradient of the discrete cost J by a discrete adjoint (backward) pass.
+r"""
+Exact gradient of the discrete cost J by a discrete adjoint (backward) pass.
 
 For the closed loop of :mod:`rollout`,
 ``q_{k+1} = F(q_k, s_k)``, ``s_k = sat(z_k)``, ``z_k = K phi(q_k)``, and
@@ -7,14 +8,14 @@ the adjoint (the discrete costate, counterpart of the paper's (16)) is
 
 .. math::
 
-    \\lambda_N = (w_N Q + P) e_N, \\qquad
-    g_k = S_k^T B_k^T \\lambda_{k+1}, \\\\
-    \\lambda_k = w_k Q e_k + A_k^T \\lambda_{k+1} + D_k^T K^T g_k,
+    \lambda_N = (w_N Q + P) e_N, \qquad
+    g_k = S_k^T B_k^T \lambda_{k+1}, \\
+    \lambda_k = w_k Q e_k + A_k^T \lambda_{k+1} + D_k^T K^T g_k,
 
 with ``A_k = dF/dq``, ``B_k = dF/du``, ``S_k = dsat/dz`` and ``D_k = dphi/dq``
 at step k. Then
 
-.. math::  \\frac{\\partial J}{\\partial K} = \\sum_{k=0}^{N-1} g_k \\, \\phi(q_k)^T,
+.. math::  \frac{\partial J}{\partial K} = \sum_{k=0}^{N-1} g_k \, \phi(q_k)^T,
 
 the exact discrete counterpart of ``M^T`` in the paper's (18)
 (``M = int q (G^T psi)^T dt``). The gradient is exact for the sampled-data model
@@ -30,7 +31,8 @@ from .rollout import Problem, as_batch, cost, simulate, tracking_error
 
 
 def backward_pass(problem: Problem, jac: dict, e: np.ndarray, K: np.ndarray | None) -> np.ndarray:
-    """Run the adjoint recursion; return ``g`` (B, N, 2), ``dJ/dz_k`` for each step.
+    """
+    Run the adjoint recursion; return ``g`` (B, N, 2), ``dJ/dz_k`` for each step.
 
     The step matrices are formed for all k at once, ``C_k = B_k S_k`` and the
     closed-loop ``M_k = A_k + C_k K D_k``, so the sequential part is only
@@ -54,17 +56,21 @@ def backward_pass(problem: Problem, jac: dict, e: np.ndarray, K: np.ndarray | No
 
 
 def value_and_grad(problem: Problem, K):
-    """Cost J and its exact gradient with respect to K, for a batch of gains.
+    """
+    Cost J and its exact gradient with respect to K, for a batch of gains.
 
     Parameters
     ----------
     problem : Problem
+        The compiled scenario (:meth:`rollout.Problem.from_scenario`).
     K : array_like (2, m) or (B, 2, m)
+        The gain, or a batch of B gains.
 
     Returns
     -------
     J : ndarray (B,)
     dJ_dK : ndarray (B, 2, m)
+
     """
     K = as_batch(K, problem.features)
     ro = simulate(problem, K, with_jacobians=True)

@@ -1,4 +1,5 @@
-"""The paper's continuous-time costate gradient (Sec. III-B, III-C).
+r"""
+The paper's continuous-time costate gradient (Sec. III-B, III-C).
 
 This is the gradient the paper's method uses, kept literal so that it can be
 reproduced and compared with the exact discrete adjoint of :mod:`adjoint`.
@@ -10,16 +11,16 @@ equation (16),
 
 .. math::
 
-    \\dot\\psi = -\\frac{\\partial H}{\\partial q}
-              = -\\Big(\\frac{\\partial f}{\\partial q}\\Big)^T \\psi - Q e, \\qquad
-    \\psi(t_f) = P e(t_f),
+    \dot\psi = -\frac{\partial H}{\partial q}
+              = -\Big(\frac{\partial f}{\partial q}\Big)^T \psi - Q e, \qquad
+    \psi(t_f) = P e(t_f),
 
 backward by the explicit Euler rule on the same grid,
 ``psi_k = psi_{k+1} + h [ f_q(q_{k+1})^T psi_{k+1} + Q e_{k+1} ]``, where
 ``f(q) = r/2 G(q) sat(K phi(q))`` is the closed-loop vector field (the
 saturation's derivative enters ``f_q``). Step 4 forms the matrix of (18),
 
-.. math::  M = \\int_0^{t_f} \\phi(q) \\odot (S^T G(q)^T \\psi)\\, dt  \\in R^{m \\times 2}
+.. math::  M = \int_0^{t_f} \phi(q) \odot (S^T G(q)^T \psi)\, dt  \in R^{m \times 2}
 
 (trapezoid rule; ``S = dsat/dz``, the identity when no wheel saturates, which is
 the paper's assumption K in the admissible set). In continuous time
@@ -35,7 +36,7 @@ from .rollout import Problem, as_batch, cost, simulate, tracking_error
 
 
 def paper_G(theta: np.ndarray, wheel_base: float) -> np.ndarray:
-    """The matrix ``G(q)`` of (1), shape (..., 3, 2), so that ``q_dot = r/2 G u``."""
+    """Return the matrix ``G(q)`` of (1), shape (..., 3, 2), so that ``q_dot = r/2 G u``."""
     c, s = np.cos(theta), np.sin(theta)
     G = np.zeros(np.shape(theta) + (3, 2))
     G[..., 0, 0] = G[..., 0, 1] = c
@@ -46,7 +47,8 @@ def paper_G(theta: np.ndarray, wheel_base: float) -> np.ndarray:
 
 
 def costate_gradient(problem: Problem, K):
-    """Cost J and the paper's ``M^T`` of (18) for a batch of gains (Steps 1, 2 and 4).
+    """
+    Cost J and the paper's ``M^T`` of (18) for a batch of gains (Steps 1, 2 and 4).
 
     Returns
     -------
@@ -56,6 +58,7 @@ def costate_gradient(problem: Problem, K):
         ``M^T``; the paper's update is ``K <- K - epsilon M^T``.
     psi : ndarray (B, N+1, 3)
         The costate on the grid.
+
     """
     K = as_batch(K, problem.features)
     robot, h, feats = problem.robot, problem.h, problem.features

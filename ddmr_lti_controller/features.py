@@ -1,4 +1,5 @@
-"""Feedback features: the vector ``phi`` that the constant gain ``K`` multiplies.
+"""
+Feedback features: the vector ``phi`` that the constant gain ``K`` multiplies.
 
 The control law is ``u = sat(K phi(q))``. The paper's law (6) is ``u = K q``
 (``features: pose``, K is 2x3); its Sec. IV prints the initial K as 2x4, which
@@ -19,15 +20,39 @@ POSE_COMPONENTS = ("x", "y", "theta")
 FEATURE_KINDS = ("pose", "pose_affine")
 
 
+def check_observed(observed) -> tuple:
+    """
+    Validate an ``observed`` list: a non-empty subset of ``x, y, theta`` without repeats.
+
+    The one check of this rule, for scenario files, gains files and node parameters.
+
+    Raises
+    ------
+    ValueError
+        Whose message starts with ``observed`` (``observed[1]: expected one of ...``).
+
+    """
+    if isinstance(observed, str) or not isinstance(observed, (list, tuple)) or not observed:
+        raise ValueError(f"observed: expected a non-empty list of x, y, theta, got {observed!r}")
+    for i, component in enumerate(observed):
+        if not isinstance(component, str) or component not in POSE_COMPONENTS:
+            raise ValueError(f"observed[{i}]: expected one of x, y, theta, got {component!r}")
+    if len(set(observed)) != len(observed):
+        raise ValueError(f"observed: repeated component in {list(observed)}")
+    return tuple(observed)
+
+
 @dataclass(frozen=True)
 class Features:
-    """A feature map ``phi(q)`` linear or affine in the (observed) pose.
+    """
+    A feature map ``phi(q)`` linear or affine in the (observed) pose.
 
     Parameters
     ----------
     kind : {'pose', 'pose_affine'}
     observed : tuple of str
         Observed pose components, in pose order; default all three.
+
     """
 
     kind: str = "pose"
@@ -35,18 +60,13 @@ class Features:
 
     def __post_init__(self):
         if self.kind not in FEATURE_KINDS:
-            raise ValueError(f"features must be one of {FEATURE_KINDS}, got {self.kind!r}")
-        observed = tuple(self.observed)
-        if not observed:
-            raise ValueError("observed must name at least one of x, y, theta")
-        unknown = [c for c in observed if c not in POSE_COMPONENTS]
-        if unknown:
-            raise ValueError(f"observed: unknown pose component(s) {unknown}; use x, y, theta")
-        if len(set(observed)) != len(observed):
-            raise ValueError(f"observed: repeated component in {list(observed)}")
+            raise ValueError(f"features must be one of {', '.join(FEATURE_KINDS)}, "
+                             f"got {self.kind!r}")
+        observed = check_observed(self.observed)
         # canonical order so that the same set always gives the same K layout
         object.__setattr__(self, "observed", tuple(c for c in POSE_COMPONENTS if c in observed))
-        object.__setattr__(self, "_index", np.array([POSE_COMPONENTS.index(c) for c in self.observed]))
+        object.__setattr__(self, "_index",
+                           np.array([POSE_COMPONENTS.index(c) for c in self.observed]))
 
     @property
     def selection(self) -> np.ndarray:
@@ -59,7 +79,7 @@ class Features:
 
     @property
     def dim(self) -> int:
-        """Number of features, i.e. of columns of K."""
+        """Return the number of features, i.e. of columns of K."""
         return len(self.observed) + (1 if self.affine else 0)
 
     @property
@@ -67,7 +87,8 @@ class Features:
         return list(self.observed) + (["1"] if self.affine else [])
 
     def value(self, q: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        """``phi(q)`` for poses of shape (..., 3), returned with shape (..., dim).
+        """
+        ``phi(q)`` for poses of shape (..., 3), returned with shape (..., dim).
 
         ``reference`` (the desired pose) is accepted for feature maps that use it;
         these two do not.

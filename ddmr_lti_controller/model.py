@@ -1,19 +1,20 @@
-"""Differential-drive kinematics shared by the synthesis, the controller and the simulator.
+r"""
+Differential-drive kinematics shared by the synthesis, the controller and the simulator.
 
 This module is the single definition of the robot model (Sec. II of the paper):
 
 .. math::
 
-    \\dot q = \\frac{r}{2} G(q) u, \\qquad
-    G(q) = \\begin{bmatrix} \\cos\\theta & \\cos\\theta \\\\
-                            \\sin\\theta & \\sin\\theta \\\\
-                            2/l & -2/l \\end{bmatrix}   \\qquad (1)
+    \dot q = \frac{r}{2} G(q) u, \qquad
+    G(q) = \begin{bmatrix} \cos\theta & \cos\theta \\
+                            \sin\theta & \sin\theta \\
+                            2/l & -2/l \end{bmatrix}   \qquad (1)
 
 with the state ``q = [x, y, theta]`` ([m], [m], [rad]) and the input
 ``u = [u_R, u_L]`` (right and left wheel angular velocity [rad/s]). Equivalently
 the body twist is
 
-.. math::  v = \\tfrac{r}{2}(u_R + u_L), \\qquad \\omega = \\tfrac{r}{l}(u_R - u_L).
+.. math::  v = \tfrac{r}{2}(u_R + u_L), \qquad \omega = \tfrac{r}{l}(u_R - u_L).
 
 The input is held constant over each control period ``h`` (zero-order hold),
 and the state is advanced by the *exact* unicycle arc for constant ``(v, omega)``,
@@ -26,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .validation import number_problem
+
 SATURATION_MODES = ("clip", "scale")
 
 # Below this |omega*h| [rad] the arc functions use their Taylor series, which
@@ -35,7 +38,8 @@ _SERIES_THRESHOLD = 1e-2
 
 @dataclass(frozen=True)
 class RobotParams:
-    """Geometry and actuator limits of a differential-drive robot.
+    """
+    Geometry and actuator limits of a differential-drive robot.
 
     Attributes
     ----------
@@ -45,6 +49,7 @@ class RobotParams:
         Distance ``l`` between the wheels [m] (e-puck: 0.052).
     max_wheel_speed : float
         Wheel speed limit ``u_max`` [rad/s] of constraint (2) (e-puck: 7.0).
+
     """
 
     wheel_radius: float = 0.0205
@@ -53,50 +58,55 @@ class RobotParams:
 
     def __post_init__(self):
         for name in ("wheel_radius", "wheel_base", "max_wheel_speed"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite positive number, got {value!r}")
+            problem = number_problem(getattr(self, name), positive=True)
+            if problem is not None:
+                raise ValueError(f"{name} {problem}")
 
     @property
     def wheel_to_twist(self) -> np.ndarray:
         """Matrix ``T`` with ``[v, omega] = T @ [u_R, u_L]``."""
-        r, l = self.wheel_radius, self.wheel_base
-        return np.array([[r / 2.0, r / 2.0], [r / l, -r / l]])
+        r, base = self.wheel_radius, self.wheel_base
+        return np.array([[r / 2.0, r / 2.0], [r / base, -r / base]])
 
 
 def wheels_to_twist(u: np.ndarray, robot: RobotParams) -> tuple[np.ndarray, np.ndarray]:
-    """Body twist from wheel speeds.
+    """
+    Body twist from wheel speeds.
 
     Parameters
     ----------
     u : array_like, shape (..., 2)
         ``[u_R, u_L]`` [rad/s].
     robot : RobotParams
+        Wheel radius ``r`` and wheel base ``l``.
 
     Returns
     -------
     v, omega : ndarray, shape (...)
         Linear [m/s] and angular [rad/s] body velocity,
         ``v = r/2 (u_R + u_L)``, ``omega = r/l (u_R - u_L)``.
+
     """
     u = np.asarray(u, dtype=float)
-    r, l = robot.wheel_radius, robot.wheel_base
-    return 0.5 * r * (u[..., 0] + u[..., 1]), (r / l) * (u[..., 0] - u[..., 1])
+    r, base = robot.wheel_radius, robot.wheel_base
+    return 0.5 * r * (u[..., 0] + u[..., 1]), (r / base) * (u[..., 0] - u[..., 1])
 
 
 def twist_to_wheels(v, omega, robot: RobotParams) -> np.ndarray:
-    """Wheel speeds ``[u_R, u_L]`` [rad/s] from a body twist (inverse of :func:`wheels_to_twist`).
+    """
+    Wheel speeds ``[u_R, u_L]`` [rad/s] from a body twist (inverse of :func:`wheels_to_twist`).
 
     ``u_R = (v + omega l/2) / r``, ``u_L = (v - omega l/2) / r``.
     """
     v = np.asarray(v, dtype=float)
     omega = np.asarray(omega, dtype=float)
-    r, l = robot.wheel_radius, robot.wheel_base
-    return np.stack([(v + 0.5 * l * omega) / r, (v - 0.5 * l * omega) / r], axis=-1)
+    r, base = robot.wheel_radius, robot.wheel_base
+    return np.stack([(v + 0.5 * base * omega) / r, (v - 0.5 * base * omega) / r], axis=-1)
 
 
 def saturate(u: np.ndarray, max_wheel_speed: float, mode: str = "clip") -> np.ndarray:
-    """Apply the wheel-speed constraint (2), ``|u_R|, |u_L| <= u_max``.
+    """
+    Apply the wheel-speed constraint (2), ``|u_R|, |u_L| <= u_max``.
 
     Parameters
     ----------
@@ -111,12 +121,14 @@ def saturate(u: np.ndarray, max_wheel_speed: float, mode: str = "clip") -> np.nd
     Returns
     -------
     ndarray, shape (..., 2)
+
     """
     return saturate_with_jacobian(u, max_wheel_speed, mode, jacobian=False)[0]
 
 
 def saturate_with_jacobian(u, max_wheel_speed: float, mode: str = "clip", jacobian: bool = True):
-    """Saturation of :func:`saturate` and its Jacobian ``dsat/du`` of shape (..., 2, 2).
+    """
+    Saturation of :func:`saturate` and its Jacobian ``dsat/du`` of shape (..., 2, 2).
 
     The Jacobian is the almost-everywhere derivative: for ``clip`` it is
     ``diag(|u_i| < u_max)``; for ``scale`` with ``s = |u_j| / u_max > 1`` (``j`` the
@@ -139,7 +151,9 @@ def saturate_with_jacobian(u, max_wheel_speed: float, mode: str = "clip", jacobi
         peak = np.take_along_axis(mag, j[..., None], axis=-1)[..., 0]
         over = peak > umax
         factor = np.where(over, umax / np.where(over, peak, 1.0), 1.0)
-        out = u * factor[..., None]
+        # u * (umax / peak) can round to umax (1 + 2^-52): clip the last ulp, so that
+        # |u_i| <= u_max holds exactly (the Jacobian is unchanged almost everywhere)
+        out = np.clip(u * factor[..., None], -umax, umax)
         if not jacobian:
             return out, None
         eye = np.broadcast_to(np.eye(2), u.shape + (2,)).copy()
@@ -155,7 +169,8 @@ def saturate_with_jacobian(u, max_wheel_speed: float, mode: str = "clip", jacobi
 
 
 def _sinc_half(d: np.ndarray, derivative: bool = False):
-    """``sigma(d) = sin(d/2) / (d/2)`` (1 at d = 0) and optionally ``d sigma / d d``.
+    """
+    ``sigma(d) = sin(d/2) / (d/2)`` (1 at d = 0) and optionally ``d sigma / d d``.
 
     ``sigma`` itself is evaluated without a branch and without cancellation.
     Its derivative ``(cos x - sigma) / (2 x)`` (``x = d/2``) cancels for small
@@ -176,16 +191,17 @@ def _sinc_half(d: np.ndarray, derivative: bool = False):
 
 
 def arc_step(q: np.ndarray, v, omega, h: float) -> np.ndarray:
-    """Exact pose after moving with constant twist ``(v, omega)`` for ``h`` seconds.
+    r"""
+    Exact pose after moving with constant twist ``(v, omega)`` for ``h`` seconds.
 
     Integrating ``x' = v cos(theta)``, ``y' = v sin(theta)``, ``theta' = omega``
     exactly, the displacement is the chord of the arc: with ``d = omega h``,
 
     .. math::
 
-        \\Delta p = v h \\,\\sigma(d)\\,[\\cos(\\theta + d/2), \\sin(\\theta + d/2)],
-        \\qquad \\sigma(d) = \\frac{\\sin(d/2)}{d/2},
-        \\qquad \\Delta\\theta = d,
+        \Delta p = v h \,\sigma(d)\,[\cos(\theta + d/2), \sin(\theta + d/2)],
+        \qquad \sigma(d) = \frac{\sin(d/2)}{d/2},
+        \qquad \Delta\theta = d,
 
     which equals ``(v/omega)[sin(theta+d) - sin(theta), cos(theta) - cos(theta+d)]``
     and tends to the straight line ``v h [cos theta, sin theta]`` as ``omega -> 0``
@@ -199,6 +215,7 @@ def arc_step(q: np.ndarray, v, omega, h: float) -> np.ndarray:
         Linear [m/s] and angular [rad/s] velocity.
     h : float
         Duration [s].
+
     """
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
@@ -217,7 +234,8 @@ def arc_step(q: np.ndarray, v, omega, h: float) -> np.ndarray:
 
 
 def arc_step_with_jacobians(q, v, omega, h: float, jacobians: bool = True):
-    """:func:`arc_step` and its Jacobians with respect to the pose and the twist.
+    """
+    :func:`arc_step` and its Jacobians with respect to the pose and the twist.
 
     With ``L = v h sigma(d)`` the chord length and ``m = theta + d/2``:
     ``dx'/dtheta = -L sin m``, ``dy'/dtheta = L cos m``;
@@ -233,6 +251,7 @@ def arc_step_with_jacobians(q, v, omega, h: float, jacobians: bool = True):
     B : ndarray, shape (..., 3, 2)
         ``d q_next / d [v, omega]``.
     (``A`` and ``B`` are ``None`` when ``jacobians`` is false.)
+
     """
     if not jacobians:
         return arc_step(q, v, omega, h), None, None
@@ -260,7 +279,8 @@ def arc_step_with_jacobians(q, v, omega, h: float, jacobians: bool = True):
 
 
 def step(q, u, robot: RobotParams, h: float) -> np.ndarray:
-    """Advance the pose by one control period with wheel speeds ``u`` held constant.
+    """
+    Advance the pose by one control period with wheel speeds ``u`` held constant.
 
     ``u`` must already be saturated; this is the plant, shared by the offline
     rollout and the simulator node.
@@ -277,7 +297,8 @@ def wrap_angle(angle):
 
 
 def unwrap_heading(previous: float, measured: float) -> float:
-    """Continuous heading [rad] nearest to ``previous`` that equals ``measured`` mod 2 pi.
+    """
+    Continuous heading [rad] nearest to ``previous`` that equals ``measured`` mod 2 pi.
 
     Used by the controller to turn the yaw of an odometry quaternion, which lives in
     (-pi, pi], into the continuous heading that the feedback features expect.
@@ -291,5 +312,5 @@ def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
 
 
 def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
-    """Unit quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` [rad] about +z."""
+    """Return the unit quaternion ``(x, y, z, w)`` of a rotation by ``yaw`` [rad] about +z."""
     return (0.0, 0.0, float(np.sin(0.5 * yaw)), float(np.cos(0.5 * yaw)))

@@ -1,4 +1,5 @@
-"""Figures: the paper's Fig. 3 (pose against time, cost against iteration) and x-y paths.
+"""
+Figures: the paper's Fig. 3 (pose against time, cost against iteration) and x-y paths.
 
 Matplotlib is imported lazily with the non-interactive Agg backend, so the core
 never needs a display.
@@ -19,9 +20,12 @@ def _pyplot():
 
 def plot_synthesis(problem: Problem, K, cost_history, filename: str, title: str = "",
                    history_label: str = "iteration") -> None:
-    """Fig. 3 of the paper for gain ``K``: (a) x, y, theta of robot and reference
-    against time, (b) J against iteration (when ``cost_history`` is given), and
-    (c) the x-y path."""
+    """
+    Plot Fig. 3 of the paper for gain ``K``.
+
+    (a) x, y, theta of robot and reference against time, (b) J against
+    iteration (when ``cost_history`` is given), and (c) the x-y path.
+    """
     plt = _pyplot()
     ro = simulate(problem, K)
     q, ref, t = ro.states[0], problem.reference, problem.times
@@ -53,11 +57,12 @@ _STYLES = ["--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1))]
 
 
 def _draw_paths(ax, reference: np.ndarray, paths: dict) -> None:
-    """The reference and labelled paths on equal x-y axes [m]; a dot marks each start."""
+    """Draw the reference and labelled paths on equal x-y axes [m]; a dot marks each start."""
     ax.plot(reference[:, 0], reference[:, 1], "k-", lw=2, label="desired")
     for i, (label, path) in enumerate(paths.items()):
         path = np.asarray(path)
-        line, = ax.plot(path[:, 0], path[:, 1], linestyle=_STYLES[i % len(_STYLES)], lw=1.6, label=label)
+        line, = ax.plot(path[:, 0], path[:, 1], linestyle=_STYLES[i % len(_STYLES)], lw=1.6,
+                        label=label)
         ax.plot(path[0, 0], path[0, 1], "o", color=line.get_color(), ms=4)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")

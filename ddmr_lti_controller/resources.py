@@ -1,4 +1,5 @@
-"""Files the package ships, and the path forms that parameters accept.
+"""
+Files the package ships, and the path forms that parameters accept.
 
 A path parameter (``scenario_file``, ``gains_file``) may be
 
@@ -28,7 +29,7 @@ class ResourceError(ValueError):
 
 
 def _declares_package(folder: str, name: str) -> bool:
-    """True if ``folder/package.xml`` exists and declares package ``name``."""
+    """Return True if ``folder/package.xml`` exists and declares package ``name``."""
     path = os.path.join(folder, "package.xml")
     try:
         with open(path, encoding="utf-8") as fh:
@@ -38,7 +39,8 @@ def _declares_package(folder: str, name: str) -> bool:
 
 
 def share_directory(package: str = PACKAGE) -> str:
-    """The share directory of ``package``.
+    """
+    Return the share directory of ``package``.
 
     For this package: the source checkout that holds the running code (editable
     install), else ``<prefix>/share/<package>`` of the prefix the code is installed
@@ -48,6 +50,7 @@ def share_directory(package: str = PACKAGE) -> str:
     ------
     ResourceError
         If the package cannot be found.
+
     """
     if package == PACKAGE:
         here = os.path.dirname(os.path.abspath(__file__))
@@ -62,7 +65,8 @@ def share_directory(package: str = PACKAGE) -> str:
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
     except ImportError:  # pragma: no cover - ament_index_python comes with rclpy
-        raise ResourceError(f"package {package!r} not found (ament_index_python missing)") from None
+        raise ResourceError(
+            f"package {package!r} not found (ament_index_python missing)") from None
     try:
         return get_package_share_directory(package)
     except (PackageNotFoundError, OSError, ValueError, LookupError) as exc:
@@ -70,12 +74,14 @@ def share_directory(package: str = PACKAGE) -> str:
 
 
 def resolve_path(value: str) -> str:
-    """The file system path of a path parameter (see the module docstring).
+    """
+    Return the file system path of a path parameter (see the module docstring).
 
     Raises
     ------
     ResourceError
         For a malformed ``package://`` URL or an unknown package.
+
     """
     value = str(value)
     if value.startswith(URL_SCHEME):
@@ -88,10 +94,14 @@ def resolve_path(value: str) -> str:
 
 
 def scenario_path(name: str = "epuck_line.yaml") -> str:
-    """A shipped scenario, ``<share>/config/scenarios/<name>`` (default: the paper's Sec. IV)."""
+    """
+    Return a shipped scenario, ``<share>/config/scenarios/<name>``.
+
+    The default is the paper's Sec. IV.
+    """
     return os.path.join(share_directory(), "config", "scenarios", name)
 
 
 def params_path(name: str) -> str:
-    """A shipped node parameter file, ``<share>/config/params/<name>``."""
+    """Return a shipped node parameter file, ``<share>/config/params/<name>``."""
     return os.path.join(share_directory(), "config", "params", name)

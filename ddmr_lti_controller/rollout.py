@@ -1,11 +1,12 @@
-"""Batched closed-loop rollout of ``u = sat(K phi(q))`` and the costs J and E.
+r"""
+Batched closed-loop rollout of ``u = sat(K phi(q))`` and the costs J and E.
 
 The closed loop is the sampled-data version of the paper's feedback model (7):
 
 .. math::
 
-    u_k = \\mathrm{sat}(K \\phi(q_k)), \\qquad q_{k+1} = F(q_k, u_k),
-    \\qquad k = 0 .. N-1,
+    u_k = \mathrm{sat}(K \phi(q_k)), \qquad q_{k+1} = F(q_k, u_k),
+    \qquad k = 0 .. N-1,
 
 where ``F`` is the exact arc of :mod:`ddmr_lti_controller.model` over one control
 period ``h``. The cost is the discrete form of (12), with trapezoid weights
@@ -13,8 +14,8 @@ period ``h``. The cost is the discrete form of (12), with trapezoid weights
 
 .. math::
 
-    J = \\sum_{k=0}^{N} w_k \\tfrac12 e_k^T Q e_k + \\tfrac12 e_N^T P e_N,
-    \\qquad e_k = q_k - q^d(t_k),
+    J = \sum_{k=0}^{N} w_k \tfrac12 e_k^T Q e_k + \tfrac12 e_N^T P e_N,
+    \qquad e_k = q_k - q^d(t_k),
 
 the heading component of ``e_k`` being wrapped to (-pi, pi]. The paper's
 tracking error (4) is ``E = sum_k w_k ||e_{xy,k}||`` (trapezoid).
@@ -35,7 +36,8 @@ from .model import RobotParams
 
 @dataclass(frozen=True)
 class Problem:
-    """A scenario compiled to arrays: what the rollout and the gradients need.
+    """
+    A scenario compiled to arrays: what the rollout and the gradients need.
 
     Attributes
     ----------
@@ -52,6 +54,7 @@ class Problem:
         Diagonals of the running and terminal weights of (12).
     features : Features
     saturation : str
+
     """
 
     robot: RobotParams
@@ -77,7 +80,8 @@ class Problem:
         n = scenario.n_steps
         h = scenario.control_period
         return cls(robot=scenario.robot, h=h,
-                   q0=np.asarray(scenario.initial_pose if initial_pose is None else initial_pose, float),
+                   q0=np.asarray(scenario.initial_pose if initial_pose is None else initial_pose,
+                                 float),
                    reference=scenario.reference(), weights=trapezoid_weights(n, h),
                    Q=np.asarray(scenario.Q, float), P=np.asarray(scenario.P, float),
                    features=scenario.features, saturation=scenario.saturation)
@@ -92,7 +96,8 @@ def trapezoid_weights(n_steps: int, h: float) -> np.ndarray:
 
 @dataclass
 class Rollout:
-    """Result of :func:`simulate` for a batch of B gains.
+    """
+    Result of :func:`simulate` for a batch of B gains.
 
     Attributes
     ----------
@@ -105,6 +110,7 @@ class Rollout:
     jac : dict or None
         Per-step Jacobians for the adjoint (``A`` (B,N,3,3), ``Bu`` (B,N,3,2),
         ``S`` (B,N,2,2), ``phi`` (B,N,m), ``dphi`` (N,m,3) or (B,N,m,3)).
+
     """
 
     states: np.ndarray
@@ -125,7 +131,8 @@ def as_batch(K, features: Features) -> np.ndarray:
 
 
 def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Rollout:
-    """The sampled-data loop shared by every feedback law.
+    """
+    Run the sampled-data loop shared by every feedback law.
 
     ``u_k = sat(z_k)`` with ``z_k = law(k, q_k + n_k)`` held over ``[t_k, t_{k+1})``
     and ``q_{k+1} = F(q_k, u_k)`` the exact arc of :func:`model.arc_step`. The loop
@@ -135,6 +142,7 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Ro
     Parameters
     ----------
     problem : Problem
+        The compiled scenario (:meth:`Problem.from_scenario`).
     law : callable
         ``law(k, q) -> z`` with ``q`` (B, 3) the poses the law sees and ``z`` (B, 2)
         the wheel speeds it asks for [rad/s], before saturation.
@@ -143,6 +151,7 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Ro
     measurement_noise : array_like (N, 3) or (B, N, 3), optional
         Odometry noise ``n_k``: the law sees ``q_k + n_k`` while the robot moves
         from the true ``q_k``.
+
     """
     B, N = batch, problem.n_steps
     robot, h = problem.robot, problem.h
@@ -153,7 +162,8 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Ro
     raw = np.empty((B, N, 2))
     states[:, 0] = problem.q0
     q = states[:, 0]
-    noise = None if measurement_noise is None else np.broadcast_to(np.asarray(measurement_noise, float), (B, N, 3))
+    noise = None if measurement_noise is None else np.broadcast_to(
+        np.asarray(measurement_noise, float), (B, N, 3))
     for k in range(N):
         u_raw = law(k, q if noise is None else q + noise[:, k])
         u = model.saturate(u_raw, umax, mode)
@@ -165,28 +175,42 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Ro
     return Rollout(states, inputs, raw)
 
 
+def lti_law(problem: Problem, K):
+    """
+    Return the law ``k, q -> K phi(q, q^d(t_k))`` in the form :func:`closed_loop` runs.
+
+    ``K`` (B, 2, m), ``q`` (B, 3); the result (B, 2) are wheel speeds before saturation.
+    """
+    K = as_batch(K, problem.features)
+    feats, ref = problem.features, problem.reference
+
+    def law(k, q):
+        return np.matmul(K, feats.value(q, ref[k])[:, :, None])[:, :, 0]
+    return law
+
+
 def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_noise=None) -> Rollout:
-    """Roll the LTI closed loop ``u_k = sat(K phi(q_k))`` forward for every gain of the batch.
+    """
+    Roll the LTI closed loop ``u_k = sat(K phi(q_k))`` forward for every gain of the batch.
 
     Parameters
     ----------
     problem : Problem
+        The compiled scenario (:meth:`Problem.from_scenario`).
     K : array_like (2, m) or (B, 2, m)
+        The gain, or a batch of B gains.
     with_jacobians : bool
         Also return the per-step Jacobians needed by :func:`adjoint.value_and_grad`.
     measurement_noise : array_like (N, 3) or (B, N, 3), optional
         Odometry noise ``n_k``: the law sees ``q_k + n_k`` (``u_k = sat(K phi(q_k + n_k))``)
         while the robot moves from the true ``q_k``. For evaluation only (no Jacobians).
+
     """
     K = as_batch(K, problem.features)
     if measurement_noise is not None and with_jacobians:
         raise ValueError("measurement_noise is for evaluation; the adjoint assumes exact feedback")
     feats, ref = problem.features, problem.reference
-
-    def lti_law(k, q):
-        return np.matmul(K, feats.value(q, ref[k])[:, :, None])[:, :, 0]
-
-    ro = closed_loop(problem, lti_law, K.shape[0], measurement_noise)
+    ro = closed_loop(problem, lti_law(problem, K), K.shape[0], measurement_noise)
     if with_jacobians:
         ro.jac = step_jacobians(problem, ro)
         ro.jac["phi"] = feats.value(ro.states[:, :-1], ref[None, :-1])
@@ -195,7 +219,8 @@ def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_nois
 
 
 def step_jacobians(problem: Problem, ro: Rollout) -> dict:
-    """Jacobians of the plant and the saturation at every step of a rollout, vectorised over (B, N).
+    """
+    Jacobians of the plant and the saturation at every step of a rollout, vectorised over (B, N).
 
     Returns a dict with ``A = dF/dq`` (B,N,3,3), ``Bu = dF/du`` (B,N,3,2) and
     ``S = dsat/dz`` (B,N,2,2). The law's own Jacobian (``dphi``, ``dz/dq``) is
@@ -217,7 +242,7 @@ def tracking_error(problem: Problem, states: np.ndarray) -> np.ndarray:
 
 
 def cost(problem: Problem, states: np.ndarray) -> np.ndarray:
-    """The discrete cost J of (12) for each rollout, shape (B,)."""
+    """Return the discrete cost J of (12) for each rollout, shape (B,)."""
     e = tracking_error(problem, states)
     running = 0.5 * np.einsum("k,bkj,j,bkj->b", problem.weights, e, problem.Q, e)
     terminal = 0.5 * np.einsum("bj,j,bj->b", e[:, -1], problem.P, e[:, -1])
@@ -225,7 +250,11 @@ def cost(problem: Problem, states: np.ndarray) -> np.ndarray:
 
 
 def position_error_integral(problem: Problem, states: np.ndarray) -> np.ndarray:
-    """The paper's tracking error (4), ``E = int ||p - p^d|| dt`` by the trapezoid rule [m s]."""
+    """
+    Return the paper's tracking error (4).
+
+    ``E = int ||p - p^d|| dt`` by the trapezoid rule [m s].
+    """
     e = states[..., :2] - problem.reference[None, :, :2]
     return np.einsum("k,bk->b", problem.weights, np.linalg.norm(e, axis=-1))
 

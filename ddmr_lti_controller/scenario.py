@@ -1,4 +1,5 @@
-"""Scenario files: YAML -> a validated :class:`Scenario`.
+"""
+Scenario files: YAML -> a validated :class:`Scenario`.
 
 A scenario fixes everything the offline synthesis needs: the robot, the desired
 trajectory, the initial pose, the horizon ``[0, t_f]`` and control period ``h``
@@ -22,6 +23,7 @@ import yaml
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .model import SATURATION_MODES, RobotParams
 from .trajectory import Circle, FigureEight, Line, Point, Samples, Trajectory, load_samples_csv
+from .validation import number
 
 METHODS = ("lbfgs", "paper_gd", "paper_vectorized")
 MAX_STEPS = 200_000  # N above this is refused: the rollout stores N x 3 states per start
@@ -36,7 +38,8 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class SynthesisConfig:
-    """Options of the gain synthesis (``synthesis:`` block).
+    """
+    Options of the gain synthesis (``synthesis:`` block).
 
     Attributes
     ----------
@@ -61,6 +64,7 @@ class SynthesisConfig:
         Half-width of the uniform distribution of the random starts' gains.
     R : float
         Weight of the ``kbar^T R kbar`` term of (10) (``paper_vectorized``), ``R = R I``.
+
     """
 
     method: str = "lbfgs"
@@ -113,7 +117,11 @@ class Scenario:
         return np.full((2, self.features.dim), 1e-6)
 
     def with_changes(self, **changes) -> "Scenario":
-        """A copy with fields replaced (``synthesis`` fields may be passed as ``synthesis={...}``)."""
+        """
+        Return a copy with fields replaced.
+
+        ``synthesis`` fields may be passed as ``synthesis={...}``.
+        """
         syn = changes.pop("synthesis", None)
         out = replace(self, **changes)
         if syn is not None:
@@ -144,31 +152,11 @@ def _mapping(node, path, allowed, required=()):
     return node
 
 
-def _number(value, path, *, positive=False, nonnegative=False, integer=False, low=None, high=None):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        _fail(path, f"expected a number, got {value!r}")
-    if isinstance(value, int) and abs(value) > MAX_MAGNITUDE:
-        _fail(path, f"magnitude above {MAX_MAGNITUDE:g}, got {str(value)[:30]}...")
-    if integer:
-        if isinstance(value, float) and not math.isfinite(value):
-            _fail(path, f"expected a finite number, got {value!r}")
-        if isinstance(value, float) and not value.is_integer():
-            _fail(path, f"expected a whole number, got {value!r}")
-        value = int(value)
-    value_f = float(value)
-    if not math.isfinite(value_f):
-        _fail(path, f"expected a finite number, got {value!r}")
-    if abs(value_f) > MAX_MAGNITUDE:
-        _fail(path, f"magnitude above {MAX_MAGNITUDE:g} (not a physical value here), got {value!r}")
-    if positive and not value_f > 0:
-        _fail(path, f"must be > 0, got {value!r}")
-    if nonnegative and not value_f >= 0:
-        _fail(path, f"must be >= 0, got {value!r}")
-    if low is not None and value_f < low:
-        _fail(path, f"must be >= {low}, got {value!r}")
-    if high is not None and value_f > high:
-        _fail(path, f"must be <= {high}, got {value!r}")
-    return value if integer else value_f
+def _number(value, path, **rules):
+    try:
+        return number(value, max_magnitude=MAX_MAGNITUDE, **rules)
+    except ValueError as exc:
+        _fail(path, str(exc))
 
 
 def _vector(value, path, length=None, min_length=None, **number_kw):
@@ -178,7 +166,8 @@ def _vector(value, path, length=None, min_length=None, **number_kw):
         _fail(path, f"expected {length} numbers, got {len(value)}")
     if min_length is not None and len(value) < min_length:
         _fail(path, f"expected at least {min_length} numbers, got {len(value)}")
-    return np.array([_number(v, f"{path}[{i}]", **number_kw) for i, v in enumerate(value)], dtype=float)
+    return np.array([_number(v, f"{path}[{i}]", **number_kw) for i, v in enumerate(value)],
+                    dtype=float)
 
 
 def _choice(value, path, options):
@@ -200,7 +189,8 @@ def parse_robot(node, path="robot") -> RobotParams:
 def parse_trajectory(node, path="trajectory", base_dir=".") -> Trajectory:
     if not isinstance(node, dict):
         _fail(path, f"expected a mapping, got {type(node).__name__}")
-    kind = _choice(node.get("type"), f"{path}.type", ("line", "circle", "figure_eight", "point", "samples"))
+    kind = _choice(node.get("type"), f"{path}.type",
+                   ("line", "circle", "figure_eight", "point", "samples"))
     if kind == "line":
         _mapping(node, path, ("type", "start", "velocity"), ("start", "velocity"))
         start = _vector(node["start"], f"{path}.start", 2)
@@ -218,9 +208,11 @@ def parse_trajectory(node, path="trajectory", base_dir=".") -> Trajectory:
                       _number(node["radius"], f"{path}.radius", positive=True), rate,
                       _number(node.get("phase", 0.0), f"{path}.phase"))
     if kind == "figure_eight":
-        _mapping(node, path, ("type", "center", "amplitude", "period"), ("center", "amplitude", "period"))
+        _mapping(node, path, ("type", "center", "amplitude", "period"),
+                 ("center", "amplitude", "period"))
         return FigureEight(tuple(_vector(node["center"], f"{path}.center", 2)),
-                           tuple(_vector(node["amplitude"], f"{path}.amplitude", 2, positive=True)),
+                           tuple(_vector(node["amplitude"], f"{path}.amplitude", 2,
+                                         positive=True)),
                            _number(node["period"], f"{path}.period", positive=True))
     if kind == "point":
         _mapping(node, path, ("type", "pose"), ("pose",))
@@ -265,14 +257,12 @@ def parse_feedback(node, path="feedback"):
     node = _mapping(node, path, ("features", "saturation", "observed"))
     kind = _choice(node.get("features", "pose"), f"{path}.features", FEATURE_KINDS)
     saturation = _choice(node.get("saturation", "clip"), f"{path}.saturation", SATURATION_MODES)
-    observed = node.get("observed", list(POSE_COMPONENTS))
-    if not isinstance(observed, (list, tuple)) or not observed:
-        _fail(f"{path}.observed", f"expected a non-empty list of x, y, theta, got {observed!r}")
-    for i, comp in enumerate(observed):
-        _choice(comp, f"{path}.observed[{i}]", POSE_COMPONENTS)
-    if len(set(observed)) != len(observed):
-        _fail(f"{path}.observed", f"repeated component in {observed}")
-    return Features(kind, tuple(observed)), saturation
+    try:
+        features = Features(kind, node.get("observed", POSE_COMPONENTS))
+    except ValueError as exc:  # "observed[1]: reason" -> "feedback.observed[1]: reason"
+        where, _, reason = str(exc).partition(": ")
+        _fail(f"{path}.{where}", reason)
+    return features, saturation
 
 
 def parse_synthesis(node, path="synthesis", n_features=3) -> SynthesisConfig:
@@ -280,9 +270,12 @@ def parse_synthesis(node, path="synthesis", n_features=3) -> SynthesisConfig:
                                  "tolerance", "step", "initial_gain", "init_scale", "R"))
     d = SynthesisConfig()
     kw = {"method": _choice(node.get("method", d.method), f"{path}.method", METHODS)}
-    kw["n_starts"] = _number(node.get("n_starts", d.n_starts), f"{path}.n_starts", integer=True, low=1, high=4096)
-    kw["seed"] = _number(node.get("seed", d.seed), f"{path}.seed", integer=True, low=0, high=2**32 - 1)
-    kw["gain_bound"] = _number(node.get("gain_bound", d.gain_bound), f"{path}.gain_bound", positive=True)
+    kw["n_starts"] = _number(node.get("n_starts", d.n_starts), f"{path}.n_starts", integer=True,
+                             low=1, high=4096)
+    kw["seed"] = _number(node.get("seed", d.seed), f"{path}.seed", integer=True, low=0,
+                         high=2**32 - 1)
+    kw["gain_bound"] = _number(node.get("gain_bound", d.gain_bound), f"{path}.gain_bound",
+                               positive=True)
     if node.get("max_iterations") is not None:
         kw["max_iterations"] = _number(node["max_iterations"], f"{path}.max_iterations",
                                        integer=True, low=1, high=10_000_000)
@@ -290,17 +283,23 @@ def parse_synthesis(node, path="synthesis", n_features=3) -> SynthesisConfig:
         kw["tolerance"] = _number(node["tolerance"], f"{path}.tolerance", nonnegative=True)
     if node.get("step") is not None:
         kw["step"] = _number(node["step"], f"{path}.step", positive=True)
-    kw["init_scale"] = _number(node.get("init_scale", d.init_scale), f"{path}.init_scale", positive=True)
+    kw["init_scale"] = _number(node.get("init_scale", d.init_scale), f"{path}.init_scale",
+                               positive=True)
     kw["R"] = _number(node.get("R", d.R), f"{path}.R", nonnegative=True)
     if node.get("initial_gain") is not None:
-        kw["initial_gain"] = parse_gain_matrix(node["initial_gain"], f"{path}.initial_gain", n_features)
+        kw["initial_gain"] = parse_gain_matrix(node["initial_gain"], f"{path}.initial_gain",
+                                               n_features)
         if np.any(np.abs(kw["initial_gain"]) > kw["gain_bound"]):
             _fail(f"{path}.initial_gain", f"entries exceed gain_bound {kw['gain_bound']}")
     return SynthesisConfig(**kw)
 
 
 def parse_gain_matrix(value, path, n_features) -> np.ndarray:
-    """A 2 x n_features gain: a nested list, a flat row-major list, or one number for all entries."""
+    """
+    Parse a 2 x n_features gain.
+
+    A nested list, a flat row-major list, or one number for all entries.
+    """
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return np.full((2, n_features), _number(value, path))
     if not isinstance(value, (list, tuple)):
@@ -318,7 +317,8 @@ _TOP_KEYS = ("robot", "trajectory", "initial_pose", "duration", "control_period"
 
 def parse_scenario(doc, source: str | None = None) -> Scenario:
     """Validate a parsed YAML document and build the :class:`Scenario`."""
-    doc = _mapping(doc, "", _TOP_KEYS, ("trajectory", "initial_pose", "duration", "control_period", "weights"))
+    doc = _mapping(doc, "", _TOP_KEYS,
+                   ("trajectory", "initial_pose", "duration", "control_period", "weights"))
     base_dir = os.path.dirname(os.path.abspath(source)) if source else "."
     robot = parse_robot(doc.get("robot", {}))
     trajectory = parse_trajectory(doc["trajectory"], base_dir=base_dir)
@@ -331,7 +331,8 @@ def parse_scenario(doc, source: str | None = None) -> Scenario:
     if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
         _fail("duration", f"{duration} s is not a whole number (>= 1) of control periods of {h} s")
     if round(n) > MAX_STEPS:
-        _fail("duration", f"{duration} s / {h} s = {round(n)} steps exceeds the limit of {MAX_STEPS}")
+        _fail("duration",
+              f"{duration} s / {h} s = {round(n)} steps exceeds the limit of {MAX_STEPS}")
     P, Q = parse_weights(doc["weights"])
     features, saturation = parse_feedback(doc.get("feedback", {}))
     synthesis = parse_synthesis(doc.get("synthesis", {}), n_features=features.dim)
@@ -356,7 +357,8 @@ def loads_scenario(text: str, source: str | None = None) -> Scenario:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{source or 'scenario'}: invalid YAML: {exc}") from None
-    except (ValueError, TypeError, OverflowError, RecursionError) as exc:  # pragma: no cover - exotic YAML
+    # not covered: exotic YAML
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:  # pragma: no cover
         raise ScenarioError(f"{source or 'scenario'}: invalid YAML: {exc}") from None
     try:
         return parse_scenario(doc, source=source)

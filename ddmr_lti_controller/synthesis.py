@@ -1,4 +1,5 @@
-"""Offline synthesis of the constant gain K (the paper's Sec. III), three ways.
+"""
+Offline synthesis of the constant gain K (the paper's Sec. III), three ways.
 
 ``paper_gd``
     Sec. III-B/C literally: Steps 1-4 give J and ``M^T`` of (18) by the
@@ -31,6 +32,8 @@ from scipy.optimize import minimize
 
 from .adjoint import value_and_grad
 from .costate import costate_gradient
+from .gains import Gains, write_gains
+from .optim import NonFiniteError, batched_projected_lbfgs, check_finite
 from .rollout import Problem, metrics
 
 DEFAULT_ITERATIONS = {"lbfgs": 300, "paper_gd": 5000, "paper_vectorized": 5000}
@@ -43,7 +46,7 @@ PAPER_GD_STEP = 5e-8
 
 
 def default_step(method: str, robot) -> float:
-    """Default ``epsilon`` of the paper methods (see :data:`PAPER_GD_STEP`)."""
+    """Return the default ``epsilon`` of the paper methods (see :data:`PAPER_GD_STEP`)."""
     return PAPER_GD_STEP if method == "paper_gd" else PAPER_GD_STEP * 2.0 / robot.wheel_radius
 
 
@@ -53,7 +56,8 @@ class SynthesisError(RuntimeError):
 
 @dataclass
 class SynthesisResult:
-    """Outcome of a synthesis run.
+    """
+    Outcome of a synthesis run.
 
     ``cost_history`` holds the best J after each iteration (index 0: the
     starting gain); ``rollouts`` counts closed-loop simulations (one per gain
@@ -73,7 +77,7 @@ class SynthesisResult:
     start_costs: list = field(default_factory=list)
 
     def summary(self, problem: Problem) -> dict:
-        """The JSON summary printed by ``ddmr-synthesize --json``."""
+        """Return the JSON summary printed by ``ddmr-synthesize --json``."""
         m = metrics(problem, self.K)
         return {"J": m["J"], "initial_J": self.initial_J, "E": m["E"],
                 "final_position_error": m["final_position_error"],
@@ -86,27 +90,41 @@ class SynthesisResult:
 
 
 def _check_finite(J, grad, what):
-    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(grad))):
-        raise SynthesisError(f"{what}: non-finite cost or gradient (the iteration diverged)")
+    try:
+        check_finite(J, grad, what)
+    except NonFiniteError as exc:
+        raise SynthesisError(str(exc)) from None
 
 
 # --------------------------------------------------------------------------- paper methods
 
-def paper_gradient_descent(problem: Problem, K0, step: float, tolerance: float, max_iterations: int,
-                           gain_bound: float, vectorized: bool = False, R: float = 0.0,
-                           progress=None) -> SynthesisResult:
-    """Steps 0-6 of Sec. III-C (``vectorized=False``) or Sec. III-A (``vectorized=True``).
+def paper_gradient_descent(problem: Problem, K0, step: float, tolerance: float,
+                           max_iterations: int, gain_bound: float, vectorized: bool = False,
+                           R: float = 0.0, progress=None) -> SynthesisResult:
+    """
+    Run Steps 0-6 of Sec. III-C (``vectorized=False``) or Sec. III-A (``vectorized=True``).
 
     Parameters
     ----------
+    problem : Problem
+        The compiled scenario (:meth:`rollout.Problem.from_scenario`).
     K0 : ndarray (2, m)
         Starting gain (the paper: ``1e-6`` in every entry).
     step : float
         ``epsilon`` of (18).
     tolerance : float
         ``delta`` of Step 5: stop as soon as ``J(K_i) <= delta``.
+    max_iterations : int
+        Iteration cap (the last iterate is reported when it is reached).
+    gain_bound : float
+        ``K0`` and every step are projected on the box ``|K_ij| <= gain_bound``.
+    vectorized : bool
+        Sec. III-A (objective ``J + R t_f |K|^2``) instead of Sec. III-C.
     R : float
         ``paper_vectorized`` only: weight of ``kbar^T R kbar`` in (10).
+    progress : callable or None
+        ``progress(iteration, objective, rollouts)`` after each iteration.
+
     """
     t0 = time.perf_counter()
     K = np.clip(np.array(K0, dtype=float), -gain_bound, gain_bound)
@@ -145,154 +163,12 @@ def paper_gradient_descent(problem: Problem, K0, step: float, tolerance: float, 
 
 # --------------------------------------------------------------------------- batched L-BFGS
 
-def _two_loop(S, Y, rho, g, free):
-    """L-BFGS two-loop recursion, batched: ``-H g`` on the free variables.
-
-    ``S``, ``Y`` (b, m, n) hold the pairs oldest first, ``rho`` (b, m) their
-    ``1/s^T y`` (0 for an empty slot); ``free`` (b, n) masks the variables
-    that are not held at a bound.
-    """
-    memory = S.shape[1]
-    q = g * free
-    alphas = np.zeros(rho.shape)
-    for j in range(memory - 1, -1, -1):
-        alphas[:, j] = rho[:, j] * np.einsum("bn,bn->b", S[:, j] * free, q)
-        q = q - alphas[:, j, None] * Y[:, j] * free
-    newest = rho[:, -1] > 0
-    yy = np.einsum("bn,bn->b", Y[:, -1] * free, Y[:, -1] * free)
-    sy = np.where(newest, 1.0 / np.where(newest, rho[:, -1], 1.0), 0.0)
-    gamma = np.where(newest & (yy > 0) & (sy > 0), sy / np.where(yy > 0, yy, 1.0), 1.0)
-    q = q * gamma[:, None]
-    for j in range(memory):
-        beta = rho[:, j] * np.einsum("bn,bn->b", Y[:, j] * free, q)
-        q = q + (alphas[:, j] - beta)[:, None] * S[:, j] * free
-    return -q * free
-
-
-def batched_projected_lbfgs(fun, x0, bound: float, max_iterations: int = 300, memory: int = 10,
-                            gtol: float = 1e-5, ftol: float = 1e-9, prune_after: int = 10,
-                            prune_ratio: float = 2.0, progress=None):
-    """Minimise B independent box-constrained problems with one batched function.
-
-    A projected L-BFGS: the quasi-Newton direction (two-loop recursion, per
-    start) is computed on the free variables (those not held at a bound by the
-    gradient); the trial point is projected on the box ``|x| <= bound`` and
-    accepted by the Armijo rule, else the step shrinks by safeguarded quadratic
-    interpolation. The starts run *asynchronously in lockstep*: each call of
-    ``fun`` evaluates the current trial point of every active start in one
-    batch, and each start then either accepts it (new iteration) or backtracks,
-    so no start waits for another's line search.
-
-    A start stops when its projected gradient is below ``gtol (1 + |f|)``, its
-    relative decrease falls below ``ftol``, its line search fails, it reaches
-    ``max_iterations``, or (pruning) it has run ``prune_after`` iterations and
-    its cost is still above ``prune_ratio`` times the best start's cost.
-
-    Parameters
-    ----------
-    fun : callable
-        ``fun(X) -> (f, g)`` with ``X`` (b, n), ``f`` (b,), ``g`` (b, n).
-    x0 : ndarray (B, n)
-
-    Returns
-    -------
-    x, f (B,), iterations (max over starts), n_evaluations (sum of batch sizes),
-    converged (B,) bool, history (best f after each batched call)
-    """
-    x = np.clip(np.array(x0, dtype=float), -bound, bound)
-    B, n = x.shape
-    f, g = fun(x)
-    n_eval = B
-    _check_finite(f, g, "L-BFGS start")
-    S = np.zeros((B, memory, n))
-    Y = np.zeros((B, memory, n))
-    rho = np.zeros((B, memory))
-    iters = np.zeros(B, int)
-    backtracks = np.zeros(B, int)
-    converged = np.zeros(B, bool)   # reached a stationary point / no further decrease
-    stopped = np.zeros(B, bool)     # not evaluated any more (converged, capped or pruned)
-    history = [float(np.min(f))]
-
-    def new_directions(idx):
-        """Direction and first trial step for the starts ``idx`` at their accepted point."""
-        xi, gi = x[idx], g[idx]
-        free = ~(((xi <= -bound) & (gi > 0)) | ((xi >= bound) & (gi < 0)))
-        d = _two_loop(S[idx], Y[idx], rho[idx], gi, free)
-        bad = ~(np.einsum("bn,bn->b", d, gi) < 0)
-        if np.any(bad):  # not a descent direction: forget the memory, steepest descent
-            rho[idx[bad]] = 0.0
-            d[bad] = -gi[bad] * free[bad]
-        first = rho[idx, -1] == 0
-        step0 = np.where(first, np.minimum(1.0, 1.0 / np.maximum(np.max(np.abs(d), axis=1), 1e-300)), 1.0)
-        return d, step0
-
-    def check_stationary(idx):
-        pg = x[idx] - np.clip(x[idx] - g[idx], -bound, bound)
-        return np.max(np.abs(pg), axis=1) <= gtol * (1.0 + np.abs(f[idx]))
-
-    converged[:] = check_stationary(np.arange(B))
-    stopped[:] = converged
-    D = np.zeros((B, n))
-    alpha = np.ones(B)
-    act = np.flatnonzero(~stopped)
-    if act.size:
-        D[act], alpha[act] = new_directions(act)
-    while True:
-        act = np.flatnonzero(~stopped)
-        if act.size == 0:
-            break
-        xt = np.clip(x[act] + alpha[act, None] * D[act], -bound, bound)
-        ft, gt = fun(xt)
-        n_eval += act.size
-        finite = np.isfinite(ft) & np.all(np.isfinite(gt), axis=1)
-        slope = np.einsum("bn,bn->b", g[act], xt - x[act])  # < 0: predicted decrease
-        ok = finite & (ft <= f[act] + 1e-4 * slope)
-        # --- rejected trials: shrink the step (quadratic interpolation, kept in [0.1, 0.5])
-        rej = act[~ok]
-        if rej.size:
-            fr, sr = ft[~ok], slope[~ok]
-            curv = np.where(np.isfinite(fr), fr - f[rej] - sr, np.inf)
-            ratio = np.where(curv > 0, -sr / (2.0 * np.where(curv > 0, curv, 1.0)), 0.5)
-            alpha[rej] *= np.clip(ratio, 0.1, 0.5)
-            backtracks[rej] += 1
-            failed = rej[backtracks[rej] > 30]
-            converged[failed] = True  # no decrease along a descent direction: numerically stationary
-            stopped[failed] = True
-        # --- accepted trials: store the pair, move, test convergence, new direction
-        accd = act[ok]
-        if accd.size:
-            s_new, y_new = xt[ok] - x[accd], gt[ok] - g[accd]
-            sy = np.einsum("bn,bn->b", s_new, y_new)
-            good = sy > 1e-12 * np.linalg.norm(s_new, axis=1) * np.linalg.norm(y_new, axis=1) + 1e-300
-            gi = accd[good]
-            S[gi] = np.roll(S[gi], -1, axis=1)
-            Y[gi] = np.roll(Y[gi], -1, axis=1)
-            rho[gi] = np.roll(rho[gi], -1, axis=1)
-            S[gi, -1], Y[gi, -1], rho[gi, -1] = s_new[good], y_new[good], 1.0 / sy[good]
-            tiny = (f[accd] - ft[ok]) <= ftol * np.maximum(1.0, np.abs(f[accd]))
-            x[accd], f[accd], g[accd] = xt[ok], ft[ok], gt[ok]
-            iters[accd] += 1
-            backtracks[accd] = 0
-            done = tiny | check_stationary(accd)
-            converged[accd[done]] = True
-            stopped[accd[done]] = True
-            stopped[accd[iters[accd] >= max_iterations]] = True
-            best = np.min(f)
-            prune = accd[(iters[accd] >= prune_after) & (f[accd] > prune_ratio * best)]
-            stopped[prune] = True
-            cont = accd[~stopped[accd]]
-            if cont.size:
-                D[cont], alpha[cont] = new_directions(cont)
-        history.append(float(np.min(f)))
-        if progress is not None:
-            progress(int(iters.max()), history[-1], n_eval)
-    return x, f, int(iters.max()), n_eval, converged, history
-
-
-def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0, gain_bound: float = 50.0,
-                    max_iterations: int = 300, tolerance: float | None = None, init_scale: float = 2.0,
+def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
+                    gain_bound: float = 50.0, max_iterations: int = 300,
+                    tolerance: float | None = None, init_scale: float = 2.0,
                     polish: bool = False, progress=None) -> SynthesisResult:
-    """Multi-start L-BFGS on the exact adjoint gradient (method ``lbfgs``).
+    """
+    Multi-start L-BFGS on the exact adjoint gradient (method ``lbfgs``).
 
     Start 0 is ``K0``; starts 1.. are uniform in ``[-init_scale, init_scale]``
     (seeded). All starts share one batched rollout per evaluation. With
@@ -312,11 +188,15 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0, gai
         return J, G.reshape(X.shape[0], n)
 
     J0, _ = fun(X0[:1])
-    x, f, iterations, n_eval, converged, history = batched_projected_lbfgs(
-        fun, X0, gain_bound, max_iterations=max_iterations, gtol=gtol, progress=progress)
-    n_eval += 1
-    best = int(np.argmin(f))
-    K, J = x[best], float(f[best])
+    try:
+        opt = batched_projected_lbfgs(fun, X0, gain_bound, max_iterations=max_iterations,
+                                      gtol=gtol, progress=progress)
+    except NonFiniteError as exc:
+        raise SynthesisError(str(exc)) from None
+    f, converged, history = opt.f, opt.converged, opt.history
+    n_eval = opt.evaluations + 1
+    best = opt.best
+    K, J = opt.x[best], float(f[best])
     message = f"best of {n_starts} starts: start {best}"
     if polish:
         evals = [0]
@@ -326,7 +206,8 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0, gai
             Jv, Gv = fun(v[None])
             return float(Jv[0]), Gv[0]
 
-        res = minimize(single, K, jac=True, method="L-BFGS-B", bounds=[(-gain_bound, gain_bound)] * n,
+        res = minimize(single, K, jac=True, method="L-BFGS-B",
+                       bounds=[(-gain_bound, gain_bound)] * n,
                        options={"maxiter": max_iterations, "ftol": 1e-15, "gtol": gtol})
         n_eval += evals[0]
         if np.isfinite(res.fun) and res.fun <= J:
@@ -341,16 +222,19 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0, gai
         # start pose, so u = K phi = 0 for every K and the robot never moves
         message += ("; WARNING: no start improved on K0 (zero gradient everywhere tried: does the "
                     "law give u = 0 along the whole run?)")
-    return SynthesisResult(K=np.asarray(K).reshape(shape), J=J, initial_J=float(J0[0]), method="lbfgs",
-                           iterations=iterations, rollouts=n_eval, wall_s=time.perf_counter() - t0,
+    return SynthesisResult(K=np.asarray(K).reshape(shape), J=J, initial_J=float(J0[0]),
+                           method="lbfgs", iterations=opt.iterations, rollouts=n_eval,
+                           wall_s=time.perf_counter() - t0,
                            converged=bool(converged[best]), cost_history=history, message=message,
                            start_costs=[float(v) for v in f])
 
 
 # --------------------------------------------------------------------------- entry point
 
-def synthesize(scenario, method: str | None = None, progress=None, **overrides) -> tuple[SynthesisResult, Problem]:
-    """Run the synthesis configured in ``scenario`` (``method``/``overrides`` take precedence).
+def synthesize(scenario, method: str | None = None, progress=None,
+               **overrides) -> tuple[SynthesisResult, Problem]:
+    """
+    Run the synthesis configured in ``scenario`` (``method``/``overrides`` take precedence).
 
     Returns the result and the compiled :class:`Problem` it was computed on.
     """
@@ -368,10 +252,46 @@ def synthesize(scenario, method: str | None = None, progress=None, **overrides) 
         step = overrides.get("step") or cfg.step or default_step(method, problem.robot)
         result = paper_gradient_descent(problem, K0, step=step,
                                         tolerance=cfg.tolerance or 0.0, max_iterations=max_it,
-                                        gain_bound=cfg.gain_bound, vectorized=method == "paper_vectorized",
+                                        gain_bound=cfg.gain_bound,
+                                        vectorized=method == "paper_vectorized",
                                         R=cfg.R, progress=progress)
     else:
         raise ValueError(f"unknown synthesis method {method!r}")
     if not np.all(np.isfinite(result.K)) or not np.isfinite(result.J):
         raise SynthesisError(f"{method}: non-finite result")
     return result, problem
+
+
+def run_synthesis(scenario, gains_path: str | None = None, method: str | None = None,
+                  n_starts: int | None = None, progress=None, node_name: str = "lti_controller"):
+    """
+    Synthesize K for a loaded scenario and optionally write the gains file.
+
+    What ``ddmr-synthesize`` and the ``gain_synthesis`` service both do. The gains
+    file is written for the controller node ``node_name`` (key ``/**/<node_name>``).
+
+    Returns
+    -------
+    summary : dict
+        The JSON object that ``ddmr-synthesize --json`` prints.
+    result : SynthesisResult
+    problem : Problem
+
+    Raises
+    ------
+    SynthesisError
+        When the synthesis fails; then no file is touched.
+
+    """
+    overrides = {} if n_starts is None else {"n_starts": n_starts}
+    result, problem = synthesize(scenario, method=method, progress=progress, **overrides)
+    summary = result.summary(problem)
+    if not all(np.isfinite([summary["J"], summary["E"]])):
+        raise SynthesisError("synthesis produced a gain whose cost is not finite")
+    if gains_path:
+        header = (f"ddmr_lti_controller gains: method {result.method}, J = {summary['J']:.6g}, "
+                  f"E = {summary['E']:.6g} m s\nscenario: {scenario.source or '-'}")
+        write_gains(gains_path, Gains.for_scenario(scenario, result.K), header=header,
+                    node_name=node_name)
+        summary["gains_file"] = gains_path
+    return summary, result, problem

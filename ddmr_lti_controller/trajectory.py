@@ -1,4 +1,5 @@
-"""Desired trajectories ``q^d(t) = [x^d, y^d, theta^d]`` and their feed-forward twist.
+"""
+Desired trajectories ``q^d(t) = [x^d, y^d, theta^d]`` and their feed-forward twist.
 
 Every trajectory gives, for an array of times ``t`` [s], the desired pose with
 a *continuous* heading (no jumps of 2 pi) and the reference body twist
@@ -22,8 +23,11 @@ class Trajectory:
     kind = "abstract"
 
     def _position_derivatives(self, t: np.ndarray):
-        """Return ``p, dp, ddp`` with shape (T, 2) each: position [m], velocity [m/s],
-        acceleration [m/s^2] at times ``t``."""
+        """
+        Return ``p, dp, ddp`` with shape (T, 2) each.
+
+        Position [m], velocity [m/s] and acceleration [m/s^2] at times ``t``.
+        """
         raise NotImplementedError
 
     def _heading(self, t: np.ndarray, dp: np.ndarray) -> np.ndarray:
@@ -35,9 +39,22 @@ class Trajectory:
         p, dp, _ = self._position_derivatives(t)
         return np.column_stack([p, self._heading(t, dp)])
 
+    def at(self, t: float):
+        """
+        Return the reference at one time ``t`` [s].
+
+        The result is ``(q^d (3,), v_r [m/s], omega_r [rad/s])``.
+        """
+        v, w = self.twist(np.array([t]))
+        return self.pose(np.array([t]))[0], float(v[0]), float(w[0])
+
     def twist(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """Feed-forward body twist: ``v_r = |dp/dt|`` [m/s] and
-        ``omega_r = (x' y'' - y' x'') / |dp/dt|^2`` [rad/s]."""
+        """
+        Return the feed-forward body twist.
+
+        ``v_r = |dp/dt|`` [m/s] and
+        ``omega_r = (x' y'' - y' x'') / |dp/dt|^2`` [rad/s].
+        """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         _, dp, ddp = self._position_derivatives(t)
         speed2 = np.sum(dp * dp, axis=1)
@@ -59,8 +76,12 @@ def _unwrap_along(t: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Line(Trajectory):
-    """``p(t) = start + velocity t``; heading ``atan2(v_y, v_x)`` (paper Sec. IV:
-    start (-1, 0), velocity (1/30, 1/30) m/s)."""
+    """
+    Straight line at constant velocity.
+
+    ``p(t) = start + velocity t``; heading ``atan2(v_y, v_x)`` (paper Sec. IV:
+    start (-1, 0), velocity (1/30, 1/30) m/s).
+    """
 
     start: tuple
     velocity: tuple
@@ -77,8 +98,12 @@ class Line(Trajectory):
 
 @dataclass(frozen=True)
 class Circle(Trajectory):
-    """``p(t) = center + R [cos a, sin a]`` with ``a = phase + rate t``;
-    heading ``a + sign(rate) pi/2`` (continuous)."""
+    """
+    Circle at constant angular rate.
+
+    ``p(t) = center + R [cos a, sin a]`` with ``a = phase + rate t``;
+    heading ``a + sign(rate) pi/2`` (continuous).
+    """
 
     center: tuple
     radius: float
@@ -101,8 +126,12 @@ class Circle(Trajectory):
 
 @dataclass(frozen=True)
 class FigureEight(Trajectory):
-    """Lemniscate of Gerono: ``x = c_x + a_x sin(w t)``, ``y = c_y + a_y sin(2 w t)``,
-    ``w = 2 pi / period``."""
+    """
+    Lemniscate of Gerono.
+
+    ``x = c_x + a_x sin(w t)``, ``y = c_y + a_y sin(2 w t)``,
+    ``w = 2 pi / period``.
+    """
 
     center: tuple
     amplitude: tuple
@@ -112,7 +141,8 @@ class FigureEight(Trajectory):
     def _position_derivatives(self, t):
         w = 2.0 * np.pi / self.period
         ax, ay = self.amplitude
-        p = np.column_stack([self.center[0] + ax * np.sin(w * t), self.center[1] + ay * np.sin(2 * w * t)])
+        p = np.column_stack([self.center[0] + ax * np.sin(w * t),
+                             self.center[1] + ay * np.sin(2 * w * t)])
         dp = np.column_stack([ax * w * np.cos(w * t), 2 * ay * w * np.cos(2 * w * t)])
         ddp = np.column_stack([-ax * w * w * np.sin(w * t), -4 * ay * w * w * np.sin(2 * w * t)])
         return p, dp, ddp
@@ -135,7 +165,8 @@ class Point(Trajectory):
 
 @dataclass(frozen=True)
 class Samples(Trajectory):
-    """Piecewise-linear interpolation of sampled ``t, x, y`` (and optionally ``theta``).
+    """
+    Piecewise-linear interpolation of sampled ``t, x, y`` (and optionally ``theta``).
 
     The heading is interpolated linearly in time between vertex headings: the given
     ``theta``, or, without it, the mean of the (unwrapped) directions of the two
@@ -205,7 +236,8 @@ def load_samples_csv(path: str) -> dict:
         raise ValueError(f"{path}: no rows")
     missing = [c for c in ("t", "x", "y") if c not in rows[0]]
     if missing:
-        raise ValueError(f"{path}: missing column(s) {missing}; header must name t, x, y [, theta]")
+        raise ValueError(f"{path}: missing column(s) {missing}; "
+                         "header must name t, x, y [, theta]")
     columns = ["t", "x", "y"] + (["theta"] if "theta" in rows[0] else [])
     out = {c: [] for c in columns}
     for line, row in enumerate(rows, start=2):
@@ -214,5 +246,6 @@ def load_samples_csv(path: str) -> dict:
             try:
                 out[c].append(float(cell))
             except (TypeError, ValueError):
-                raise ValueError(f"{path}: line {line}: column {c!r} is {cell!r}, not a number") from None
+                raise ValueError(f"{path}: line {line}: column {c!r} is {cell!r}, "
+                                 "not a number") from None
     return out

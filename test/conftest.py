@@ -1,32 +1,17 @@
-"""Shared pytest setup: keep DDS on this machine and provide ROS 2 fixtures.
+"""
+Shared pytest set-up: DDS stays on this machine, and the project's paths.
 
-The environment is fixed at import time, before any test imports rclpy, so that a
-plain ``pytest`` run (without ``make``) cannot talk to other hosts or other domains.
+The environment is fixed at import time, before any test imports rclpy, so that a plain
+``pytest`` run (without ``make``) cannot talk to other hosts. ROS fixtures live in
+``test/ros/conftest.py``; ``test/core`` never imports rclpy.
 """
 import os
 import sys
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ["ROS_DOMAIN_ID"] = os.environ.get("ROS_DOMAIN_ID", "42")
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))  # the package itself, also without an install
+sys.path.insert(0, HERE)                   # helpers.py
 
-import pytest  # noqa: E402
+from ddmr_lti_controller.ros.environment import configure_environment  # noqa: E402
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from ros_helpers import spin_for, spin_until  # noqa: E402,F401  (re-exported for tests)
-
-
-@pytest.fixture
-def ros_context():
-    """A fresh, initialised :class:`rclpy.Context`, shut down after the test.
-
-    Tests destroy their nodes and shut their executor down before this teardown runs.
-    """
-    import rclpy
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
-        yield ctx
-    finally:
-        if ctx.ok():
-            rclpy.shutdown(context=ctx)
+configure_environment(force_localhost=True)

@@ -1,0 +1,286 @@
+"""
+The controller without ROS: odometry numbers in, one saturated wheel command out.
+
+:class:`ControllerCore` is what the ``lti_controller`` node runs for every odometry
+message; the node only converts messages to the numbers taken here. It holds the
+state a law needs between messages and applies the measurement guards:
+
+Measurement guards (:meth:`ControllerCore.measure`)
+    * a NaN/Inf anywhere in the 13 numbers of an odometry message (position,
+      orientation quaternion, linear and angular twist) rejects it;
+    * a zero-norm quaternion rejects it; a non-unit one is normalised (scaled by its
+      largest component first, so that huge components do not overflow);
+    * a position jump of more than ``max_pose_jump`` [m] from the last accepted
+      position rejects it (:meth:`ControllerCore.clear_jump_reference` forgets that
+      position, after an odometry timeout);
+    * the yaw is unwrapped against the previous heading, so the features see a
+      continuous heading; the first accepted yaw is used as it is, in (-pi, pi].
+
+Control laws (:meth:`ControllerCore.law`)
+    ``lti``: ``u = sat(K phi(q))`` (the paper's (6) with the features of
+    :mod:`ddmr_lti_controller.features`); ``kanayama``: Kanayama's law of
+    :mod:`ddmr_lti_controller.kanayama` on a reference ``(q_ref, v_r, omega_r)(t)``.
+    Whatever the input, the command is finite and within ``+-max_wheel_speed``: a
+    non-finite result becomes a zero command with the reason.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from . import model
+from .features import Features
+from .gains import validate_gain_vector
+from .kanayama import kanayama_wheels
+
+#: Names of the 13 numbers of an odometry message, in the order :meth:`measure` takes them.
+ODOMETRY_FIELDS = ("position.x", "position.y", "position.z", "orientation.x", "orientation.y",
+                   "orientation.z", "orientation.w", "linear.x", "linear.y", "linear.z",
+                   "angular.x", "angular.y", "angular.z")
+CONTROL_LAWS = ("lti", "kanayama")
+#: A quaternion whose norm is below this is treated as zero (no orientation).
+QUATERNION_MIN_NORM = 1e-9
+#: Default ``[k_x 1/s, k_y 1/m^2, k_theta 1/m]`` of the Kanayama law: the textbook gains
+#: (damping 0.7, natural frequency 1 rad/s) at the paper line's speed v_r = 0.0471 m/s.
+DEFAULT_KANAYAMA_GAINS = (1.4, 450.0, 29.7)
+NS_PER_S = 1_000_000_000
+
+
+@dataclass
+class Command:
+    """
+    One controller decision.
+
+    Attributes
+    ----------
+    u : ndarray (2,)
+        Saturated wheel speeds ``[u_R, u_L]`` [rad/s] to publish (zero when rejected).
+    v, omega : float
+        Body twist of ``u`` [m/s], [rad/s].
+    pose : ndarray (3,) or None
+        Pose ``[x m, y m, theta rad]`` (continuous heading) the command was computed
+        from; None when the odometry was rejected.
+    t : float or None
+        Reference time [s] of that odometry (stamp minus the first accepted stamp).
+    reason : str or None
+        Why a zero command replaced the law's output; None for a normal command.
+
+    """
+
+    u: np.ndarray
+    v: float
+    omega: float
+    pose: Optional[np.ndarray] = None
+    t: Optional[float] = None
+    reason: Optional[str] = None
+
+    @property
+    def valid(self) -> bool:
+        """Return True for a command of the law, False for a zero that replaced it."""
+        return self.reason is None
+
+
+def planar_pose(values) -> tuple[Optional[np.ndarray], Optional[str]]:
+    """
+    Return ``([x, y, yaw], None)`` for sane odometry numbers, else ``(None, reason)``.
+
+    Parameters
+    ----------
+    values : sequence of 13 floats
+        In the order of :data:`ODOMETRY_FIELDS`.
+
+    """
+    values = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(values)):
+        bad = int(np.flatnonzero(~np.isfinite(values))[0])
+        return None, f"non-finite odometry ({ODOMETRY_FIELDS[bad]} = {values[bad]})"
+    quat = values[3:7]
+    scale = float(np.max(np.abs(quat)))
+    norm = scale * float(np.sqrt(np.sum((quat / scale) ** 2))) if scale > 0.0 else 0.0
+    if not norm >= QUATERNION_MIN_NORM:
+        return None, f"zero-norm orientation quaternion (norm {norm:.3g})"
+    qx, qy, qz, qw = (quat / scale) / float(np.sqrt(np.sum((quat / scale) ** 2)))
+    return np.array([values[0], values[1], model.yaw_from_quaternion(qx, qy, qz, qw)]), None
+
+
+class SettingError(ValueError):
+    """A setting of the controller is missing or invalid; ``name`` says which."""
+
+    def __init__(self, name: str, message: str):
+        super().__init__(message)
+        self.name = name
+
+
+class ControllerCore:
+    """
+    Odometry numbers -> wheel-speed command, with the guards of the module docstring.
+
+    Parameters
+    ----------
+    K : array_like (2, features.dim)
+        Gain of the ``lti`` law (unused by ``kanayama``).
+    features : Features
+    robot : RobotParams
+    saturation : {'clip', 'scale'}
+    max_pose_jump : float
+        Largest accepted position change [m] between consecutive accepted messages.
+    reference : callable or None
+        ``reference(t) -> (q_ref (3,), v_r, omega_r)`` for the laws that need it.
+    mode : {'lti', 'kanayama'}
+    kanayama_gains : sequence of 3 floats
+        ``(k_x [1/s], k_y [1/m^2], k_theta [1/m])``.
+
+    """
+
+    #: Settings that may change while the controller runs (:meth:`update`).
+    RUNTIME = ("gain_matrix", "saturation", "max_wheel_speed", "max_pose_jump", "kanayama_gains")
+
+    def __init__(self, K, features: Features, robot: model.RobotParams, saturation: str = "clip",
+                 max_pose_jump: float = 0.5, reference: Optional[Callable] = None,
+                 mode: str = "lti", kanayama_gains=DEFAULT_KANAYAMA_GAINS):
+        if mode not in CONTROL_LAWS:
+            raise ValueError(f"mode must be one of {', '.join(CONTROL_LAWS)}, got {mode!r}")
+        if mode == "kanayama" and reference is None:
+            raise ValueError("controller_mode kanayama needs a reference trajectory")
+        self.features = features
+        self.robot = robot
+        self.saturation = saturation
+        self.max_pose_jump = float(max_pose_jump)
+        self.reference = reference
+        self.mode = mode
+        self.kanayama_gains = tuple(float(k) for k in kanayama_gains)
+        self.K = validate_gain_vector(np.ravel(K), features)
+        self.heading: Optional[float] = None             # continuous heading [rad]
+        self.last_position: Optional[np.ndarray] = None  # last accepted [x, y] [m]
+        self.first_stamp_ns: Optional[int] = None
+
+    @classmethod
+    def from_settings(cls, settings: dict, features: Features, reference=None) -> "ControllerCore":
+        """
+        Build the core from the node's parameters (names as in ``params.CONTROLLER``).
+
+        ``settings["gain_matrix"]`` None means: not given. The ``lti`` law refuses to run
+        without a gain (it never drives with K = 0); ``kanayama`` needs ``reference``.
+
+        Raises
+        ------
+        SettingError
+            Naming the setting (``gain_matrix``, ``controller_mode``).
+
+        """
+        mode = str(settings["controller_mode"])
+        if mode == "kanayama" and reference is None:
+            raise SettingError("controller_mode", "controller_mode kanayama needs scenario_file "
+                                                  "for the reference trajectory")
+        K = settings["gain_matrix"]
+        if K is None:
+            if mode == "lti":
+                raise SettingError(
+                    "gain_matrix", "no gains: set gains_file (a gains file written by "
+                    "ddmr-synthesize or the gain_synthesis service) or gain_matrix (K row-major, "
+                    f"2 x {features.dim} values for features {features.kind} "
+                    f"{list(features.observed)}); the controller does not drive with K = 0")
+            K = np.zeros(2 * features.dim)  # kanayama: K is not used
+        robot = model.RobotParams(settings["wheel_radius"], settings["wheel_base"],
+                                  settings["max_wheel_speed"])
+        return cls(K, features, robot, settings["saturation"], settings["max_pose_jump"],
+                   reference=reference, mode=mode, kanayama_gains=settings["kanayama_gains"])
+
+    # -------------------------------------------------------------- state changes
+
+    def update(self, **changes) -> None:
+        """
+        Apply runtime changes by name (:attr:`RUNTIME`); the values must be valid.
+
+        ``gain_matrix`` is validated against the features (raises ValueError).
+        """
+        unknown = set(changes) - set(self.RUNTIME)
+        if unknown:
+            raise KeyError(f"not a runtime setting of the controller: {sorted(unknown)}")
+        if "gain_matrix" in changes:
+            self.K = validate_gain_vector(np.ravel(changes["gain_matrix"]), self.features)
+        if "saturation" in changes:
+            self.saturation = str(changes["saturation"])
+        if "max_wheel_speed" in changes:
+            self.robot = dataclasses.replace(self.robot,
+                                             max_wheel_speed=float(changes["max_wheel_speed"]))
+        if "max_pose_jump" in changes:
+            self.max_pose_jump = float(changes["max_pose_jump"])
+        if "kanayama_gains" in changes:
+            self.kanayama_gains = tuple(float(k) for k in changes["kanayama_gains"])
+
+    def clear_jump_reference(self) -> None:
+        """Forget the last accepted position: the next sane pose is accepted whatever it is."""
+        self.last_position = None
+
+    # -------------------------------------------------------------- computation
+
+    def zero(self, reason: str) -> Command:
+        """Return a zero command that replaces the law's, with the reason."""
+        return Command(np.zeros(2), 0.0, 0.0, None, None, reason)
+
+    def measure(self, values, stamp_ns: int):
+        """
+        Validate odometry numbers and update the state.
+
+        Parameters
+        ----------
+        values : sequence of 13 floats
+            In the order of :data:`ODOMETRY_FIELDS`.
+        stamp_ns : int
+            Stamp of the message [ns].
+
+        Returns
+        -------
+        pose : ndarray (3,) or None
+            ``[x, y, theta]`` with the continuous heading, None when rejected.
+        t : float or None
+            Reference time [s] (stamp minus the first accepted stamp).
+        reason : str or None
+            Why the message was rejected.
+
+        """
+        pose, reason = planar_pose(values)
+        if pose is None:
+            return None, None, reason
+        if self.last_position is not None:
+            with np.errstate(over="ignore", invalid="ignore"):  # 1e308 - (-1e308) -> inf: a jump
+                jump = float(np.hypot(*(pose[:2] - self.last_position)))
+            if not jump <= self.max_pose_jump:
+                return None, None, (f"position jump of {jump:.3g} m exceeds max_pose_jump = "
+                                    f"{self.max_pose_jump} m")
+        if self.first_stamp_ns is None:
+            self.first_stamp_ns = int(stamp_ns)
+        theta = pose[2] if self.heading is None else model.unwrap_heading(self.heading, pose[2])
+        self.heading = float(theta)
+        self.last_position = pose[:2].copy()
+        t = (int(stamp_ns) - self.first_stamp_ns) / NS_PER_S
+        return np.array([pose[0], pose[1], theta]), t, None
+
+    def law(self, pose: np.ndarray, t: Optional[float] = None) -> Command:
+        """Return the saturated command for an accepted pose; zero if it is not finite."""
+        with np.errstate(all="ignore"):
+            if self.mode == "kanayama":
+                q_ref, v_r, w_r = self.reference(0.0 if t is None else t)
+                u = np.asarray(kanayama_wheels(pose, q_ref, v_r, w_r, self.kanayama_gains,
+                                               self.robot, self.saturation),
+                               dtype=float).reshape(2)
+            else:
+                u_raw = self.K @ self.features.value(pose)
+                u = model.saturate(u_raw, self.robot.max_wheel_speed, self.saturation)
+        umax = self.robot.max_wheel_speed
+        if not (np.all(np.isfinite(u)) and np.all(np.abs(u) <= umax)):
+            return Command(np.zeros(2), 0.0, 0.0, pose, t,
+                           f"non-finite or out-of-range command {u.tolist()}")
+        v, omega = model.wheels_to_twist(u, self.robot)
+        return Command(u, float(v), float(omega), pose, t, None)
+
+    def command(self, values, stamp_ns: int) -> Command:
+        """Map odometry numbers to a command: what the node publishes with ``trigger: odom``."""
+        pose, t, reason = self.measure(values, stamp_ns)
+        if pose is None:
+            return self.zero(reason)
+        return self.law(pose, t)

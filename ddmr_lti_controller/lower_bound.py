@@ -1,0 +1,345 @@
+r"""
+The open-loop optimum J*, the lowest J any input sequence reaches, and loop analysis.
+
+Open-loop optimum J*
+    The cost minimised over *every* piecewise-constant wheel-speed sequence
+    ``U = (u_0 .. u_{N-1})`` with ``|u_k,i| <= u_max``,
+
+    .. math::  J^* = \min_{U \in [-u_{max}, u_{max}]^{2N}} J(U),
+
+    with the exact gradient of the discrete adjoint (:func:`adjoint.backward_pass`
+    with ``K = None``, ``S = I``). The inputs of any feedback law (saturated) are
+    feasible for this problem, so the *global* J* is below the J of every
+    controller on the same scenario. The problem is not convex; the optimiser
+    is a local one, so the J* returned is guaranteed below the J of each warm
+    start given (L-BFGS-B only accepts decreasing steps) and below any other
+    controller only as far as the local optimum found is the global one.
+
+Beside J*, the analysis the tracking benchmark reports: J* restarted in chunks
+(:func:`chunked_lower_bound`), how well a constant K can reproduce the reference's own
+wheel speeds (:func:`feedforward_residual`), and the spectral radius of a sampled loop
+linearised along the reference (:func:`linearised_spectral_radius`).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from . import model
+from .adjoint import backward_pass
+from .kanayama import reference_twist, scenario_textbook_gains, simulate_kanayama
+from .rollout import Problem, Rollout, cost, tracking_error
+
+
+# --------------------------------------------------------------------------- open-loop optimum
+
+def simulate_open_loop(problem: Problem, U, with_jacobians: bool = False) -> Rollout:
+    """
+    Rollout of an open-loop wheel-speed sequence, ``q_{k+1} = F(q_k, u_k)``.
+
+    The same plant as :func:`rollout.simulate` (``[v, omega] = T u_k`` held over
+    ``h``, exact arc of :func:`model.arc_step`), but with no feedback the
+    recursion is explicit: ``theta_k = theta_0 + sum_{j<k} omega_j h`` and
+    ``p_k = p_0 + sum_{j<k} Delta p_j(theta_j)``, so it is evaluated for all k
+    at once (``np.cumsum`` accumulates in the loop's order). ``U`` is applied as
+    given: it must already satisfy ``|u| <= u_max`` (no saturation, ``S = I``).
+
+    Parameters
+    ----------
+    problem : Problem
+        The compiled scenario (:meth:`rollout.Problem.from_scenario`).
+    U : array_like, shape (N, 2) or (B, N, 2)
+        Wheel speeds [rad/s].
+    with_jacobians : bool
+        Also return ``jac`` = ``A`` (B,N,3,3), ``Bu`` (B,N,3,2), ``S = I`` (B,N,2,2)
+        from :func:`model.arc_step_with_jacobians`, for
+        :func:`adjoint.backward_pass` with ``K = None``.
+
+    """
+    U = np.asarray(U, dtype=float)
+    if U.ndim == 2:
+        U = U[None]
+    N = problem.n_steps
+    if U.ndim != 3 or U.shape[1:] != (N, 2):
+        raise ValueError(f"U must have shape (N, 2) or (B, N, 2) with N = {N}, got {U.shape}")
+    B, h = U.shape[0], problem.h
+    T = problem.robot.wheel_to_twist
+    vw = U @ T.T  # (B, N, 2): [v, omega]
+    states = np.empty((B, N + 1, 3))
+    q0 = np.asarray(problem.q0, float)
+    theta = np.empty((B, N + 1))
+    theta[:, 0] = q0[2]
+    theta[:, 1:] = vw[..., 1] * h
+    np.cumsum(theta, axis=1, out=theta)
+    origin = np.zeros((B, N, 3))
+    origin[..., 2] = theta[:, :-1]
+    disp = model.arc_step(origin, vw[..., 0], vw[..., 1], h)  # chord from the origin [m]
+    for i in range(2):
+        col = np.empty((B, N + 1))
+        col[:, 0] = q0[i]
+        col[:, 1:] = disp[..., i]
+        states[..., i] = np.cumsum(col, axis=1)
+    states[..., 2] = theta
+    ro = Rollout(states, U, U)
+    if with_jacobians:
+        _, A, Btw = model.arc_step_with_jacobians(states[:, :-1], vw[..., 0], vw[..., 1], h)
+        ro.jac = {"A": A, "Bu": Btw @ T, "S": np.broadcast_to(np.eye(2), (B, N, 2, 2))}
+    return ro
+
+
+def open_loop_value_and_grad(problem: Problem, U):
+    """
+    J(U) and its exact gradient ``dJ/du_k`` (B, N, 2) by the discrete adjoint.
+
+    ``lambda_N = (w_N Q + P) e_N``, ``lambda_k = w_k Q e_k + A_k^T lambda_{k+1}``,
+    ``dJ/du_k = B_k^T lambda_{k+1}`` (:func:`adjoint.backward_pass`, ``K = None``).
+    """
+    ro = simulate_open_loop(problem, U, with_jacobians=True)
+    e = tracking_error(problem, ro.states)
+    return cost(problem, ro.states), backward_pass(problem, ro.jac, e, None), ro
+
+
+@dataclass
+class OpenLoopOptimum:
+    """
+    Result of :func:`optimal_lower_bound`.
+
+    Attributes
+    ----------
+    J_star : float
+        Best J found over the input sequences (the lower bound).
+    inputs : ndarray (N, 2)
+        Optimal wheel speeds [rad/s].
+    states : ndarray (N+1, 3)
+    iterations : int
+        L-BFGS-B iterations (summed over warm starts).
+    wall_s : float
+    evaluations : int
+        Function/gradient evaluations.
+    initial_J : list
+        J of each warm start.
+    converged : bool
+    message : str
+
+    """
+
+    J_star: float
+    inputs: np.ndarray
+    states: np.ndarray
+    iterations: int
+    wall_s: float
+    evaluations: int = 0
+    initial_J: list = field(default_factory=list)
+    converged: bool = False
+    message: str = ""
+
+
+def optimal_lower_bound(scenario, U0=None, max_iterations: int = 20000, ftol: float = 1e-13,
+                        gtol: float | None = None, memory: int = 20, problem: Problem | None = None
+                        ) -> OpenLoopOptimum:
+    """
+    J*: minimise J over all piecewise-constant wheel speeds in ``[-u_max, u_max]^{2N}``.
+
+    SciPy's L-BFGS-B with the box as bounds and the exact adjoint gradient of
+    :func:`open_loop_value_and_grad`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario whose J is minimised.
+    U0 : array_like (n, 2) or (M, n, 2) or None
+        Warm start(s), e.g. the inputs of the best feedback laws (clipped into the
+        box). Each is optimised and the best result is kept, so ``J* <= J(U0_i)``
+        for every i. ``n`` may be a divisor of N: a coarser sequence (e.g. the
+        optimum for a 10x longer period) is held over ``N / n`` periods, which is
+        feasible and much better than a feedback law as a start for large N.
+        None: the inputs of the textbook Kanayama law.
+    max_iterations : int
+        L-BFGS-B iteration cap per warm start.
+    ftol : float
+        L-BFGS-B relative decrease tolerance.
+    gtol : float or None
+        Projected-gradient tolerance; None: ``1e-9 * h`` (``dJ/du_k`` scales with h).
+    memory : int
+        L-BFGS memory.
+    problem : Problem or None
+        The compiled scenario (built if None).
+
+    """
+    t0 = time.perf_counter()
+    problem = Problem.from_scenario(scenario) if problem is None else problem
+    N, umax = problem.n_steps, problem.robot.max_wheel_speed
+    if U0 is None:
+        v_ref, w_ref = reference_twist(scenario)
+        U0 = simulate_kanayama(problem, v_ref, w_ref, scenario_textbook_gains(scenario)).inputs
+    starts = np.asarray(U0, dtype=float)
+    if starts.ndim == 2:
+        starts = starts[None]
+    if starts.ndim != 3 or starts.shape[2] != 2 or starts.shape[1] < 1 or N % starts.shape[1]:
+        raise ValueError(f"U0 must have shape (n, 2) or (M, n, 2) with n dividing N = {N}, "
+                         f"got {starts.shape}")
+    starts = np.repeat(starts, N // starts.shape[1], axis=1)  # coarse-to-fine: hold each input
+    starts = np.clip(starts, -umax, umax)
+    gtol = 1e-9 * problem.h if gtol is None else gtol
+    evals = [0]
+
+    def fun(x):
+        evals[0] += 1
+        J, g, _ = open_loop_value_and_grad(problem, x.reshape(1, N, 2))
+        return float(J[0]), g.ravel()
+
+    best, iterations, initial, messages, converged = None, 0, [], [], False
+    for U in starts:
+        J_init = fun(U.ravel())[0]
+        initial.append(J_init)
+        res = minimize(fun, U.ravel(), jac=True, method="L-BFGS-B",
+                       bounds=[(-umax, umax)] * (2 * N),
+                       options={"maxiter": max_iterations, "maxfun": 2 * max_iterations,
+                                "ftol": ftol, "gtol": gtol, "maxcor": memory})
+        iterations += int(res.nit)
+        x, J = (res.x, float(res.fun)) if res.fun <= J_init else (U.ravel(), J_init)
+        messages.append(str(res.message))
+        if best is None or J < best[1]:
+            best, converged = (x, J), bool(res.success)
+    U_star = np.clip(best[0].reshape(N, 2), -umax, umax)
+    ro = simulate_open_loop(problem, U_star)
+    J_star = float(cost(problem, ro.states)[0])
+    return OpenLoopOptimum(J_star=J_star, inputs=U_star, states=ro.states[0],
+                           iterations=iterations, wall_s=time.perf_counter() - t0,
+                           evaluations=evals[0], initial_J=initial,
+                           converged=converged, message="; ".join(messages))
+
+
+# --------------------------------------------------------------------------- analysis
+
+@dataclass
+class ChunkedLowerBound:
+    """
+    J* of :func:`chunked_lower_bound`: the final optimum and how it was reached.
+
+    Attributes
+    ----------
+    J_star : float
+    inputs : ndarray (N, 2)
+    states : ndarray (N+1, 3)
+    iterations, evaluations : int
+        Summed over the chunks.
+    wall_s : float
+    converged : bool
+        L-BFGS-B's verdict on the last chunk.
+    chunks : list of float
+        J* after each chunk.
+    last_rel_decrease : float
+        Relative decrease of the last chunk: how far from converged J* may still be.
+
+    """
+
+    J_star: float
+    inputs: np.ndarray
+    states: np.ndarray
+    iterations: int = 0
+    evaluations: int = 0
+    wall_s: float = 0.0
+    converged: bool = False
+    chunks: list = field(default_factory=list)
+    last_rel_decrease: float = 0.0
+
+
+def chunked_lower_bound(scenario, U0, J0: float, chunk_iterations: int = 2500, max_chunks: int = 6,
+                        rel_stop: float = 1e-3, zero: float = 1e-6) -> ChunkedLowerBound:
+    """
+    J* by :func:`optimal_lower_bound` restarted in chunks from its own optimum.
+
+    One long L-BFGS-B run stalls early (line/offset: 38.3 after 237 iterations, 31.2
+    after restarts); each chunk restarts with a fresh memory from the previous optimum.
+    At least 2 and at most ``max_chunks`` chunks of ``chunk_iterations``; stop when a
+    chunk lowers J* by less than ``rel_stop`` (relative) or J* falls below ``zero``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario whose J is minimised.
+    U0 : ndarray (N, 2)
+        Warm start (e.g. the inputs of the best controller), of cost ``J0``.
+    J0 : float
+        Cost of ``U0``, the reference for the first chunk's relative decrease.
+    chunk_iterations, max_chunks : int
+        L-BFGS-B iteration cap per chunk, and the most chunks run.
+    rel_stop, zero : float
+        Stop when a chunk lowers J* by less than ``rel_stop`` (relative), or when
+        J* falls below ``zero``.
+
+    """
+    U, prev, out = U0, J0, None
+    for i in range(max_chunks):
+        opt = optimal_lower_bound(scenario, U0=U, max_iterations=chunk_iterations)
+        dec = max(prev - opt.J_star, 0.0) / prev if prev > 0 else 0.0
+        if out is None:
+            out = ChunkedLowerBound(opt.J_star, opt.inputs, opt.states)
+        out.J_star, out.inputs, out.states = opt.J_star, opt.inputs, opt.states
+        out.iterations += opt.iterations
+        out.evaluations += opt.evaluations
+        out.wall_s += opt.wall_s
+        out.converged = opt.converged
+        out.chunks.append(opt.J_star)
+        out.last_rel_decrease = dec
+        U, prev = opt.inputs, opt.J_star
+        if opt.J_star < zero or (i >= 1 and dec < rel_stop):
+            break
+    return out
+
+
+def feedforward_residual(scenario, features) -> float:
+    """
+    How well a constant K reproduces the reference's own wheel speeds with these features.
+
+    ``min_K sum_k |u_ref(t_k) - K phi(q_ref(t_k))|^2 / sum_k |u_ref(t_k)|^2`` (least
+    squares, unsaturated): 0 means some constant K drives the reference exactly when
+    started on it; 1 means no K does better than u = 0. The point (u_ref = 0) gives 0.
+    """
+    v, w = reference_twist(scenario)
+    U = model.twist_to_wheels(v, w, scenario.robot)[:-1]  # (N, 2) [rad/s]
+    ref = scenario.reference()[:-1]
+    den = float(np.sum(U * U))
+    if den == 0.0:
+        return 0.0
+    Phi = features.value(ref, ref)  # (N, m)
+    X, *_ = np.linalg.lstsq(Phi, U, rcond=None)
+    return float(np.sum((U - Phi @ X) ** 2) / den)
+
+
+def linearised_spectral_radius(problem: Problem, law, k: int = 10, eps: float = 1e-7) -> float:
+    """
+    Spectral radius of a sampled closed loop linearised on the reference at step k.
+
+    ``q -> F(q, sat(law(k, q)))`` differentiated by central differences at
+    ``q = q^d(t_k)``. For a line this is the same at every k; a value above 1 means
+    that the reference is locally unstable for the sampled loop (errors grow by that
+    factor per period), whatever the noise-free J says.
+
+    Parameters
+    ----------
+    problem : Problem
+        The compiled scenario (:meth:`rollout.Problem.from_scenario`).
+    law : callable
+        ``law(k, q) -> z``, ``q`` (B, 3), ``z`` (B, 2) wheel speeds before saturation
+        (e.g. :func:`kanayama.kanayama_law`).
+    k : int
+        Step whose reference pose ``q^d(t_k)`` is linearised on.
+    eps : float
+        Central-difference step of the pose.
+
+    """
+    robot, ref = problem.robot, problem.reference[k]
+
+    def step(q):
+        u = model.saturate(law(k, q[None]), robot.max_wheel_speed, problem.saturation)
+        vw = u @ robot.wheel_to_twist.T
+        return model.arc_step(q[None], vw[:, 0], vw[:, 1], problem.h)[0]
+
+    M = np.column_stack([(step(ref + eps * e) - step(ref - eps * e)) / (2 * eps)
+                         for e in np.eye(3)])
+    return float(np.max(np.abs(np.linalg.eigvals(M))))

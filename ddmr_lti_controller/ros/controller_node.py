@@ -1,0 +1,290 @@
+"""
+The ``lti_controller`` node: odometry in, one wheel command out.
+
+``odom`` (nav_msgs/Odometry) -> :class:`~ddmr_lti_controller.controller.ControllerCore`
+(guards, continuous heading, the law) -> ``cmd_vel`` (Twist, or TwistStamped with
+``use_stamped``) and ``~/wheel_speeds`` (Float64MultiArray, ``[u_R, u_L]`` rad/s).
+Parameters: :data:`ddmr_lti_controller.ros.params.CONTROLLER`.
+
+Triggers
+    ``odom``: every odometry message is answered by exactly one command; a TwistStamped
+    command carries the stamp of the odometry it answers (lockstep). ``timer``: a new
+    command every ``control_period`` (steady clock) from the latest accepted odometry,
+    and the command in force re-published every ``cmd_keepalive_period`` in between, so
+    a receiver's command timeout (0.5 s in ``epuck_sim`` and ``diff_drive_controller``)
+    does not stop the robot when a timer runs late on a loaded machine.
+Gains
+    From ``gains_file`` (its K, features, observed, saturation, robot and period win
+    over any override) or ``gain_matrix``; without either the node does not start.
+    ``~/reload_gains`` (std_srvs/Trigger) re-reads the file; a file made for other
+    features, wheels or period is refused and the last good K stays.
+Safety
+    No valid odometry for ``odom_timeout`` [s]: one zero command, then hold (nothing
+    published) until odometry returns. A rejected odometry message gets a zero command.
+Tracking output (with ``scenario_file``)
+    :mod:`ddmr_lti_controller.ros.tracking`; the reference time is the odometry stamp
+    minus the first accepted one.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from typing import Optional
+
+import numpy as np
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from . import conversions as cv
+from .params import CONTROLLER
+from .qos import reliable_qos
+from .run import run_node
+from .tracking import TrackingOutput
+from ..controller import Command, ControllerCore, SettingError
+from ..features import Features
+from ..gains import GainsFileError, load_compatible_gains, load_gains, validate_gain_vector
+from ..resources import ResourceError, resolve_path
+
+NODE_NAME = "lti_controller"
+#: Period [s] of the odometry watchdog (resolution of ``odom_timeout``).
+WATCHDOG_PERIOD = 0.05
+#: Minimum interval [s] between two warnings about rejected odometry.
+WARN_THROTTLE = 1.0
+#: Node settings that may change at runtime -> attribute (the core takes its own).
+NODE_RUNTIME = {"odom_timeout": "_odom_timeout", "odom_frame": "_odom_frame",
+                "base_frame": "_base_frame"}
+
+
+class LtiControllerNode(Node):
+    """The node of the module docstring; ``node_kwargs`` go to :class:`rclpy.node.Node`."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__(node_kwargs.pop("node_name", NODE_NAME), **node_kwargs)
+        self._features: Optional[Features] = None
+        self._core: Optional[ControllerCore] = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        try:
+            self._configure()
+        except Exception:
+            self.destroy_node()
+            raise
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+        # time.monotonic() of the last valid odometry
+        self._last_valid_wall: Optional[float] = None
+        self._holding = False           # timed out: zero published, waiting for odometry
+        # timer trigger: (pose, t, stamp) of the latest odometry
+        self._latest: Optional[tuple] = None
+        self.command_count = 0          # commands published (keep-alives not counted)
+        self.keepalive_count = 0        # keep-alive re-publications (trigger timer)
+        self.watchdog_ticks = 0         # watchdog runs (tests wait on it instead of on time)
+        self.last_command: Optional[Command] = None
+        depth = int(self.get_parameter("odom_queue_depth").value)
+        self._cmd_pub = self.create_publisher(TwistStamped if self._use_stamped else Twist,
+                                              "cmd_vel", reliable_qos(depth))
+        self._wheel_pub = self.create_publisher(Float64MultiArray, "~/wheel_speeds",
+                                                reliable_qos())
+        self._odom_sub = self.create_subscription(Odometry, "odom", self._on_odom,
+                                                  reliable_qos(depth))
+        self._reload_srv = self.create_service(Trigger, "~/reload_gains", self._on_reload_gains)
+        self._tracking = TrackingOutput(self, self._scenario) if self._scenario else None
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._watchdog = self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=wall)
+        self._control_timer = self._keepalive_timer = None
+        if self._trigger == "timer":
+            self._control_timer = self.create_timer(self._period, self._on_control_tick,
+                                                    clock=wall)
+            keepalive = float(self.get_parameter("cmd_keepalive_period").value)
+            if 0.0 < keepalive < self._period:
+                self._keepalive_timer = self.create_timer(keepalive, self._on_keepalive,
+                                                          clock=wall)
+        self.get_logger().info(
+            f"LTI controller ready ({self._core.mode}, trigger {self._trigger}, h={self._period} s"
+            + (f", keep-alive every {keepalive} s" if self._keepalive_timer else "") + "); "
+            f"K from {self._gains_source} = {self._core.K.tolist()}, features "
+            f"{self._features.kind} {list(self._features.observed)}, saturation "
+            f"{self._core.saturation}, u_max={self._core.robot.max_wheel_speed} rad/s")
+
+    # ------------------------------------------------------------------ parameters
+
+    def _configure(self) -> None:
+        """Declare the parameters (a gains file's values win) and build the core."""
+        CONTROLLER.declare(self, ["gains_file"])
+        path = str(self.get_parameter("gains_file").value)
+        from_file = {}
+        if path:
+            try:
+                from_file = load_gains(resolve_path(path), self.get_name()).parameters()
+            except (GainsFileError, ResourceError) as exc:
+                raise InvalidParameterValueException("gains_file", path,
+                                                     f"gains_file {exc}") from None
+        CONTROLLER.declare(self, ["features", "observed"], from_file, fixed=from_file)
+        self._features = Features(self.get_parameter("features").value,
+                                  list(self.get_parameter("observed").value))
+        CONTROLLER.declare(self, values=from_file, fixed=from_file)
+        p = CONTROLLER.values(self)
+        self._gains_source = f"gains_file {path}" if path else "parameter gain_matrix"
+        self._use_stamped, self._trigger = bool(p["use_stamped"]), str(p["trigger"])
+        self._period = float(p["control_period"])  # [s]
+        for name, attribute in NODE_RUNTIME.items():
+            setattr(self, attribute, p[name])
+        self._scenario, reference = None, None
+        if p["scenario_file"]:
+            from ..scenario import ScenarioError, load_scenario
+            try:
+                self._scenario = load_scenario(resolve_path(p["scenario_file"]))
+            except (ScenarioError, ResourceError) as exc:
+                raise InvalidParameterValueException("scenario_file", p["scenario_file"],
+                                                     f"scenario_file {exc}") from None
+            reference = self._scenario.trajectory.at
+        try:
+            self._core = ControllerCore.from_settings(p, self._features, reference)
+        except SettingError as exc:
+            raise InvalidParameterValueException(exc.name, p[exc.name], str(exc)) from None
+
+    def _on_set_parameters(self, params):
+        return CONTROLLER.validate(params, special=self._check_gain_matrix)
+
+    def _check_gain_matrix(self, param) -> Optional[str]:
+        """gain_matrix is checked against the features (its length depends on them)."""
+        if param.name != "gain_matrix":
+            return None
+        if param.value is None:  # not set: allowed while declaring (refused after it), never later
+            return "" if self._core is None else "gain_matrix cannot be unset"
+        try:
+            validate_gain_vector(list(param.value), self._features)
+        except ValueError as exc:
+            return str(exc)
+        return ""
+
+    def _on_parameters_set(self, params) -> None:
+        changes = {p.name: p.value for p in params}
+        self._core.update(**{k: v for k, v in changes.items() if k in ControllerCore.RUNTIME})
+        for name, attribute in NODE_RUNTIME.items():
+            if name in changes:
+                setattr(self, attribute, changes[name])
+        if "gain_matrix" in changes:
+            self.get_logger().info(f"gain_matrix set: K = {self._core.K.tolist()}")
+
+    # ------------------------------------------------------------------ accessors (tests, tools)
+
+    @property
+    def K(self) -> np.ndarray:
+        """Copy of the gain in force, shape (2, features.dim)."""
+        return self._core.K.copy()
+
+    @property
+    def core(self) -> ControllerCore:
+        return self._core
+
+    @property
+    def holding(self) -> bool:
+        """Return True after an odometry timeout until valid odometry returns."""
+        return self._holding
+
+    # ------------------------------------------------------------------ gains reload
+
+    def reload_gains(self) -> tuple[bool, str]:
+        """Re-read ``gains_file``; apply its K, saturation and speed limit, or say why not."""
+        path = str(self.get_parameter("gains_file").value)
+        if not path:
+            return False, "gains_file is not set"
+        try:
+            gains = load_compatible_gains(resolve_path(path), self.get_name(), self._features,
+                                          self._core.robot, self._period)
+        except (GainsFileError, ResourceError) as exc:
+            return False, f"{exc}; the previous K stays in force"
+        result = self.set_parameters_atomically(
+            [Parameter(name, value=value) for name, value in gains.parameters().items()
+             if name in ("gain_matrix", "saturation", "max_wheel_speed")])
+        if not result.successful:
+            return False, f"{path}: rejected: {result.reason}; the previous K stays in force"
+        return True, f"loaded K = {self._core.K.tolist()} from {path}"
+
+    def _on_reload_gains(self, request, response):
+        response.success, response.message = self.reload_gains()
+        if response.success:  # (rclpy wants one severity per call site)
+            self.get_logger().info(f"reload_gains: {response.message}")
+        else:
+            self.get_logger().warning(f"reload_gains failed: {response.message}")
+        return response
+
+    # ------------------------------------------------------------------ control loop
+
+    def _on_odom(self, msg: Odometry) -> None:
+        stamp_ns = cv.stamp_to_ns(msg.header.stamp)
+        pose, t, reason = self._core.measure(cv.odometry_values(msg), stamp_ns)
+        if pose is None:
+            self.get_logger().warning(f"ignoring odometry: {reason}; commanding zero",
+                                      throttle_duration_sec=WARN_THROTTLE)
+            self._latest = None  # timer trigger: no command from an older pose after a bad one
+            self._publish(self._core.zero(reason))
+            return
+        self._last_valid_wall = time.monotonic()
+        if self._holding:
+            self._holding = False
+            self.get_logger().info("odometry resumed")
+        if self._trigger == "odom":
+            self._command_from(pose, t, stamp_ns)
+        else:
+            self._latest = (pose, t, stamp_ns)
+
+    def _on_control_tick(self) -> None:
+        if self._latest is not None and not self._holding:
+            self._command_from(*self._latest)
+
+    def _on_keepalive(self) -> None:
+        """Re-publish the command in force (trigger timer), unless holding after a timeout."""
+        if not self._holding and self.last_command is not None and self._latest is not None:
+            self._publish(self.last_command, keepalive=True)
+
+    def _command_from(self, pose: np.ndarray, t: float, stamp_ns: int) -> None:
+        cmd = self._core.law(pose, t)
+        if not cmd.valid:
+            self.get_logger().warning(f"{cmd.reason}; commanding zero",
+                                      throttle_duration_sec=WARN_THROTTLE)
+        # trigger odom: the command carries the stamp of the odometry it answers (lockstep)
+        self._publish(cmd, stamp_ns if self._trigger == "odom" else None)
+        if self._tracking is not None:
+            self._tracking.publish(pose, t, stamp_ns, self._core.first_stamp_ns, self._odom_frame)
+
+    def _on_watchdog(self) -> None:
+        self.watchdog_ticks += 1
+        if self._last_valid_wall is None or self._holding:
+            return
+        if time.monotonic() - self._last_valid_wall > self._odom_timeout:
+            self._holding, self._latest = True, None
+            self._core.clear_jump_reference()
+            self.get_logger().warning(
+                f"no valid odometry for more than odom_timeout = {self._odom_timeout} s: zero "
+                "command published, holding until odometry returns")
+            self._publish(self._core.zero("odometry timeout"))
+
+    def _publish(self, cmd: Command, stamp_ns: Optional[int] = None, keepalive: bool = False):
+        """Publish a command (finite, within +-max_wheel_speed by the core's guarantee)."""
+        if self._use_stamped:
+            stamp = stamp_ns if stamp_ns is not None else self.get_clock().now().nanoseconds
+            msg = cv.twist_msg(cmd.v, cmd.omega, stamp, self._base_frame)
+        else:
+            msg = cv.twist_msg(cmd.v, cmd.omega)
+        self._cmd_pub.publish(msg)
+        if keepalive:
+            self.keepalive_count += 1
+            return
+        self._wheel_pub.publish(Float64MultiArray(data=[float(cmd.u[0]), float(cmd.u[1])]))
+        self.command_count += 1
+        self.last_command = cmd
+
+
+def main(args=None) -> int:
+    """Entry point of the ``lti_controller`` executable (exit code 2 on invalid parameters)."""
+    return run_node(NODE_NAME, LtiControllerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

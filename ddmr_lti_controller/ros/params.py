@@ -1,0 +1,382 @@
+"""
+The parameters of the three nodes, each declared once: descriptor, validation, README table.
+
+Every parameter is one :class:`Param`: its default, description, read-only flag and
+rules (a numeric range, a set of choices, an array length, an extra check). From
+that one definition come
+
+* the :class:`rcl_interfaces.msg.ParameterDescriptor` the node declares it with (the
+  range as ``floating_point_range``/``integer_range``, choices and array rules as
+  ``additional_constraints``, the read-only flag);
+* the check that the node's on-set callback runs at start and at runtime (a rejected
+  value keeps the old one, the reason names the parameter);
+* the row of the node's table in the README, which ``test_params_tables.py`` compares
+  with this file (``python -m ddmr_lti_controller.ros.params --write README.md``
+  regenerates them).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.parameter import Parameter
+
+from ..controller import CONTROL_LAWS, DEFAULT_KANAYAMA_GAINS
+from ..features import FEATURE_KINDS, POSE_COMPONENTS, check_observed
+from ..model import SATURATION_MODES
+from ..scenario import METHODS
+from ..validation import number_problem
+
+#: README markers around each node's table.
+BEGIN, END = "<!-- parameters:{node} -->", "<!-- /parameters -->"
+
+
+def frame_name(value) -> Optional[str]:
+    """Frame ids and node names: non-empty, no white space."""
+    if not str(value).strip() or any(c.isspace() for c in str(value)):
+        return f"must be a non-empty name without whitespace, got {value!r}"
+    return None
+
+
+def path_value(value) -> Optional[str]:
+    """Return a file path parameter: no NUL or newline (empty means: not set)."""
+    if any(c in str(value) for c in "\0\n"):
+        return f"must be a file path, got {value!r}"
+    return None
+
+
+def observed_components(value) -> Optional[str]:
+    """``observed``: the rule of :func:`features.check_observed`."""
+    try:
+        check_observed(list(value))
+    except ValueError as exc:
+        return str(exc)  # starts with "observed": used as the whole reason
+    return None
+
+
+def node_names(value) -> Optional[str]:
+    """Return a non-empty list of node names."""
+    names = list(value)
+    if not names:
+        return "must name at least one node"
+    for name in names:
+        reason = frame_name(name)
+        if reason is not None:
+            return f"entry {name!r} {reason}"
+    return None
+
+
+@dataclass(frozen=True)
+class Param:
+    """
+    One parameter of a node.
+
+    Attributes
+    ----------
+    name : str
+    default : object
+        The default value, or a :class:`rclpy.parameter.Parameter.Type`: then the
+        parameter is declared with that type and is not set unless an override sets it.
+    description : str
+    read_only : bool
+        Cannot change while the node runs.
+    range : tuple (low, high) or None
+        Closed range of a number, or of every element of a number array.
+    choices : tuple of str or None
+        The allowed strings.
+    length : int or None
+        Exact length of an array.
+    check : callable or None
+        Extra rule, ``check(value) -> reason or None``.
+    constraint : str or None
+        Words for a rule the fields above do not express (shown in the descriptor and README).
+
+    """
+
+    name: str
+    default: object
+    description: str
+    read_only: bool = False
+    range: Optional[tuple] = None
+    choices: Optional[tuple] = None
+    length: Optional[int] = None
+    check: Optional[Callable] = None
+    constraint: Optional[str] = None
+
+    @property
+    def is_array(self) -> bool:
+        return isinstance(self.default, (list, tuple)) or self.default in (
+            Parameter.Type.DOUBLE_ARRAY, Parameter.Type.STRING_ARRAY,
+            Parameter.Type.INTEGER_ARRAY)
+
+    @property
+    def is_integer(self) -> bool:
+        return isinstance(self.default, int) and not isinstance(self.default, bool)
+
+    def rules(self) -> str:
+        """Return the rules in words (README column, ``additional_constraints``)."""
+        parts = []
+        if self.choices:
+            parts.append("one of: " + ", ".join(self.choices))
+        if self.range is not None:
+            low, high = self.range
+            span = f"[{low:g}, {high:g}]" if not self.is_integer else f"[{low}, {high}]"
+            parts.append(("every entry in " if self.is_array else "") + span)
+        if self.length is not None:
+            parts.append(f"exactly {self.length} numbers")
+        if self.constraint:
+            parts.append(self.constraint)
+        return "; ".join(parts)
+
+    def descriptor(self) -> ParameterDescriptor:
+        desc = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        if self.range is not None and not self.is_array:
+            low, high = self.range
+            if self.is_integer:
+                desc.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                   step=1)]
+            else:
+                desc.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                                to_value=float(high), step=0.0)]
+        text = self.rules()
+        if text and (self.is_array or self.choices or self.constraint):
+            desc.additional_constraints = text
+        return desc
+
+    def problem(self, value) -> Optional[str]:
+        """Why ``value`` is not acceptable (a phrase after the name), or None."""
+        if value is None:
+            return None  # not set (only allowed where the default is a type)
+        if self.choices is not None and value not in self.choices:
+            return f"must be one of {list(self.choices)}, got {value!r}"
+        if self.is_array and not isinstance(value, str):
+            values = list(value)
+            if self.length is not None and len(values) != self.length:
+                return f"must have exactly {self.length} values, got {len(values)}: {values}"
+            if self.range is not None:
+                for i, v in enumerate(values):
+                    reason = number_problem(v, low=self.range[0], high=self.range[1])
+                    if reason is not None:
+                        return f"[{i}] {reason}"
+        elif self.range is not None:
+            reason = number_problem(value, low=self.range[0], high=self.range[1],
+                                    integer=self.is_integer)
+            if reason is not None:
+                return reason
+        return self.check(value) if self.check is not None else None
+
+    def default_text(self) -> str:
+        if isinstance(self.default, Parameter.Type):
+            return "(not set)"
+        return f"`{self.default!r}`"
+
+
+class ParamTable:
+    """The parameters of one node, in declaration order."""
+
+    def __init__(self, node: str, params: list):
+        self.node = node
+        self.params = {p.name: p for p in params}
+
+    def __getitem__(self, name: str) -> Param:
+        return self.params[name]
+
+    def __iter__(self):
+        return iter(self.params.values())
+
+    def declare(self, node, names=None, values: Optional[dict] = None, fixed=()) -> None:
+        """
+        Declare ``names`` (default: all not yet declared) on ``node``.
+
+        ``values`` replace defaults; a name in ``fixed`` takes its value from ``values``
+        even over a ``-p``/``--params-file`` override (e.g. a gains file's K).
+        """
+        values = values or {}
+        for name in (names if names is not None else list(self.params)):
+            if node.has_parameter(name):
+                continue
+            p = self.params[name]
+            node.declare_parameter(name, values.get(name, p.default), p.descriptor(),
+                                   ignore_override=name in fixed)
+
+    def validate(self, params, special: Optional[Callable] = None) -> SetParametersResult:
+        """
+        Return the on-set-parameters verdict for ``params`` (rclpy Parameter objects).
+
+        ``special(param)`` may judge a parameter itself: a reason rejects it, ``""``
+        accepts it, None leaves it to the table's rules.
+        """
+        for param in params:
+            verdict = special(param) if special is not None else None
+            if verdict is None and param.name in self.params:
+                reason = self.params[param.name].problem(param.value)
+                verdict = None if reason is None else (
+                    reason if reason.startswith(param.name) else f"{param.name} {reason}")
+            if verdict:
+                return SetParametersResult(successful=False, reason=verdict)
+        return SetParametersResult(successful=True)
+
+    def values(self, node) -> dict:
+        """Name -> current value of every declared parameter of the table (None: not set)."""
+        out = {}
+        for name in self.params:
+            p = node.get_parameter_or(name, None)
+            out[name] = None if p is None else p.value
+        return out
+
+    def markdown(self) -> str:
+        """Return the README table of this node."""
+        rows = ["| parameter | default | rules | read-only | description |",
+                "|---|---|---|---|---|"]
+        for p in self:
+            rows.append(f"| `{p.name}` | {p.default_text()} | {p.rules()} | "
+                        f"{'yes' if p.read_only else ''} | {p.description} |")
+        return "\n".join(rows)
+
+
+# ======================================================================================
+# the tables
+# ======================================================================================
+
+def _robot() -> list:
+    return [
+        Param("wheel_radius", 0.0205, "Wheel radius r [m].", True, range=(1e-4, 1.0)),
+        Param("wheel_base", 0.052, "Distance l between the two wheels [m].", True,
+              range=(1e-4, 10.0)),
+        Param("max_wheel_speed", 7.0, "Wheel speed limit u_max [rad/s]: abs(u_R), abs(u_L) <= "
+              "u_max.", range=(1e-3, 1e4)),
+        Param("saturation", "clip", "Wheel saturation: 'clip' each wheel, or 'scale' both "
+              "(keeps the curvature).", choices=SATURATION_MODES),
+    ]
+
+
+SIMULATOR = ParamTable("epuck_sim", _robot() + [
+    Param("initial_pose", [-1.5, 0.0, 0.0], "Initial and reset pose [x m, y m, theta rad] in "
+          "the odom frame (a runtime change takes effect at the next reset).", length=3,
+          range=(-1e9, 1e9)),
+    Param("rate", 50.0, "Real-time tick rate [Hz] (one odometry message per tick).", True,
+          range=(0.1, 1000.0)),
+    Param("max_time_step", 0.1, "Real time: longest time [s] integrated at one tick; each tick "
+          "integrates the time elapsed since the previous one, up to this (a later tick is "
+          "reported).", True, range=(1e-3, 10.0)),
+    Param("control_period", 0.4, "Step duration h [s] per received command in lockstep mode.",
+          True, range=(1e-3, 100.0)),
+    Param("lockstep", False, "If true, advance exactly one control_period per command "
+          "(simulated time, published on /clock).", True),
+    Param("odom_noise", [0.0, 0.0], "Std. dev. of Gaussian noise on the published pose "
+          "[sigma_position m, sigma_heading rad]; the true state is noise-free.", length=2,
+          range=(0.0, 1e3)),
+    Param("seed", 0, "Seed of the odometry noise generator (re-applied on reset).", True,
+          range=(0, 2**31 - 1)),
+    Param("cmd_timeout", 0.5, "Real time: a command older than this [s] stops the wheels.",
+          range=(1e-3, 3600.0)),
+    Param("use_stamped", False, "Subscribe geometry_msgs/TwistStamped instead of Twist on "
+          "cmd_vel.", True),
+    Param("odom_frame", "odom", "header.frame_id of the published odometry.", check=frame_name),
+    Param("base_frame", "base_link", "child_frame_id of the published odometry.",
+          check=frame_name),
+])
+
+CONTROLLER = ParamTable("lti_controller", _robot() + [
+    Param("gains_file", "", "Gains file (written by ddmr-synthesize or gain_synthesis; "
+          "package://<pkg>/<path> and ~/ are resolved). At start its gain_matrix, features, "
+          "observed, saturation, wheel_radius, wheel_base, max_wheel_speed and control_period "
+          "override these parameters; ~/reload_gains re-reads it. Without gains_file, "
+          "gain_matrix must be given.", check=path_value),
+    Param("features", "pose", "Feature map phi(q): 'pose' (phi = C q) or 'pose_affine' "
+          "(phi = [C q, 1]).", True, choices=FEATURE_KINDS),
+    Param("observed", list(POSE_COMPONENTS), "Observed pose components.", True,
+          check=observed_components, constraint="non-empty subset of x, y, theta"),
+    Param("gain_matrix", Parameter.Type.DOUBLE_ARRAY, "Gain K, row-major, 2 x features.dim "
+          "values (columns: the observed components in the order x, y, theta, then 1 for "
+          "pose_affine). Without it and without gains_file the node does not start. Runtime "
+          "changes are validated; a rejected value keeps the old K.",
+          constraint="2 * features.dim finite numbers"),
+    Param("control_period", 0.4, "Control period h [s] (the period K was synthesized for; "
+          "timer trigger period).", True, range=(1e-3, 100.0)),
+    Param("use_stamped", False, "Publish geometry_msgs/TwistStamped on cmd_vel instead of "
+          "Twist (as the Jazzy diff_drive_controller expects).", True),
+    Param("trigger", "odom", "'odom': answer every odometry message with exactly one command "
+          "(lockstep); 'timer': a command every control_period from the latest odometry (real "
+          "time).", True, choices=("odom", "timer")),
+    Param("cmd_keepalive_period", 0.1, "trigger timer: re-publish the command in force every "
+          "this many seconds between two control updates, so that a receiver's command timeout "
+          "(epuck_sim cmd_timeout, diff_drive_controller cmd_vel_timeout) does not stop the "
+          "robot while the controller runs; 0 disables.", True, range=(0.0, 100.0)),
+    Param("controller_mode", "lti", "Control law: 'lti' (u = sat(K phi(q))) or 'kanayama' "
+          "(baseline; needs scenario_file).", True, choices=CONTROL_LAWS),
+    Param("kanayama_gains", list(DEFAULT_KANAYAMA_GAINS), "Kanayama law gains [k_x 1/s, "
+          "k_y 1/m^2, k_theta 1/m].", length=3, range=(0.0, 1e9)),
+    Param("scenario_file", "", "Optional scenario YAML: enables ~/desired_path, ~/driven_path "
+          "and ~/tracking_error (reference timed from the first accepted odometry).", True,
+          check=path_value),
+    Param("odom_timeout", 0.5, "Without valid odometry for this long [s] a zero command is "
+          "published once and the controller holds until odometry returns.",
+          range=(1e-3, 3600.0)),
+    Param("max_pose_jump", 0.5, "Largest accepted position change [m] between consecutive "
+          "odometry messages; larger jumps are ignored (zero command).", range=(1e-6, 1e6)),
+    Param("odom_queue_depth", 10, "Depth of the odometry subscription and command publisher "
+          "queues (reliable, keep last): how many messages a stall of the controller may leave "
+          "waiting without a loss. Raise it for high-rate odometry (500 Hz: 10 messages are "
+          "20 ms); every queued message is answered, so a deep queue also replays old poses "
+          "after a stall.", True, range=(1, 10000)),
+    Param("odom_frame", "odom", "frame_id of the published paths.", check=frame_name),
+    Param("base_frame", "base_link", "frame_id of a TwistStamped command.", check=frame_name),
+])
+
+SYNTHESIS = ParamTable("gain_synthesis", [
+    Param("scenario_file", "", "Scenario YAML to synthesize K for (read at every request; "
+          "package://<pkg>/<path> and ~/ are resolved).", check=path_value),
+    Param("gains_file", "", "Gains file to write (atomically) and that the controllers reload "
+          "(package://<pkg>/<path> and ~/ are resolved).", check=path_value),
+    Param("method", "lbfgs", "Synthesis method.", choices=METHODS),
+    Param("n_starts", 0, "Starting gains of lbfgs (0: the scenario's synthesis.n_starts).",
+          range=(0, 4096)),
+    Param("controller_nodes", ["lti_controller"], "Controllers whose ~/reload_gains is called "
+          "after a successful synthesis (relative names resolve in this node's namespace).",
+          check=node_names, constraint="non-empty list of node names"),
+    Param("reload_timeout", 5.0, "Longest wait [s] for each controller's reload_gains answer.",
+          range=(1e-3, 600.0)),
+])
+
+TABLES = (SIMULATOR, CONTROLLER, SYNTHESIS)
+
+
+def readme_with_tables(text: str) -> str:
+    """``text`` (the README) with every node's table between its markers regenerated."""
+    for table in TABLES:
+        begin = BEGIN.format(node=table.node)
+        start = text.index(begin) + len(begin)
+        stop = text.index(END, start)
+        text = text[:start] + "\n" + table.markdown() + "\n" + text[stop:]
+    return text
+
+
+def main(argv=None) -> int:
+    """``python -m ddmr_lti_controller.ros.params [--write README.md | --check README.md]``."""
+    ap = argparse.ArgumentParser(description="Print or update the README parameter tables.")
+    group = ap.add_mutually_exclusive_group()
+    group.add_argument("--write", metavar="README", help="regenerate the tables in this file")
+    group.add_argument("--check", metavar="README", help="exit 1 if its tables are out of date")
+    args = ap.parse_args(argv)
+    if args.write or args.check:
+        path = args.write or args.check
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+        new = readme_with_tables(text)
+        if args.check:
+            return 0 if new == text else 1
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(new)
+        return 0
+    for table in TABLES:
+        print(f"#### `{table.node}`\n\n{table.markdown()}\n")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

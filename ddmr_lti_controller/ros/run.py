@@ -1,0 +1,68 @@
+"""
+``main()`` of every node: init, spin, and always destroy the node and shut down.
+
+Ctrl-C (SIGINT) and SIGTERM end a node cleanly, exit code 0. They are handled by
+Python, not by rclpy's signal handlers: rclpy's deferred signal thread triggers the
+executors' guard conditions while the main thread, woken by the same signal, is already
+destroying them in ``executor.shutdown()`` (a race that segfaulted ``epuck_sim`` in about
+3 % of immediate Ctrl-Cs on this machine, rclpy 7.1.6). Without that thread, the executor
+is spun in slices of :data:`SPIN_SLICE` seconds so that the signal is seen between them.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+from typing import Callable, Optional
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+#: Exit code of a node whose parameters are invalid (as for a bad command line).
+EXIT_BAD_PARAMETER = 2
+#: Longest wait [s] of one spin: the latency of Ctrl-C / SIGTERM when the node is idle.
+SPIN_SLICE = 0.1
+
+
+def _terminate(signum, frame):
+    """SIGTERM: end like Ctrl-C (``kill`` and launch's shutdown then clean up too)."""
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def run_node(name: str, make_node: Callable, args=None,
+             make_executor: Optional[Callable] = None) -> int:
+    """
+    Run one node until Ctrl-C, SIGTERM or shutdown; return the process exit code.
+
+    ``make_executor()`` builds the executor (default: a SingleThreadedExecutor) *after*
+    ``rclpy.init``: an executor binds to the default context when it is created, so one
+    made before ``init`` cannot spin. On Jazzy this is a try/finally (``with
+    rclpy.init()`` is newer).
+
+    Returns 0, or :data:`EXIT_BAD_PARAMETER` when a parameter is invalid (the message,
+    which names the parameter, goes to stderr).
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous_term = signal.signal(signal.SIGTERM, _terminate)
+    node = executor = None
+    code = 0
+    try:
+        executor = (make_executor or SingleThreadedExecutor)()
+        node = make_node()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_SLICE)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ParameterException as exc:
+        print(f"{name}: invalid parameter: {exc}", file=sys.stderr)
+        code = EXIT_BAD_PARAMETER
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        signal.signal(signal.SIGTERM, previous_term)
+    return code

@@ -1,0 +1,199 @@
+"""
+The ``gain_synthesis`` node: ``~/synthesize`` runs the offline synthesis on request.
+
+Service ``~/synthesize`` (std_srvs/Trigger):
+
+1. loads ``scenario_file`` (at every call, so an edited scenario is picked up);
+2. runs :func:`ddmr_lti_controller.synthesis.run_synthesis` (what ``ddmr-synthesize``
+   runs) with ``method`` and ``n_starts`` in a worker thread; the node keeps answering
+   meanwhile, and a second request while one runs gets ``success: false``, ``busy``;
+3. writes ``gains_file`` atomically (a failed synthesis leaves it byte for byte);
+4. calls ``<name>/reload_gains`` of every name in ``controller_nodes`` (each answer
+   awaited at most ``reload_timeout`` s), so the running controllers use the new K. The
+   file, not a remote ``gain_matrix``, carries the features, saturation and robot the K
+   was made for, which the controller checks. The synthesis succeeds once the file is
+   written, even with no controller running (one started later loads the file).
+
+The answer's ``message`` is the JSON summary of ``ddmr-synthesize --json`` (with
+``gains_file``, and ``reload``: one ``{controller, success, message}`` per controller),
+or the reason of the failure. Paths accept ``package://<pkg>/<path>`` and ``~/``.
+Parameters: :data:`ddmr_lti_controller.ros.params.SYNTHESIS`. The service callback waits
+for its worker, so :func:`main` spins a MultiThreadedExecutor; the service and the reload
+clients share a ReentrantCallbackGroup.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import threading
+from typing import Optional
+
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from .params import SYNTHESIS
+from .run import run_node
+from ..gains import GainsFileError
+from ..resources import ResourceError, resolve_path
+from ..scenario import ScenarioError, load_scenario
+from ..synthesis import SynthesisError, run_synthesis
+
+NODE_NAME = "gain_synthesis"
+BUSY = "busy"
+#: Threads of the executor in :func:`main` (service, busy answers, reload reply, parameters).
+EXECUTOR_THREADS = 4
+
+
+class GainSynthesisNode(Node):
+    """The node of the module docstring; ``node_kwargs`` go to :class:`rclpy.node.Node`."""
+
+    def __init__(self, **node_kwargs):
+        node_name = node_kwargs.pop("node_name", NODE_NAME)
+        super().__init__(node_name, **node_kwargs)
+        self.add_on_set_parameters_callback(lambda params: SYNTHESIS.validate(params))
+        try:
+            SYNTHESIS.declare(self)
+        except Exception:
+            self.destroy_node()
+            raise
+        self._group = ReentrantCallbackGroup()
+        self._busy = threading.Lock()
+        self._reload_clients: dict = {}  # controller name -> Trigger client
+        self._clients_lock = threading.Lock()
+        #: ``[(controller, success, message), ...]`` of the last notification
+        #: (None: never notified)
+        self.last_reload: Optional[list] = None
+        self._service = self.create_service(Trigger, "~/synthesize", self._on_synthesize,
+                                            callback_group=self._group)
+        self.get_logger().info(
+            f"gain synthesis ready: scenario_file={self._describe_path('scenario_file')}, "
+            f"gains_file={self._describe_path('gains_file')}, method={self._param('method')}, "
+            f"controller_nodes={list(self._param('controller_nodes'))}")
+
+    def _describe_path(self, name: str) -> str:
+        """``'value'``, plus `` (= resolved)`` when the value is a package:// or ~ path."""
+        value = str(self._param(name))
+        try:
+            resolved = resolve_path(value)
+        except ResourceError as exc:
+            return f"{value!r} (unresolved: {exc})"
+        return repr(value) if resolved == value else f"{value!r} (= {resolved})"
+
+    def _param(self, name: str):
+        return self.get_parameter(name).value
+
+    # ------------------------------------------------------------------ service
+
+    @property
+    def busy(self) -> bool:
+        """Return True while a synthesis runs."""
+        return self._busy.locked()
+
+    def _on_synthesize(self, request, response):
+        if not self._busy.acquire(blocking=False):
+            response.success, response.message = False, BUSY
+            return response
+        try:
+            outcome: dict = {}
+            worker = threading.Thread(target=self._work, args=(outcome,),
+                                      name="gain_synthesis_worker", daemon=True)
+            worker.start()
+            worker.join()  # this callback runs in an executor thread; the node keeps answering
+            response.success = bool(outcome.get("success", False))
+            response.message = str(outcome.get("message", "the synthesis worker gave no result"))
+        finally:
+            self._busy.release()
+        if not response.success:
+            self.get_logger().warning(f"synthesis failed: {response.message}")
+        return response
+
+    def _work(self, outcome: dict) -> None:
+        """Worker thread: synthesize, write, notify. Fills ``outcome`` (success, message)."""
+        outcome["success"], outcome["message"] = False, "synthesis did not finish"
+        scenario_file = str(self._param("scenario_file"))
+        gains_file = str(self._param("gains_file"))
+        method = str(self._param("method"))
+        n_starts = int(self._param("n_starts")) or None
+        if not scenario_file:
+            outcome["message"] = "scenario_file is not set"
+            return
+        if not gains_file:
+            outcome["message"] = "gains_file is not set"
+            return
+        controllers = [str(c) for c in self._param("controller_nodes")]
+        try:
+            scenario = load_scenario(resolve_path(scenario_file))
+            self.get_logger().info(f"synthesizing K for {scenario_file} ({method})...")
+            summary, _, _ = run_synthesis(scenario, resolve_path(gains_file), method, n_starts,
+                                          node_name=controllers[0])
+        except (ScenarioError, ResourceError) as exc:
+            outcome["message"] = f"scenario error: {exc}"
+            return
+        except SynthesisError as exc:
+            outcome["message"] = f"synthesis failed: {exc}"
+            return
+        except (OSError, GainsFileError) as exc:
+            outcome["message"] = f"cannot write {gains_file}: {exc}"
+            return
+        except Exception as exc:  # noqa: BLE001 - never let the worker die silently
+            outcome["message"] = f"synthesis failed: {type(exc).__name__}: {exc}"
+            return
+        self.get_logger().info(f"wrote {gains_file}: J = {summary['J']:.6g}, K = {summary['K']}")
+        reloads = []
+        for name in controllers:
+            try:
+                ok, message = self._notify_controller(name)
+            except Exception as exc:  # noqa: BLE001 - the file is written; report, do not fail
+                ok, message = False, f"notifying {name} failed: {type(exc).__name__}: {exc}"
+                self.get_logger().error(message)
+            reloads.append((name, ok, message))
+        self.last_reload = reloads
+        summary["reload"] = [{"controller": n, "success": ok, "message": m}
+                             for n, ok, m in reloads]
+        outcome["success"], outcome["message"] = True, json.dumps(summary)
+
+    def _reload_client(self, name: str):
+        with self._clients_lock:
+            if name not in self._reload_clients:
+                service = f"{name.rstrip('/')}/reload_gains"
+                self._reload_clients[name] = self.create_client(Trigger, service,
+                                                                callback_group=self._group)
+            return self._reload_clients[name]
+
+    def _notify_controller(self, name: str) -> tuple[bool, str]:
+        """Ask controller ``name`` to reload the gains file; wait for its answer (bounded)."""
+        timeout = float(self._param("reload_timeout"))  # [s]
+        client = self._reload_client(name)
+        if not client.wait_for_service(timeout_sec=min(timeout, 1.0)):
+            msg = (f"controller {name!r} not reachable ({client.service_name}); it will load the "
+                   "file at start")
+            self.get_logger().warning(msg)
+            return False, msg
+        done = threading.Event()
+        future = client.call_async(Trigger.Request())
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            client.remove_pending_request(future)
+            msg = f"controller {name!r} did not answer reload_gains within {timeout} s"
+            self.get_logger().warning(msg)
+            return False, msg
+        reply = future.result()
+        if reply is None or not reply.success:
+            msg = (f"controller {name!r} refused the new gains: "
+                   f"{getattr(reply, 'message', 'no reply')}")
+            self.get_logger().warning(msg)
+            return False, msg
+        self.get_logger().info(f"controller {name!r} reloaded: {reply.message}")
+        return True, reply.message
+
+
+def main(args=None) -> int:
+    """Entry point of the ``gain_synthesis`` executable (exit code 2 on invalid parameters)."""
+    return run_node(NODE_NAME, GainSynthesisNode, args,
+                    make_executor=lambda: MultiThreadedExecutor(num_threads=EXECUTOR_THREADS))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,231 @@
+"""
+The simulated e-puck without ROS: commands in, true and measured poses out.
+
+:class:`Simulator` is the plant of the ``epuck_sim`` node (the node only converts
+messages). It steps the shared model of :mod:`ddmr_lti_controller.model` (wheel
+speeds saturated as the robot would, exact arc for the held twist), so the DDS loop
+and the offline rollout integrate the same equations.
+
+Lockstep (simulated time)
+    :meth:`lockstep_step` advances exactly one ``control_period`` per command; the
+    step counter gives the stamp ``k h`` of the current odometry, and
+    :meth:`answers_current_step` tells whether a stamped command answers it (a late
+    answer to an older odometry must not add a step). A non-finite command is never
+    applied: that step is taken with the wheels stopped (lockstep has no clock to time
+    a stale command out on).
+Real time (wall clock)
+    :meth:`realtime_tick` integrates the time elapsed since the previous tick (steady
+    clock, passed in by the caller), at most ``max_time_step``, with the last valid
+    command, or with the wheels stopped when none came for ``cmd_timeout`` seconds. A
+    non-finite command leaves the previous one in force until that timeout.
+
+Odometry noise (``odom_noise = [sigma_position m, sigma_heading rad]``) is added to
+the *measured* pose only (:meth:`measured_pose`); the true heading stays continuous.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from . import model
+
+NS_PER_S = 1_000_000_000
+
+
+@dataclass
+class Tick:
+    """
+    What one real-time tick did.
+
+    Attributes
+    ----------
+    dt : float
+        Time integrated [s].
+    u : ndarray (2,)
+        Wheel speeds applied [rad/s] (zero when the command was stale).
+    elapsed : float
+        Time since the previous tick [s] (one period for the first tick).
+    late : bool
+        The tick came more than two periods after the previous one.
+    lost : float
+        Elapsed time beyond ``max_time_step`` that was not integrated [s].
+    went_stale : bool
+        The command timed out at this tick (the robot stops; reported once).
+
+    """
+
+    dt: float
+    u: np.ndarray
+    elapsed: float
+    late: bool = False
+    lost: float = 0.0
+    went_stale: bool = False
+
+
+class Simulator:
+    """
+    A kinematic differential-drive robot (see the module docstring).
+
+    Parameters
+    ----------
+    robot : RobotParams
+    saturation : {'clip', 'scale'}
+    initial_pose : array_like (3,)
+        Start and reset pose ``[x m, y m, theta rad]``.
+    control_period : float
+        Lockstep step ``h`` [s].
+    rate : float
+        Real-time tick rate [Hz].
+    max_time_step : float
+        Real time: longest time [s] integrated at one tick.
+    cmd_timeout : float
+        Real time: a command older than this [s] stops the wheels.
+    odom_noise : array_like (2,)
+        ``[sigma_position m, sigma_heading rad]`` of the measured pose.
+    seed : int
+        Seed of the noise (re-applied by :meth:`reset`).
+
+    """
+
+    #: Settings that may change while the simulator runs (:meth:`update`).
+    RUNTIME = ("max_wheel_speed", "saturation", "initial_pose", "odom_noise", "cmd_timeout")
+
+    def __init__(self, robot: model.RobotParams, saturation: str = "clip",
+                 initial_pose=(-1.5, 0.0, 0.0), control_period: float = 0.4, rate: float = 50.0,
+                 max_time_step: float = 0.1, cmd_timeout: float = 0.5, odom_noise=(0.0, 0.0),
+                 seed: int = 0):
+        self.robot = robot
+        self.saturation = saturation
+        self.initial_pose = np.array(initial_pose, dtype=float)  # [m, m, rad]
+        self.control_period = float(control_period)  # [s]
+        self.period = 1.0 / float(rate)  # [s] real-time tick period
+        self.max_time_step = float(max_time_step)  # [s]
+        self.cmd_timeout = float(cmd_timeout)  # [s]
+        self.odom_noise = np.array(odom_noise, dtype=float)  # [m, rad]
+        self.seed = int(seed)
+        self.late_ticks = 0       # real time: ticks more than two periods after the previous
+        self.lost_time = 0.0      # real time: elapsed time not integrated (beyond the cap) [s]
+        self.reset()
+
+    # -------------------------------------------------------------- state
+
+    def reset(self) -> None:
+        """Back to the initial pose, no command, step 0, noise re-seeded."""
+        self.q = self.initial_pose.copy()  # true pose, continuous heading
+        self.u = np.zeros(2)               # last valid saturated command [rad/s]
+        self.command_time: Optional[float] = None  # steady-clock time of that command [s]
+        self.stale = False                 # real time: the command timed out (reported)
+        self.steps = 0                     # lockstep: steps since start or reset
+        self.last_tick: Optional[float] = None
+        self.rng = np.random.default_rng(self.seed)
+
+    def update(self, **changes) -> None:
+        """Apply runtime changes by name (:attr:`RUNTIME`); the values must be valid."""
+        unknown = set(changes) - set(self.RUNTIME)
+        if unknown:
+            raise KeyError(f"not a runtime setting of the simulator: {sorted(unknown)}")
+        if "max_wheel_speed" in changes:
+            self.robot = dataclasses.replace(self.robot,
+                                             max_wheel_speed=float(changes["max_wheel_speed"]))
+        if "saturation" in changes:
+            self.saturation = str(changes["saturation"])
+        if "initial_pose" in changes:  # takes effect at the next reset
+            self.initial_pose = np.array(changes["initial_pose"], dtype=float)
+        if "odom_noise" in changes:
+            self.odom_noise = np.array(changes["odom_noise"], dtype=float)
+        if "cmd_timeout" in changes:
+            self.cmd_timeout = float(changes["cmd_timeout"])
+
+    # -------------------------------------------------------------- commands
+
+    def wheels_for(self, v: float, omega: float) -> Optional[np.ndarray]:
+        """Saturated wheel speeds [rad/s] of a twist command, or None when it is not finite."""
+        with np.errstate(all="ignore"):
+            u = model.twist_to_wheels(v, omega, self.robot)
+        if not (np.isfinite(v) and np.isfinite(omega) and np.all(np.isfinite(u))):
+            return None
+        return model.saturate(u, self.robot.max_wheel_speed, self.saturation)
+
+    def set_command(self, v: float, omega: float, now: float) -> bool:
+        """
+        Take a real-time command ``(v [m/s], omega [rad/s])`` received at ``now`` [s].
+
+        Returns False (and keeps the previous command) when it is not finite.
+        """
+        u = self.wheels_for(v, omega)
+        if u is None:
+            return False
+        self.u, self.command_time, self.stale = u, float(now), False
+        return True
+
+    # -------------------------------------------------------------- lockstep
+
+    @property
+    def stamp_ns(self) -> int:
+        """
+        Lockstep stamp of the current step, ``round(k h 1e9)`` [ns].
+
+        There is no accumulated rounding.
+        """
+        return round(self.steps * self.control_period * NS_PER_S)
+
+    @property
+    def sim_time(self) -> float:
+        """Lockstep simulated time [s], ``steps * control_period``."""
+        return self.steps * self.control_period
+
+    def answers_current_step(self, stamp_ns: int) -> bool:
+        """Return True if a command stamped ``stamp_ns`` answers the current step's odometry."""
+        return int(stamp_ns) == self.stamp_ns
+
+    def lockstep_step(self, v: float, omega: float) -> bool:
+        """
+        Advance one control period with the command ``(v, omega)``.
+
+        Returns False when the command is not finite: the step is then taken with the
+        wheels stopped.
+        """
+        u = self.wheels_for(v, omega)
+        self.u = np.zeros(2) if u is None else u
+        self.q = model.step(self.q, self.u, self.robot, self.control_period)
+        self.steps += 1
+        return u is not None
+
+    # -------------------------------------------------------------- real time
+
+    def realtime_tick(self, now: float) -> Tick:
+        """Integrate the time elapsed since the previous tick (capped), at steady time ``now``."""
+        elapsed = self.period if self.last_tick is None else float(now) - self.last_tick
+        self.last_tick = float(now)
+        dt = min(elapsed, self.max_time_step)
+        tick = Tick(dt=dt, u=self.u, elapsed=elapsed, late=elapsed > 2.0 * self.period,
+                    lost=max(0.0, elapsed - self.max_time_step))
+        if tick.late:
+            self.late_ticks += 1
+            self.lost_time += tick.lost
+        if self.command_time is None:
+            tick.u = np.zeros(2)
+        elif now - self.command_time > self.cmd_timeout:
+            tick.u = np.zeros(2)
+            tick.went_stale = not self.stale
+            self.stale = True
+        self.q = model.step(self.q, tick.u, self.robot, dt)
+        return tick
+
+    # -------------------------------------------------------------- measurement
+
+    def measured_pose(self) -> np.ndarray:
+        """
+        Return the pose odometry reports.
+
+        It is the true pose plus Gaussian noise of ``odom_noise``.
+        """
+        x, y, theta = (float(c) for c in self.q)
+        sigma_p, sigma_th = (float(s) for s in self.odom_noise)
+        if sigma_p > 0.0 or sigma_th > 0.0:
+            n = self.rng.standard_normal(3)
+            x, y, theta = x + sigma_p * n[0], y + sigma_p * n[1], theta + sigma_th * n[2]
+        return np.array([x, y, theta])

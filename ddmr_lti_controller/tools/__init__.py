@@ -1,0 +1,1 @@
+"""Command-line tools: ``ddmr-synthesize``, ``ddmr-evaluate``, ``ddmr-demo``, ``ddmr-trigger``."""

@@ -1,0 +1,187 @@
+"""The controller core without ROS: measurement guards, the laws, settings, and a property test."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ddmr_lti_controller import model
+from ddmr_lti_controller.controller import (CONTROL_LAWS, ODOMETRY_FIELDS, ControllerCore,
+                                            SettingError, planar_pose)
+from ddmr_lti_controller.features import Features
+from ddmr_lti_controller.kanayama import kanayama_wheels
+from ddmr_lti_controller.trajectory import Line
+
+ROBOT = model.RobotParams()
+K_A = np.array([[-1.0, 0.5, -0.3], [-0.8, 0.4, 0.6]])
+NAN, INF = float("nan"), float("inf")
+LINE = Line((-1.0, 0.0), (1 / 30, 1 / 30))
+
+
+def values(x, y, yaw, quaternion=None, v=0.0, w=0.0) -> np.ndarray:
+    """Return the 13 odometry numbers of a planar pose and twist."""
+    q = model.quaternion_from_yaw(yaw) if quaternion is None else quaternion
+    return np.array([x, y, 0.0, *q, v, 0.0, 0.0, 0.0, 0.0, w], dtype=float)
+
+
+def core(**kw) -> ControllerCore:
+    args = dict(K=K_A, features=Features(), robot=ROBOT)
+    args.update(kw)
+    return ControllerCore(**args)
+
+
+def test_law_is_the_saturated_feature_map():
+    c = core()
+    for q in [(0.3, -0.2, 0.5), (1.2, 0.4, -1.0), (-8.0, 3.0, 0.1)]:
+        cmd = c.command(values(*q), 0)
+        expected = model.saturate(K_A @ np.array(q), ROBOT.max_wheel_speed, "clip")
+        np.testing.assert_allclose(cmd.u, expected, rtol=0, atol=1e-12)
+        v, w = model.wheels_to_twist(expected, ROBOT)
+        assert (cmd.v, cmd.omega) == pytest.approx((float(v), float(w)), abs=1e-12)
+        c.clear_jump_reference()
+    assert np.max(np.abs(cmd.u)) == ROBOT.max_wheel_speed  # the last one saturates
+
+
+def test_heading_is_unwrapped_and_time_runs_from_the_first_stamp():
+    c = core(max_pose_jump=10.0)
+    for k, theta in enumerate([3.0, 3.3, 3.6, 4.5, 5.5, 2 * math.pi + 0.5]):
+        pose, t, reason = c.measure(values(0.1, 0.0, theta), 7_000_000_000 + k * 400_000_000)
+        assert reason is None
+        assert pose[2] == pytest.approx(theta, abs=1e-12)  # continuous beyond pi
+        assert t == pytest.approx(0.4 * k, abs=1e-12)
+
+
+@pytest.mark.parametrize("index", range(13))
+def test_any_non_finite_number_is_rejected_by_name(index):
+    c = core()
+    bad = values(0.3, -0.2, 0.4)
+    bad[index] = NAN if index % 2 else -INF
+    pose, _, reason = c.measure(bad, 0)
+    assert pose is None and ODOMETRY_FIELDS[index] in reason and "non-finite" in reason
+    cmd = c.command(bad, 0)
+    assert not cmd.valid and np.all(cmd.u == 0.0)
+
+
+def test_quaternions_zero_norm_rejected_non_unit_normalised():
+    for quat in [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1e-300, 0.0)]:
+        pose, reason = planar_pose(values(0.0, 0.0, 0.0, quaternion=quat))
+        assert pose is None and "zero-norm" in reason
+    unit = np.array(model.quaternion_from_yaw(0.7))
+    for scale in (2.5, 0.01, 1e5, 1e200):
+        pose, reason = planar_pose(values(0.3, -0.2, 0.0, quaternion=tuple(scale * unit)))
+        assert reason is None and pose[2] == pytest.approx(0.7, abs=1e-12)
+
+
+def test_position_jumps_are_rejected_until_the_reference_is_cleared():
+    c = core(max_pose_jump=0.2)
+    assert c.measure(values(0.3, -0.2, 0.4), 0)[2] is None
+    for jump in [(0.55, -0.2), (0.3, 5.0), (-1e308, 1e308)]:
+        pose, _, reason = c.measure(values(*jump, 0.4), 0)
+        assert pose is None and "max_pose_jump" in reason
+    assert c.measure(values(0.45, -0.1, 0.4), 0)[2] is None  # 0.18 m: accepted
+    c.clear_jump_reference()  # after an odometry timeout
+    assert c.measure(values(5.0, 5.0, 0.4), 0)[2] is None
+
+
+def test_kanayama_law_uses_the_reference_at_the_odometry_time():
+    gains = (1.4, 450.0, 29.7)
+    c = core(mode="kanayama", reference=LINE.at, kanayama_gains=gains)
+    for k, q in enumerate([(-1.5, 0.0, 0.0), (-1.45, 0.02, 0.3), (-1.2, 0.1, 0.7)]):
+        cmd = c.command(values(*q), 5_000_000_000 + k * 400_000_000)
+        q_ref, v_r, w_r = LINE.at(0.4 * k)
+        expected = kanayama_wheels(np.array(q), q_ref, v_r, w_r, gains, ROBOT, "clip")
+        np.testing.assert_allclose(cmd.u, expected, atol=1e-12)
+        c.clear_jump_reference()
+    assert np.any(cmd.u != 0.0)
+
+
+def test_runtime_updates_by_name():
+    c = core()
+    c.update(gain_matrix=np.ravel(2 * K_A), saturation="scale", max_wheel_speed=0.5,
+             max_pose_jump=3.0, kanayama_gains=[1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(c.K, 2 * K_A)
+    assert (c.saturation, c.robot.max_wheel_speed, c.max_pose_jump) == ("scale", 0.5, 3.0)
+    assert c.kanayama_gains == (1.0, 2.0, 3.0)
+    assert np.max(np.abs(c.command(values(2.0, -1.0, 0.3), 0).u)) == 0.5
+    with pytest.raises(ValueError, match="need 6"):
+        c.update(gain_matrix=[1.0, 2.0])
+    np.testing.assert_array_equal(c.K, 2 * K_A)  # a refused K leaves the old one
+    with pytest.raises(KeyError, match="wheel_base"):
+        c.update(wheel_base=0.1)
+
+
+SETTINGS = dict(controller_mode="lti", gain_matrix=None, wheel_radius=0.0205, wheel_base=0.052,
+                max_wheel_speed=7.0, saturation="clip", max_pose_jump=0.5,
+                kanayama_gains=[1.4, 450.0, 29.7])
+
+
+@pytest.mark.parametrize("features", [Features(), Features("pose_affine", ["x", "y"])])
+def test_no_gains_is_refused_naming_both_sources(features):
+    with pytest.raises(SettingError) as info:
+        ControllerCore.from_settings(SETTINGS, features)
+    assert info.value.name == "gain_matrix"
+    text = str(info.value)
+    assert "gains_file" in text and "gain_matrix" in text and f"2 x {features.dim}" in text
+    kanayama = ControllerCore.from_settings(dict(SETTINGS, controller_mode="kanayama"), features,
+                                            reference=LINE.at)
+    assert kanayama.mode == "kanayama"  # needs no K
+    with pytest.raises(SettingError) as info:
+        ControllerCore.from_settings(dict(SETTINGS, controller_mode="kanayama"), features)
+    assert info.value.name == "controller_mode" and "scenario_file" in str(info.value)
+
+
+# ------------------------------------------------------------------------- property
+
+_SPECIAL = [0.0, -0.0, NAN, INF, -INF, 1e308, -1e308, 1e-310, 1e154, 3.0e-200]
+_component = st.one_of(st.floats(-5.0, 5.0), st.floats(allow_nan=True, allow_infinity=True),
+                       st.sampled_from(_SPECIAL))
+
+
+@st.composite
+def odometry_numbers(draw):
+    vals = [draw(_component) for _ in range(13)]
+    if draw(st.booleans()):  # often a sane orientation, sometimes scaled
+        yaw = draw(st.floats(-10.0, 10.0))
+        scale = draw(st.sampled_from([1.0, 1.0, 3.0, 1e-6, 1e200]))
+        vals[3:7] = [scale * c for c in model.quaternion_from_yaw(yaw)]
+    return np.array(vals), draw(st.integers(0, 10**15))
+
+
+_gain = st.one_of(st.floats(-50.0, 50.0), st.sampled_from([0.0, 1e6, -1e6, 1e300, -1e300]))
+
+
+def assert_safe(cmd, umax):
+    """Assert a command may leave the controller: finite and within +-umax (also via the twist)."""
+    assert cmd.u.shape == (2,)
+    assert np.all(np.isfinite(cmd.u)) and np.all(np.abs(cmd.u) <= umax), (cmd.u, umax)
+    assert math.isfinite(cmd.v) and math.isfinite(cmd.omega)
+    back = model.twist_to_wheels(cmd.v, cmd.omega, ROBOT)  # what a receiver reconstructs
+    assert np.all(np.abs(back) <= umax * (1.0 + 1e-12)), (back, umax)
+    if not cmd.valid:
+        assert np.all(cmd.u == 0.0)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(messages=st.lists(odometry_numbers(), min_size=1, max_size=8),
+       kind=st.sampled_from(["pose", "pose_affine"]), mode=st.sampled_from(["clip", "scale"]),
+       umax=st.floats(1e-3, 1e4), gains=st.lists(_gain, min_size=8, max_size=8),
+       law=st.sampled_from(CONTROL_LAWS), jump=st.floats(1e-6, 1e6))
+def test_property_no_unsafe_command_from_any_odometry(messages, kind, mode, umax, gains, law,
+                                                      jump):
+    """
+    No command that is non-finite or beyond +-u_max leaves the controller.
+
+    This holds whatever the odometry numbers, gains, limits and law.
+    """
+    features = Features(kind)
+    robot = model.RobotParams(ROBOT.wheel_radius, ROBOT.wheel_base, umax)
+    K = np.array(gains[:2 * features.dim]).reshape(2, features.dim)
+    c = ControllerCore(K, features, robot, mode, jump, reference=LINE.at, mode=law,
+                       kanayama_gains=[abs(g) % 1e3 for g in gains[:3]])
+    for numbers, stamp in messages:
+        assert_safe(c.command(numbers, stamp), umax)
+        if c.heading is not None:
+            assert math.isfinite(c.heading)

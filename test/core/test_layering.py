@@ -1,0 +1,69 @@
+"""
+The architecture, checked: the core imports no ROS, the controller no optimiser.
+
+Each import runs in a fresh interpreter, so that what an earlier test imported cannot
+hide a dependency.
+"""
+from __future__ import annotations
+
+import ast
+import os
+import pkgutil
+import subprocess
+import sys
+
+import pytest
+
+import ddmr_lti_controller
+from helpers import REPO
+
+ROS_MODULES = ("rclpy", "rcl_interfaces", "geometry_msgs", "nav_msgs", "std_msgs", "std_srvs",
+               "builtin_interfaces", "rosgraph_msgs")
+CORE = sorted(m.name for m in pkgutil.iter_modules(ddmr_lti_controller.__path__)
+              if not m.ispkg) + ["tools.cli"]
+
+
+def modules_loaded_by(statement: str) -> set:
+    """Top-level names in ``sys.modules`` after ``statement`` in a fresh interpreter."""
+    code = f"import sys\n{statement}\nprint('\\n'.join(sorted(sys.modules)))"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, cwd=REPO, check=False)
+    assert proc.returncode == 0, proc.stderr
+    return set(proc.stdout.split())
+
+
+def test_the_core_is_every_module_outside_ros_and_tools():
+    assert {"model", "features", "rollout", "adjoint", "controller", "simulator", "synthesis",
+            "gains", "kanayama", "lower_bound", "optim"} <= set(CORE)
+
+
+@pytest.mark.parametrize("module", CORE)
+def test_core_module_imports_no_ros(module):
+    loaded = modules_loaded_by(f"import ddmr_lti_controller.{module}")
+    ros = sorted(m for m in loaded if m.split(".")[0] in ROS_MODULES)
+    assert not ros, f"ddmr_lti_controller.{module} pulls in {ros[:5]}"
+
+
+@pytest.mark.parametrize("node", ["ddmr_lti_controller.ros.controller_node", "ddmr_sim.sim_node"])
+def test_runtime_nodes_import_no_optimiser(node):
+    """The controller and the simulator run a law and a model: no scipy.optimize, no synthesis."""
+    loaded = modules_loaded_by(f"import {node}")
+    assert "scipy.optimize" not in loaded
+    assert "ddmr_lti_controller.synthesis" not in loaded
+    assert "ddmr_lti_controller.lower_bound" not in loaded
+
+
+def test_core_tests_import_no_ros():
+    here = os.path.dirname(os.path.abspath(__file__))
+    for name in sorted(os.listdir(here)):
+        if not name.endswith(".py"):
+            continue
+        tree = ast.parse(open(os.path.join(here, name), encoding="utf-8").read())
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            for imported in names:
+                root = imported.split(".")[0]
+                assert root not in ROS_MODULES and root != "ros_helpers", (name, imported)
+                assert not imported.startswith("ddmr_lti_controller.ros"), (name, imported)
+                assert not imported.startswith("ddmr_sim"), (name, imported)

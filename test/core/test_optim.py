@@ -1,0 +1,56 @@
+"""The batched projected L-BFGS on problems with known answers."""
+import numpy as np
+import pytest
+
+from ddmr_lti_controller.optim import NonFiniteError, batched_projected_lbfgs
+
+
+def test_batched_lbfgs_solves_box_constrained_quadratics():
+    """
+    f(x) = 1/2 (x - c)^T H (x - c) with a diagonal ill-conditioned H.
+
+    The box solution is clip(c) componentwise; all starts must find it.
+    """
+    rng = np.random.default_rng(0)
+    B, n, bound = 8, 6, 1.0
+    a = np.logspace(-1, 2, n)  # condition number 1000
+    c = np.array([0.3, -2.0, 0.9, 1.7, -0.4, 3.0])  # three optima outside the box
+
+    def fun(X):
+        r = X - c
+        return 0.5 * np.sum(a * r * r, axis=1), a * r
+
+    x0 = rng.uniform(-bound, bound, (B, n))
+    res = batched_projected_lbfgs(fun, x0, bound=bound, gtol=1e-12, ftol=0.0, prune_ratio=np.inf)
+    np.testing.assert_allclose(res.x, np.broadcast_to(np.clip(c, -bound, bound), res.x.shape),
+                               atol=1e-8)
+    assert res.converged.all()
+    assert res.evaluations < B * 100
+    assert res.history[-1] == pytest.approx(np.min(res.f)) and res.history[0] >= res.history[-1]
+
+
+def test_batched_lbfgs_rosenbrock_with_a_box():
+    """A non-convex curved valley; the box [-1.5, 1.5]^2 contains the optimum (1, 1)."""
+    def fun(X):
+        x, y = X[:, 0], X[:, 1]
+        f = (1 - x) ** 2 + 100 * (y - x * x) ** 2
+        g = np.column_stack([-2 * (1 - x) - 400 * x * (y - x * x), 200 * (y - x * x)])
+        return f, g
+    x0 = np.array([[-1.2, 1.0], [0.5, -1.0], [1.4, 1.4]])
+    res = batched_projected_lbfgs(fun, x0, bound=1.5, gtol=1e-10, ftol=0.0, prune_ratio=np.inf,
+                                  max_iterations=500)
+    np.testing.assert_allclose(res.x, 1.0, atol=1e-6)
+
+
+def test_batched_lbfgs_respects_the_box():
+    def f(X):
+        return np.sum((X - 5.0) ** 2, axis=1), 2 * (X - 5.0)
+    res = batched_projected_lbfgs(f, np.zeros((3, 4)), bound=1.5)
+    np.testing.assert_allclose(res.x, 1.5)
+
+
+def test_non_finite_cost_raises():
+    def f(X):
+        return np.full(len(X), np.nan), np.zeros_like(X)
+    with pytest.raises(NonFiniteError, match="non-finite"):
+        batched_projected_lbfgs(f, np.zeros((2, 3)), bound=1.0)

@@ -1,0 +1,85 @@
+"""Synthesis methods: optimiser on known problems, the paper's methods, the paper scenario."""
+import numpy as np
+import pytest
+
+from ddmr_lti_controller.features import Features
+from ddmr_lti_controller.rollout import Problem, metrics
+from ddmr_lti_controller.scenario import load_scenario
+from ddmr_lti_controller.synthesis import paper_gradient_descent, synthesize
+from ddmr_lti_controller.trajectory import Point
+from helpers import PAPER
+
+CONFIG = PAPER
+
+
+def test_point_stabilisation_at_the_start_gives_zero_cost():
+    sc = load_scenario(CONFIG)
+    sc = sc.with_changes(trajectory=Point((-1.5, 0.0, 0.0)), features=Features("pose_affine"),
+                         synthesis={"n_starts": 4})
+    res, pb = synthesize(sc)
+    assert res.J < 1e-8  # K = 0 is optimal and J(0) = 0
+    assert metrics(pb, res.K)["final_position_error"] < 1e-5
+
+
+@pytest.fixture(scope="module")
+def paper_lbfgs():
+    sc = load_scenario(CONFIG)
+    return synthesize(sc)
+
+
+def test_lbfgs_on_the_paper_scenario(paper_lbfgs):
+    res, pb = paper_lbfgs
+    assert res.method == "lbfgs" and res.converged
+    assert res.J < 0.02 * res.initial_J
+    assert np.all(np.abs(res.K) <= load_scenario(CONFIG).synthesis.gain_bound)
+    m = metrics(pb, res.K)
+    assert m["J"] == res.J  # the reported J is the contract's J of the returned K
+    assert m["max_wheel_speed"] <= 7.0
+    assert len(res.start_costs) == 16 and res.J <= min(res.start_costs) + 1e-12
+
+
+def test_multistart_is_no_worse_than_single_start(paper_lbfgs):
+    res16, _ = paper_lbfgs
+    res1, _ = synthesize(load_scenario(CONFIG), n_starts=1)
+    assert res16.J <= res1.J + 1e-9
+    again, _ = synthesize(load_scenario(CONFIG))
+    np.testing.assert_array_equal(again.K, res16.K)  # seeded: reproducible
+
+
+def test_paper_gd_descends_and_stops_at_delta():
+    sc = load_scenario(CONFIG)
+    pb = Problem.from_scenario(sc)
+    K0 = sc.initial_gain()
+    res = paper_gradient_descent(pb, K0, step=5e-8, tolerance=0.0, max_iterations=300,
+                                 gain_bound=50.0)
+    assert res.iterations == 300 and not res.converged
+    # 300 fixed steps of 5e-8: J 5845 -> ~740
+    assert res.cost_history[-1] < 0.2 * res.cost_history[0]
+    assert res.J == pytest.approx(metrics(pb, res.K)["J"])
+    delta = 2000.0
+    res2 = paper_gradient_descent(pb, K0, step=5e-8, tolerance=delta, max_iterations=300,
+                                  gain_bound=50.0)
+    # Step 5 stops at the first J <= delta
+    assert res2.converged and res2.J <= delta < res2.cost_history[-2]
+
+
+def test_paper_vectorized_R_term_shrinks_gains():
+    sc = load_scenario(CONFIG).with_changes(synthesis={"max_iterations": 200})
+    free, _ = synthesize(sc, method="paper_vectorized")
+    penalised, _ = synthesize(sc.with_changes(synthesis={"R": 50.0}), method="paper_vectorized")
+    assert free.J < free.initial_J
+    assert np.linalg.norm(penalised.K) < np.linalg.norm(free.K)
+
+
+def test_degenerate_partial_observation_is_reported():
+    """
+    Observing only x and y from the origin gives u = K phi = 0 for every K.
+
+    The robot never moves, every gradient is zero, and the result must say so.
+    """
+    sc = load_scenario(CONFIG).with_changes(initial_pose=np.zeros(3),
+                                            features=Features("pose", ("x", "y")),
+                                            synthesis={"n_starts": 2})
+    res, _ = synthesize(sc)
+    assert res.J == res.initial_J
+    assert "WARNING: no start improved" in res.message

@@ -1,0 +1,90 @@
+"""
+Closed loop over DDS: simulator + controller in one process reproduce the offline prediction.
+
+* lockstep, the whole paper scenario (150 steps): the largest position difference from
+  :func:`rollout.simulate` is below 1e-6 m;
+* real time (simulator at 50 Hz of wall time, controller timer at the control period): the
+  final position is within 2 cm of the prediction (a copy of the paper scenario shortened
+  to 10 s: 25 steps, ~10 s of wall time);
+* the ``ddmr-demo`` entry point (``--json``, ``--plot``, ``--gains``) on a short scenario.
+
+The runs use :func:`ddmr_lti_controller.ros.loop.run_loop` in the test's fresh context (one
+executor, nodes destroyed before the context is shut down, every wait bounded).
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from ddmr_lti_controller.gains import load_gains  # noqa: E402
+from ddmr_lti_controller.ros.loop import run_loop  # noqa: E402
+from ddmr_lti_controller.rollout import Problem, metrics  # noqa: E402
+from ddmr_lti_controller.scenario import load_scenario  # noqa: E402
+from ddmr_lti_controller.synthesis import run_synthesis  # noqa: E402
+from ddmr_lti_controller.tools import demo  # noqa: E402
+from helpers import PAPER, write_scenario  # noqa: E402
+
+
+def synthesized(scenario, folder) -> tuple[str, object]:
+    path = str(folder / "gains.yaml")
+    run_synthesis(scenario, path, "lbfgs")
+    return path, load_gains(path)
+
+
+def test_lockstep_over_dds_reproduces_offline_prediction(ros_context, tmp_path):
+    scenario = load_scenario(PAPER)
+    assert scenario.n_steps == 150
+    gains_path, gains = synthesized(scenario, tmp_path)
+    run = run_loop(scenario, gains_path, context=ros_context, namespace="/test_lockstep")
+    offline = metrics(Problem.from_scenario(scenario), gains.K)
+    deviation = np.linalg.norm(run.states[:, :2] - offline["states"][:, :2], axis=1)
+    assert run.states.shape == (151, 3) and run.steps == 150
+    assert deviation.max() < 1e-6, deviation.max()
+    np.testing.assert_allclose(run.states[:, 2], offline["states"][:, 2], atol=1e-6)  # heading too
+    np.testing.assert_allclose(run.inputs, offline["inputs"], atol=1e-6)
+    result = demo.compare(scenario, gains, run)
+    for key in ("J", "E", "final_position_error", "max_wheel_speed"):
+        assert result["ros"][key] == pytest.approx(result["offline"][key], rel=1e-6, abs=1e-9), key
+    assert result["max_trajectory_deviation"] == pytest.approx(deviation.max())
+
+
+def test_realtime_final_position_within_2cm_of_prediction(ros_context, tmp_path):
+    scenario = load_scenario(write_scenario(tmp_path, duration=10.0, n_starts=4))
+    gains_path, gains = synthesized(scenario, tmp_path)
+    run = run_loop(scenario, gains_path, realtime=True, context=ros_context,
+                   namespace="/test_realtime")
+    offline = metrics(Problem.from_scenario(scenario), gains.K)
+    final_error = np.linalg.norm(run.states[-1, :2] - offline["states"][-1, :2])
+    assert final_error < 0.02, final_error
+    moved = np.linalg.norm(offline["states"][-1, :2] - offline["states"][0, :2])
+    assert moved > 0.2  # the comparison is not trivial: the robot travelled
+    assert run.mode == "realtime" and run.wall_s >= 0.9 * scenario.duration
+    assert np.all(np.abs(run.inputs) <= gains.robot.max_wheel_speed)
+
+
+def test_demo_main_json_plot_and_gains(tmp_path, capsys):
+    scenario = write_scenario(tmp_path, duration=8.0, n_starts=2)
+    png, gains_path = tmp_path / "demo.png", tmp_path / "demo_gains.yaml"
+    code = demo.main([scenario, "--json", "--plot", str(png), "--gains", str(gains_path)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    result = json.loads(out.strip().splitlines()[-1])
+    for key in ("offline", "ros", "max_trajectory_deviation", "steps", "wall_s"):
+        assert key in result
+    for side in ("offline", "ros"):
+        assert set(result[side]) >= {"J", "E", "final_position_error", "max_wheel_speed"}
+    assert result["steps"] == 20 and result["max_trajectory_deviation"] < 1e-6
+    assert result["ros"]["J"] == pytest.approx(result["offline"]["J"], rel=1e-6)
+    assert png.stat().st_size > 1000
+    assert np.allclose(load_gains(str(gains_path)).K, result["K"])
+
+
+def test_demo_main_bad_scenario_exit_code(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("duration: [")
+    assert demo.main([str(bad)]) == demo.EXIT_BAD_INPUT
+    assert "ddmr-demo" in capsys.readouterr().err
