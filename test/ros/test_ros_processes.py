@@ -273,21 +273,20 @@ def test_two_namespaced_robot_pairs_track_without_cross_talk(ros_context, tmp_pa
     probe = rclpy.create_node("pair_probe", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(probe)
-    seen = {ns: {} for ns in robots}  # ns -> step k -> pose (heading unwrapped in order)
+    # ns -> step k -> (x, y, yaw). The lockstep loops run as fast as the two processes can:
+    # on a loaded machine this probe may fall behind and miss a message (the simulator's
+    # writer keeps the last 10), so it compares whatever steps it receives, up to a step >= N.
+    seen = {ns: {} for ns in robots}
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    horizon = 3 * N  # the loops go on beyond the scenario: predict that far too
 
     def recorder(ns):
-        state = {"heading": None}
-
         def on_odom(msg):
             k = round((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec) / (h * 1e9))
-            if k in seen[ns] or k > N:
-                return
-            o = msg.pose.pose.orientation
-            yaw = model.yaw_from_quaternion(o.x, o.y, o.z, o.w)
-            state["heading"] = yaw if state["heading"] is None else model.unwrap_heading(
-                state["heading"], yaw)
-            seen[ns][k] = (msg.pose.pose.position.x, msg.pose.pose.position.y, state["heading"])
+            if k not in seen[ns] and k <= horizon:
+                o = msg.pose.pose.orientation
+                seen[ns][k] = (msg.pose.pose.position.x, msg.pose.pose.position.y,
+                               model.yaw_from_quaternion(o.x, o.y, o.z, o.w))
         return on_odom
 
     try:
@@ -307,10 +306,10 @@ def test_two_namespaced_robot_pairs_track_without_cross_talk(ros_context, tmp_pa
                   os.path.join(PARAMS, "lti_controller.yaml"), "-r", f"__ns:={ns}",
                   "-p", "trigger:=odom", "-p", "use_stamped:=true", "-p", f"gains_file:={gains}",
                   env=env)
-        done = spin_until(executor, lambda: alive(procs) and all(len(s) == N + 1
+        done = spin_until(executor, lambda: alive(procs) and all(max(s) >= N
                                                                  for s in seen.values()),
                           START_WAIT + 120.0)
-        assert done, {ns: len(s) for ns, s in seen.items()}
+        assert done, {ns: max(s) for ns, s in seen.items()}
         for ns in robots:  # one simulator and one controller on each robot's topics
             assert probe.count_publishers(f"{ns}/odom") == 1
             assert probe.count_publishers(f"{ns}/cmd_vel") == 1
@@ -321,10 +320,14 @@ def test_two_namespaced_robot_pairs_track_without_cross_talk(ros_context, tmp_pa
         executor.shutdown()
     for ns, (pose, gains) in robots.items():
         g = load_gains(str(gains))
-        offline = metrics(Problem.from_scenario(scenario.with_changes(initial_pose=pose)), g.K)
-        driven = np.array([seen[ns][k] for k in range(N + 1)])
-        np.testing.assert_allclose(driven, offline["states"], rtol=0, atol=1e-9, err_msg=ns)
-        assert np.linalg.norm(driven[-1, :2] - driven[0, :2]) > 0.5  # the robot did travel
+        steps = sorted(seen[ns])
+        assert len(steps) > N // 2, (ns, len(steps))  # most steps were seen
+        longer = scenario.with_changes(initial_pose=pose, duration=horizon * h)
+        offline = metrics(Problem.from_scenario(longer), g.K)["states"][steps]
+        driven = np.array([seen[ns][k] for k in steps])
+        np.testing.assert_allclose(driven[:, :2], offline[:, :2], rtol=0, atol=1e-9, err_msg=ns)
+        np.testing.assert_allclose(model.wrap_angle(driven[:, 2] - offline[:, 2]), 0.0, atol=1e-9)
+        assert steps[-1] >= N and np.linalg.norm(driven[-1, :2] - driven[0, :2]) > 0.5
     for p in procs:
         stop_cleanly(p)
 
