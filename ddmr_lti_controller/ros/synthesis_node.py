@@ -67,6 +67,8 @@ class GainSynthesisNode(Node):
         self.last_reload: Optional[list] = None
         self._service = self.create_service(Trigger, "~/synthesize", self._on_synthesize,
                                             callback_group=self._group)
+        for name in self._param("controller_nodes"):  # discovery runs while the node waits
+            self._reload_client(str(name))
         self.get_logger().info(
             f"gain synthesis ready: scenario_file={self._describe_path('scenario_file')}, "
             f"gains_file={self._describe_path('gains_file')}, method={self._param('method')}, "
@@ -166,7 +168,7 @@ class GainSynthesisNode(Node):
         """Ask controller ``name`` to reload the gains file; wait for its answer (bounded)."""
         timeout = float(self._param("reload_timeout"))  # [s]
         client = self._reload_client(name)
-        if not client.wait_for_service(timeout_sec=min(timeout, 1.0)):
+        if not client.wait_for_service(timeout_sec=timeout):
             msg = (f"controller {name!r} not reachable ({client.service_name}); it will load the "
                    "file at start")
             self.get_logger().warning(msg)
