@@ -59,6 +59,7 @@ setup(
             "ddmr-evaluate = ddmr_lti_controller.tools.cli:evaluate_main",
             "ddmr-demo = ddmr_lti_controller.tools.demo:main",
             "ddmr-trigger = ddmr_lti_controller.tools.trigger:main",
+            "ddmr-reference = ddmr_lti_controller.tools.reference:main",
         ],
     },
 )

@@ -34,7 +34,7 @@ def main():
     for _ in range(5):
         hist16 = []
         t0 = time.perf_counter()
-        res16 = lbfgs_synthesis(pb, K0, n_starts=16, seed=cfg.seed, gain_bound=cfg.gain_bound,
+        res16 = lbfgs_synthesis(pb, K0, n_starts=16, seed=cfg.seed, gain_bound=sc.gain_bound,
                                 max_iterations=300, init_scale=cfg.init_scale,
                                 progress=lambda i, J, n: hist16.append((n, J)))
         walls.append(time.perf_counter() - t0)
@@ -43,7 +43,7 @@ def main():
     gd_hist = []
     t0 = time.perf_counter()
     gd = paper_gradient_descent(pb, K0, step=default_step("paper_gd", sc.robot), tolerance=0.0,
-                                max_iterations=5000, gain_bound=cfg.gain_bound,
+                                max_iterations=5000, gain_bound=sc.gain_bound,
                                 progress=lambda i, J, n: gd_hist.append((n, J)))
     gd_wall = time.perf_counter() - t0
     target = min(J for _, J in gd_hist)
@@ -51,7 +51,7 @@ def main():
 
     lb_hist = []
     t0 = time.perf_counter()
-    single = lbfgs_synthesis(pb, K0, n_starts=1, gain_bound=cfg.gain_bound, max_iterations=300,
+    single = lbfgs_synthesis(pb, K0, n_starts=1, gain_bound=sc.gain_bound, max_iterations=300,
                              progress=lambda i, J, n: lb_hist.append((n, J)))
     single_wall = time.perf_counter() - t0
     lb_rollouts = first_reach([(1, single.initial_J)] + lb_hist, target)

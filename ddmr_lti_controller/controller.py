@@ -17,24 +17,29 @@ Measurement guards (:meth:`ControllerCore.measure`)
       continuous heading; the first accepted yaw is used as it is, in (-pi, pi].
 
 Control laws (:meth:`ControllerCore.law`)
-    ``lti``: ``u = sat(K phi(q))`` (the paper's (6) with the features of
-    :mod:`ddmr_lti_controller.features`); ``kanayama``: Kanayama's law of
-    :mod:`ddmr_lti_controller.kanayama` on a reference ``(q_ref, v_r, omega_r)(t)``.
-    Whatever the input, the command is finite and within ``+-max_wheel_speed``: a
-    non-finite result becomes a zero command with the reason.
+    ``lti``: ``u = sat(u_ff + K phi(q, r))``, the paper's (6) with the features of
+    :mod:`ddmr_lti_controller.features` and the feed-forward of
+    :mod:`ddmr_lti_controller.feedforward`; ``kanayama``: Kanayama's law of
+    :mod:`ddmr_lti_controller.kanayama`. The reference ``r`` comes from a
+    :class:`~ddmr_lti_controller.reference.Reference` at the odometry's stamp; before it
+    starts the command is zero (the robot holds still). Whatever the input, the command
+    is finite and within ``+-max_wheel_speed``: a non-finite result becomes a zero
+    command with the reason.
 """
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 
 from . import model
 from .features import Features
+from .feedforward import FEEDFORWARD_MODES
 from .gains import validate_gain_vector
 from .kanayama import kanayama_wheels
+from .reference import Reference
 
 #: Names of the 13 numbers of an odometry message, in the order :meth:`measure` takes them.
 ODOMETRY_FIELDS = ("position.x", "position.y", "position.z", "orientation.x", "orientation.y",
@@ -127,11 +132,16 @@ class ControllerCore:
     saturation : {'clip', 'scale'}
     max_pose_jump : float
         Largest accepted position change [m] between consecutive accepted messages.
-    reference : callable or None
-        ``reference(t) -> (q_ref (3,), v_r, omega_r)`` for the laws that need it.
+    reference : Reference or None
+        What the laws that need a reference track (:mod:`ddmr_lti_controller.reference`);
+        replaced at runtime by :meth:`set_reference`.
     mode : {'lti', 'kanayama'}
     kanayama_gains : sequence of 3 floats
         ``(k_x [1/s], k_y [1/m^2], k_theta [1/m])``.
+    feedforward : {'none', 'twist', 'arc'}
+        Feed-forward of the ``lti`` law.
+    control_period : float
+        ``h`` [s], the period the feed-forward covers (the period K was made for).
 
     """
 
@@ -139,12 +149,16 @@ class ControllerCore:
     RUNTIME = ("gain_matrix", "saturation", "max_wheel_speed", "max_pose_jump", "kanayama_gains")
 
     def __init__(self, K, features: Features, robot: model.RobotParams, saturation: str = "clip",
-                 max_pose_jump: float = 0.5, reference: Optional[Callable] = None,
-                 mode: str = "lti", kanayama_gains=DEFAULT_KANAYAMA_GAINS):
+                 max_pose_jump: float = 0.5, reference: Optional[Reference] = None,
+                 mode: str = "lti", kanayama_gains=DEFAULT_KANAYAMA_GAINS,
+                 feedforward: str = "none", control_period: float = 0.4):
         if mode not in CONTROL_LAWS:
             raise ValueError(f"mode must be one of {', '.join(CONTROL_LAWS)}, got {mode!r}")
-        if mode == "kanayama" and reference is None:
-            raise ValueError("controller_mode kanayama needs a reference trajectory")
+        if feedforward not in FEEDFORWARD_MODES:
+            raise ValueError(f"feedforward must be one of {', '.join(FEEDFORWARD_MODES)}, got "
+                             f"{feedforward!r}")
+        self.feedforward = feedforward
+        self.control_period = float(control_period)
         self.features = features
         self.robot = robot
         self.saturation = saturation
@@ -157,24 +171,40 @@ class ControllerCore:
         self.last_position: Optional[np.ndarray] = None  # last accepted [x, y] [m]
         self.first_stamp_ns: Optional[int] = None
 
+    @property
+    def needs_reference(self) -> bool:
+        """Tell whether the law in force uses a reference (and holds still without one)."""
+        return (self.mode == "kanayama" or self.features.uses_reference
+                or self.feedforward != "none")
+
     @classmethod
-    def from_settings(cls, settings: dict, features: Features, reference=None) -> "ControllerCore":
+    def from_settings(cls, settings: dict, features: Features, reference=None,
+                      reference_topic: bool = False) -> "ControllerCore":
         """
         Build the core from the node's parameters (names as in ``params.CONTROLLER``).
 
         ``settings["gain_matrix"]`` None means: not given. The ``lti`` law refuses to run
-        without a gain (it never drives with K = 0); ``kanayama`` needs ``reference``.
+        without a gain (it never drives with K = 0); a law that needs a reference refuses
+        to run without a source of one (``scenario_file``, or the ``~/reference`` topic
+        when ``reference_topic``).
 
         Raises
         ------
         SettingError
-            Naming the setting (``gain_matrix``, ``controller_mode``).
+            Naming the setting (``gain_matrix``, ``controller_mode``, ``features``,
+            ``feedforward``).
 
         """
         mode = str(settings["controller_mode"])
-        if mode == "kanayama" and reference is None:
-            raise SettingError("controller_mode", "controller_mode kanayama needs scenario_file "
-                                                  "for the reference trajectory")
+        feedforward = str(settings.get("feedforward", "none"))
+        if reference is None and not reference_topic:
+            for name, needs in (("controller_mode", mode == "kanayama"),
+                                ("features", features.uses_reference),
+                                ("feedforward", feedforward != "none")):
+                if needs:
+                    raise SettingError(name, f"{name} {settings.get(name, features.kind)} needs a "
+                                             "reference: set scenario_file or "
+                                             "reference_topic: true")
         K = settings["gain_matrix"]
         if K is None:
             if mode == "lti":
@@ -187,7 +217,8 @@ class ControllerCore:
         robot = model.RobotParams(settings["wheel_radius"], settings["wheel_base"],
                                   settings["max_wheel_speed"])
         return cls(K, features, robot, settings["saturation"], settings["max_pose_jump"],
-                   reference=reference, mode=mode, kanayama_gains=settings["kanayama_gains"])
+                   reference=reference, mode=mode, kanayama_gains=settings["kanayama_gains"],
+                   feedforward=feedforward, control_period=settings["control_period"])
 
     # -------------------------------------------------------------- state changes
 
@@ -211,6 +242,10 @@ class ControllerCore:
             self.max_pose_jump = float(changes["max_pose_jump"])
         if "kanayama_gains" in changes:
             self.kanayama_gains = tuple(float(k) for k in changes["kanayama_gains"])
+
+    def set_reference(self, reference: Optional[Reference]) -> None:
+        """Track ``reference`` from the next command on (it replaces the previous one at once)."""
+        self.reference = reference
 
     def clear_jump_reference(self) -> None:
         """Forget the last accepted position: the next sane pose is accepted whatever it is."""
@@ -237,39 +272,52 @@ class ControllerCore:
         -------
         pose : ndarray (3,) or None
             ``[x, y, theta]`` with the continuous heading, None when rejected.
-        t : float or None
-            Reference time [s] (stamp minus the first accepted stamp).
         reason : str or None
             Why the message was rejected.
 
         """
         pose, reason = planar_pose(values)
         if pose is None:
-            return None, None, reason
+            return None, reason
         if self.last_position is not None:
             with np.errstate(over="ignore", invalid="ignore"):  # 1e308 - (-1e308) -> inf: a jump
                 jump = float(np.hypot(*(pose[:2] - self.last_position)))
             if not jump <= self.max_pose_jump:
-                return None, None, (f"position jump of {jump:.3g} m exceeds max_pose_jump = "
-                                    f"{self.max_pose_jump} m")
+                return None, (f"position jump of {jump:.3g} m exceeds max_pose_jump = "
+                              f"{self.max_pose_jump} m")
         if self.first_stamp_ns is None:
             self.first_stamp_ns = int(stamp_ns)
         theta = pose[2] if self.heading is None else model.unwrap_heading(self.heading, pose[2])
         self.heading = float(theta)
         self.last_position = pose[:2].copy()
-        t = (int(stamp_ns) - self.first_stamp_ns) / NS_PER_S
-        return np.array([pose[0], pose[1], theta]), t, None
+        return np.array([pose[0], pose[1], theta]), None
 
-    def law(self, pose: np.ndarray, t: Optional[float] = None) -> Command:
-        """Return the saturated command for an accepted pose; zero if it is not finite."""
+    def law(self, pose: np.ndarray, stamp_ns: int = 0) -> Command:
+        """
+        Return the saturated command for an accepted pose measured at ``stamp_ns``.
+
+        Zero (with the reason) before the reference starts, or if the result is not finite.
+        """
+        first = self.first_stamp_ns if self.first_stamp_ns is not None else int(stamp_ns)
+        t, row = None, None
+        if self.needs_reference:
+            if self.reference is None:
+                return Command(np.zeros(2), 0.0, 0.0, pose, None, "no reference yet")
+            t = self.reference.time(stamp_ns, first)
+            row = self.reference.row(stamp_ns, first)
+            if row is None:
+                return Command(np.zeros(2), 0.0, 0.0, pose, t,
+                               f"the reference starts in {-t:.3f} s: holding still")
         with np.errstate(all="ignore"):
             if self.mode == "kanayama":
-                q_ref, v_r, w_r = self.reference(0.0 if t is None else t)
-                u = np.asarray(kanayama_wheels(pose, q_ref, v_r, w_r, self.kanayama_gains,
+                u = np.asarray(kanayama_wheels(pose, row[:3], row[3], row[4], self.kanayama_gains,
                                                self.robot, self.saturation),
                                dtype=float).reshape(2)
             else:
-                u_raw = self.K @ self.features.value(pose)
+                u_raw = self.K @ self.features.value(pose, row)
+                if self.feedforward != "none":
+                    u_raw = u_raw + self.reference.feedforward(
+                        self.feedforward, stamp_ns, first, self.control_period, self.robot)
                 u = model.saturate(u_raw, self.robot.max_wheel_speed, self.saturation)
         umax = self.robot.max_wheel_speed
         if not (np.all(np.isfinite(u)) and np.all(np.abs(u) <= umax)):
@@ -280,7 +328,7 @@ class ControllerCore:
 
     def command(self, values, stamp_ns: int) -> Command:
         """Map odometry numbers to a command: what the node publishes with ``trigger: odom``."""
-        pose, t, reason = self.measure(values, stamp_ns)
+        pose, reason = self.measure(values, stamp_ns)
         if pose is None:
             return self.zero(reason)
-        return self.law(pose, t)
+        return self.law(pose, stamp_ns)

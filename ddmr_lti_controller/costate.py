@@ -26,6 +26,14 @@ saturation's derivative enters ``f_q``). Step 4 forms the matrix of (18),
 the paper's assumption K in the admissible set). In continuous time
 ``(r/2) M^T = dJ/dK``; on the sampled grid it is only an approximation, which is
 why the paper's method and the exact adjoint end at slightly different K.
+
+The same holds beyond the paper's law. With features on the reference and a
+feed-forward (:mod:`ddmr_lti_controller.feedforward`) the vector field is
+``f(q, t) = r/2 G(q) sat(u_ff(t) + K phi(q, r(t)))``: the costate (16) keeps its form
+with ``f_q = r/2 (dG/dtheta u) e_3^T + r/2 G S K dphi/dq``, where ``dphi/dq`` now
+depends on ``q`` and ``t``, and (18) becomes ``M = int phi(q, r) (S^T G^T psi)^T dt``:
+the paper's ``q`` in M is replaced by the features ``phi(q, r(t))``. ``u_ff`` enters
+only through ``S`` and ``u``, not M, since it does not depend on K.
 """
 from __future__ import annotations
 
@@ -69,11 +77,14 @@ def costate_gradient(problem: Problem, K):
     B, N1, _ = q.shape
     N = N1 - 1
     # closed-loop input and saturation Jacobian at every grid point, including t_N
-    phi = feats.value(q, problem.reference[None])
-    z = np.einsum("bij,bkj->bki", K, phi)
+    rows = problem.reference_rows[None]  # (1, N+1, 5)
+    phi = feats.value(q, rows)
+    u_ff = problem.u_ff
+    u_ff = np.vstack([u_ff, u_ff[-1:]]) if u_ff.size else np.zeros((1, 2))  # held at t_N
+    z = u_ff[None] + np.einsum("bij,bkj->bki", K, phi)
     u, S = model.saturate_with_jacobian(z, robot.max_wheel_speed, problem.saturation)
     G = paper_G(q[..., 2], robot.wheel_base)  # (B, N+1, 3, 2)
-    D = feats.jacobian(q, problem.reference[None])  # (B, N+1, m, 3)
+    D = feats.jacobian(q, rows)  # (B, N+1, m, 3)
     v = 0.5 * r * (u[..., 0] + u[..., 1])
     # f_q = d/dq [r/2 G(q) u(q)] = (dG/dtheta u) e_3^T r/2 + r/2 G S K D
     fq = 0.5 * r * np.einsum("bkij,bkjl,blm,bkmn->bkin", G, S, K, D)

@@ -36,6 +36,7 @@ import numpy as np
 import yaml
 
 from .features import POSE_COMPONENTS, Features
+from .feedforward import FEEDFORWARD_MODES
 from .model import SATURATION_MODES, RobotParams
 from .validation import number_problem
 
@@ -49,19 +50,26 @@ class GainsFileError(ValueError):
 
 @dataclass(frozen=True)
 class Gains:
-    """A validated gain ``K`` (2 x features.dim) with its features and robot parameters."""
+    """
+    A validated gain ``K`` (2 x features.dim) with everything needed to apply it.
+
+    ``feedforward`` is the feed-forward mode K was synthesised with
+    (:data:`feedforward.FEEDFORWARD_MODES`); a file without the key means the default of
+    its features (``none`` for the paper's maps on the absolute pose).
+    """
 
     K: np.ndarray
     features: Features
     saturation: str
     robot: RobotParams
     control_period: float
+    feedforward: str = "none"
 
     @classmethod
     def for_scenario(cls, scenario, K) -> "Gains":
         """Return the gain ``K`` with the scenario's features, saturation, robot and period."""
         return cls(np.asarray(K, float), scenario.features, scenario.saturation, scenario.robot,
-                   scenario.control_period)
+                   scenario.control_period, scenario.feedforward_mode)
 
     def apply_to(self, scenario):
         """
@@ -71,14 +79,16 @@ class Gains:
         trajectory, horizon and weights stay).
         """
         return scenario.with_changes(features=self.features, saturation=self.saturation,
-                                     robot=self.robot)
+                                     robot=self.robot, feedforward=self.feedforward)
 
-    def mismatches(self, features: Features, robot: RobotParams, control_period: float) -> list:
+    def mismatches(self, features: Features, robot: RobotParams, control_period: float,
+                   feedforward: str | None = None) -> list:
         """
         List what differs from a running controller's read-only settings.
 
         A controller can swap in a new K (and saturation, speed limit) at runtime only
-        for the features, wheel geometry and control period it runs with.
+        for the features, feed-forward, wheel geometry and control period it runs with
+        (``feedforward`` None: not compared).
 
         Returns
         -------
@@ -90,6 +100,8 @@ class Gains:
         if self.features != features:
             out.append(f"features {self.features.kind} {list(self.features.observed)} "
                        f"(running: {features.kind} {list(features.observed)})")
+        if feedforward is not None and self.feedforward != feedforward:
+            out.append(f"feedforward {self.feedforward} (running: {feedforward})")
         for name, mine, theirs in (("wheel_radius", robot.wheel_radius, self.robot.wheel_radius),
                                    ("wheel_base", robot.wheel_base, self.robot.wheel_base),
                                    ("control_period", control_period, self.control_period)):
@@ -102,6 +114,7 @@ class Gains:
         return {"gain_matrix": [float(v) for v in np.ravel(self.K)],
                 "features": self.features.kind,
                 "observed": list(self.features.observed),
+                "feedforward": self.feedforward,
                 "saturation": self.saturation,
                 "wheel_radius": float(self.robot.wheel_radius),
                 "wheel_base": float(self.robot.wheel_base),
@@ -146,6 +159,10 @@ def gains_from_parameters(params: dict, where: str = "gains") -> Gains:
         features = Features(params["features"], params.get("observed", POSE_COMPONENTS))
     except (ValueError, TypeError) as exc:
         raise GainsFileError(f"{where}: {exc}") from None
+    feedforward = params.get("feedforward", features.default_feedforward)
+    if feedforward not in FEEDFORWARD_MODES:
+        raise GainsFileError(f"{where}: feedforward must be one of {FEEDFORWARD_MODES}, "
+                             f"got {feedforward!r}")
     saturation = params.get("saturation", "clip")
     if saturation not in SATURATION_MODES:
         raise GainsFileError(f"{where}: saturation must be one of {SATURATION_MODES}, "
@@ -167,7 +184,7 @@ def gains_from_parameters(params: dict, where: str = "gains") -> Gains:
     except ValueError as exc:
         raise GainsFileError(f"{where}: {exc}") from None
     robot = RobotParams(numbers["wheel_radius"], numbers["wheel_base"], numbers["max_wheel_speed"])
-    return Gains(K, features, saturation, robot, numbers["control_period"])
+    return Gains(K, features, saturation, robot, numbers["control_period"], feedforward)
 
 
 def node_key(node_name: str = NODE_NAME) -> str:
@@ -222,7 +239,7 @@ def load_gains(path: str, node_name: str = NODE_NAME) -> Gains:
 
 
 def load_compatible_gains(path: str, node_name: str, features: Features, robot: RobotParams,
-                          control_period: float) -> Gains:
+                          control_period: float, feedforward: str | None = None) -> Gains:
     """
     Load a gains file that a running controller can swap in (see :meth:`Gains.mismatches`).
 
@@ -233,7 +250,7 @@ def load_compatible_gains(path: str, node_name: str, features: Features, robot: 
 
     """
     gains = load_gains(path, node_name)
-    mismatches = gains.mismatches(features, robot, control_period)
+    mismatches = gains.mismatches(features, robot, control_period, feedforward)
     if mismatches:
         raise GainsFileError(f"{path}: not applicable without a restart (read-only parameters "
                              f"differ): {'; '.join(mismatches)}")

@@ -29,6 +29,21 @@ Kanayama et al. (1990)
     with ``omega_r = 0`` the lateral error obeys
     ``e_y'' + v_r k_theta e_y' + v_r^2 k_y e_y = 0``: natural frequency
     ``a = v_r sqrt(k_y)``, damping ``zeta = k_theta / (2 sqrt(k_y))``.
+
+As one constant gain
+    With the twist feed-forward ``u_ff = T^{-1} [v_r, omega_r]`` and the features
+    ``tracking_error_kanayama`` (:mod:`ddmr_lti_controller.features`),
+    ``phi = [e_x, e_y, e_theta, v_r e_y, v_r sin e_theta, v_r (cos e_theta - 1)]``,
+    the law is ``u = T^{-1} [v_r, omega_r] + T^{-1} G phi`` with
+
+    .. math::
+
+        G = \begin{bmatrix} k_x & 0 & 0 & 0 & 0 & 1 \\
+                             0 & 0 & 0 & k_y & k_\theta & 0 \end{bmatrix},
+
+    since ``v_r cos e_theta = v_r + v_r (cos e_theta - 1)``: Kanayama's law is the gain
+    ``K = T^{-1} G`` of that map (:func:`kanayama_gain_matrix`, and back:
+    :func:`kanayama_gains_from_matrix`).
 """
 from __future__ import annotations
 
@@ -39,6 +54,7 @@ import numpy as np
 
 from . import model
 from .adjoint import backward_pass
+from .features import tracking_errors
 from .optim import batched_projected_lbfgs
 from .rollout import (Problem, Rollout, closed_loop, cost, position_error_integral, step_jacobians,
                       tracking_error)
@@ -49,19 +65,78 @@ GAIN_UNITS = ("1/s", "1/m^2", "1/m")
 
 # --------------------------------------------------------------------------- Kanayama law
 
+def kanayama_gain_matrix(gains, robot: model.RobotParams) -> np.ndarray:
+    """
+    Return Kanayama's law as the gain K (2x6) of the features ``tracking_error_kanayama``.
+
+    ``K = T^{-1} G`` of the module docstring; with the ``twist`` feed-forward the LTI law
+    ``sat(u_ff + K phi)`` is then Kanayama's law exactly.
+
+    Parameters
+    ----------
+    gains : array_like (3,)
+        ``(k_x [1/s], k_y [1/m^2], k_theta [1/m])``.
+    robot : RobotParams
+        Wheel radius and base of ``T``.
+
+    """
+    k_x, k_y, k_th = (float(g) for g in np.asarray(gains, dtype=float).reshape(3))
+    G = np.array([[k_x, 0.0, 0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, k_y, k_th, 0.0]])
+    return np.linalg.inv(robot.wheel_to_twist) @ G
+
+
+def kanayama_gains_from_matrix(K, robot: model.RobotParams, rtol: float = 1e-9) -> np.ndarray:
+    """
+    Return ``(k_x, k_y, k_theta)`` of a K (2x6) that is Kanayama's law, the inverse map.
+
+    Raises
+    ------
+    ValueError
+        If ``T K`` is not of the form ``G`` of the module docstring (to ``rtol`` of its
+        largest entry), i.e. K is no Kanayama law.
+
+    """
+    G = robot.wheel_to_twist @ np.asarray(K, dtype=float).reshape(2, 6)
+    k_x, k_y, k_th = G[0, 0], G[1, 3], G[1, 4]
+    expected = kanayama_gain_matrix([k_x, k_y, k_th], robot)
+    scale = max(1.0, float(np.max(np.abs(K))))
+    if not np.allclose(K, expected, rtol=0.0, atol=rtol * scale):
+        raise ValueError(f"K is not Kanayama's law: T K = {G.round(12).tolist()} is not "
+                         "[[k_x, 0, 0, 0, 0, 1], [0, 0, 0, k_y, k_theta, 0]]")
+    return np.array([k_x, k_y, k_th])
+
+
+def linearised_kanayama_matrix(gains, v_r: float, robot: model.RobotParams) -> np.ndarray:
+    """
+    Return Kanayama's law linearised at speed ``v_r`` as the K (2x3) of ``tracking_error``.
+
+    ``v - v_r = k_x e_x``, ``omega - omega_r = v_r (k_y e_y + k_theta e_theta)``: the
+    start of the synthesis on the plain tracking error.
+
+    Parameters
+    ----------
+    gains : array_like (3,)
+        ``(k_x, k_y, k_theta)``.
+    v_r : float
+        Reference speed [m/s] of the linearisation.
+    robot : RobotParams
+        Wheel radius and axle length (``K = T^-1 G``, ``T`` wheels to twist).
+
+    """
+    k_x, k_y, k_th = (float(g) for g in np.asarray(gains, dtype=float).reshape(3))
+    G = np.array([[k_x, 0.0, 0.0], [0.0, v_r * k_y, v_r * k_th]])
+    return np.linalg.inv(robot.wheel_to_twist) @ G
+
+
 def kanayama_errors(q, q_ref):
     """
-    Pose error in the robot frame, ``(e_x, e_y, e_theta)`` [m, m, rad], shape (...) each.
+    Return the pose error in the robot frame, ``(e_x, e_y, e_theta)`` [m, m, rad].
 
-    ``e_x = cos th dx + sin th dy``, ``e_y = -sin th dx + cos th dy`` with
-    ``dx = x_r - x``, ``dy = y_r - y``, and ``e_theta = wrap(th_r - th)`` in (-pi, pi].
+    The one definition is :func:`features.tracking_errors`: ``e_x = cos th dx + sin th dy``,
+    ``e_y = -sin th dx + cos th dy`` with ``dx = x_r - x``, ``dy = y_r - y``, and
+    ``e_theta = wrap(th_r - th)`` in (-pi, pi].
     """
-    q = np.asarray(q, dtype=float)
-    q_ref = np.asarray(q_ref, dtype=float)
-    dx = q_ref[..., 0] - q[..., 0]  # [m]
-    dy = q_ref[..., 1] - q[..., 1]  # [m]
-    c, s = np.cos(q[..., 2]), np.sin(q[..., 2])
-    return c * dx + s * dy, -s * dx + c * dy, model.wrap_angle(q_ref[..., 2] - q[..., 2])
+    return tracking_errors(q, q_ref)
 
 
 def _split_gains(gains):
@@ -334,14 +409,20 @@ def textbook_gains(v_r: float, w_r: float = 0.0, zeta: float = 0.7, a: float = 1
     return np.array([2.0 * zeta * a, (a * a - w_r * w_r) / (v_r * v_r), 2.0 * zeta * a / v_r])
 
 
-def scenario_textbook_gains(scenario, zeta: float = 0.7, a: float = 1.0) -> np.ndarray:
+def scenario_textbook_gains(scenario, zeta: float = 0.7, a: float = 1.0,
+                            standstill: bool = False) -> np.ndarray:
     """
-    :func:`textbook_gains` at the trajectory's mean ``v_r`` and largest ``|omega_r|``.
+    Return :func:`textbook_gains` at the trajectory's mean ``v_r`` and largest ``|omega_r|``.
 
-    ``a`` is raised to ``1.25 max|omega_r|`` if needed so that ``k_y > 0``.
+    ``a`` is raised to ``1.25 max|omega_r|`` if needed so that ``k_y > 0``. A reference
+    that does not move (``v_r = 0``, point stabilisation) has no textbook ``k_y``,
+    ``k_theta`` (they multiply ``v_r``): with ``standstill`` the gains are then
+    ``(2 zeta a, 0, 0)``, only ``k_x`` acting; without it that raises ValueError.
     """
     v, w = scenario.trajectory.twist(scenario.times)
     v_bar, w_max = float(np.mean(v)), float(np.max(np.abs(w)))
+    if standstill and not v_bar > 0:
+        return np.array([2.0 * zeta * a, 0.0, 0.0])
     return textbook_gains(v_bar, w_max, zeta, max(a, 1.25 * w_max))
 
 

@@ -292,21 +292,24 @@ def chunked_lower_bound(scenario, U0, J0: float, chunk_iterations: int = 2500, m
     return out
 
 
-def feedforward_residual(scenario, features) -> float:
+def feedforward_residual(scenario, features, feedforward: str | None = None) -> float:
     """
-    How well a constant K reproduces the reference's own wheel speeds with these features.
+    Return how well ``u_ff + K phi`` can reproduce the reference's own wheel speeds.
 
-    ``min_K sum_k |u_ref(t_k) - K phi(q_ref(t_k))|^2 / sum_k |u_ref(t_k)|^2`` (least
-    squares, unsaturated): 0 means some constant K drives the reference exactly when
-    started on it; 1 means no K does better than u = 0. The point (u_ref = 0) gives 0.
+    ``min_K sum_k |u_ref,k - u_ff,k - K phi(q_ref,k, r_k)|^2 / sum_k |u_ref,k|^2`` (least
+    squares, unsaturated), ``u_ref = T^-1 [v_r, omega_r]``: 0 means some constant K drives
+    the reference exactly when started on it; 1 means no K does better than u = 0. The
+    point (u_ref = 0) gives 0. On the tracking-error maps ``phi = 0`` on the reference, so
+    this measures the feed-forward alone (``feedforward`` None: the features' default).
     """
-    v, w = reference_twist(scenario)
-    U = model.twist_to_wheels(v, w, scenario.robot)[:-1]  # (N, 2) [rad/s]
-    ref = scenario.reference()[:-1]
-    den = float(np.sum(U * U))
+    sc = scenario.with_changes(features=features, feedforward=feedforward)
+    pb = Problem.from_scenario(sc)
+    rows = pb.reference_rows[:-1]
+    U = model.twist_to_wheels(rows[:, 3], rows[:, 4], sc.robot) - pb.u_ff  # (N, 2) [rad/s]
+    den = float(np.sum(model.twist_to_wheels(rows[:, 3], rows[:, 4], sc.robot) ** 2))
     if den == 0.0:
         return 0.0
-    Phi = features.value(ref, ref)  # (N, m)
+    Phi = features.value(rows[:, :3], rows)  # (N, m)
     X, *_ = np.linalg.lstsq(Phi, U, rcond=None)
     return float(np.sum((U - Phi @ X) ** 2) / den)
 

@@ -1,15 +1,17 @@
 r"""
-Batched closed-loop rollout of ``u = sat(K phi(q))`` and the costs J and E.
+Batched closed-loop rollout of ``u = sat(u_ff + K phi(q, r))`` and the costs J and E.
 
 The closed loop is the sampled-data version of the paper's feedback model (7):
 
 .. math::
 
-    u_k = \mathrm{sat}(K \phi(q_k)), \qquad q_{k+1} = F(q_k, u_k),
+    u_k = \mathrm{sat}(u_{ff,k} + K \phi(q_k, r_k)), \qquad q_{k+1} = F(q_k, u_k),
     \qquad k = 0 .. N-1,
 
 where ``F`` is the exact arc of :mod:`ddmr_lti_controller.model` over one control
-period ``h``. The cost is the discrete form of (12), with trapezoid weights
+period ``h``, ``r_k`` the reference row ``[x_d, y_d, theta_d, v_r, omega_r](t_k)`` and
+``u_ff`` the feed-forward of :mod:`ddmr_lti_controller.feedforward` (zero for the
+paper's law ``u = sat(K q)``). The cost is the discrete form of (12), with trapezoid weights
 ``w_k`` on ``t_k = k h``,
 
 .. math::
@@ -31,6 +33,7 @@ import numpy as np
 
 from . import model
 from .features import Features
+from .feedforward import feedforward
 from .model import RobotParams
 
 
@@ -54,6 +57,10 @@ class Problem:
         Diagonals of the running and terminal weights of (12).
     features : Features
     saturation : str
+    reference_twist : ndarray (N+1, 2) or None
+        ``[v_r, omega_r](t_k)`` [m/s, rad/s] (None: zero).
+    feedforward : str
+        Feed-forward mode (:data:`feedforward.FEEDFORWARD_MODES`).
 
     """
 
@@ -66,6 +73,20 @@ class Problem:
     P: np.ndarray
     features: Features
     saturation: str = "clip"
+    reference_twist: np.ndarray | None = None
+    feedforward: str = "none"
+
+    @property
+    def reference_rows(self) -> np.ndarray:
+        """Rows ``[x_d, y_d, theta_d, v_r, omega_r]`` at ``t_k``, shape (N+1, 5)."""
+        twist = (np.zeros((self.reference.shape[0], 2)) if self.reference_twist is None
+                 else self.reference_twist)
+        return np.hstack([self.reference, twist])
+
+    @property
+    def u_ff(self) -> np.ndarray:
+        """Feed-forward wheel speeds ``u_ff,k`` [rad/s], shape (N, 2)."""
+        return feedforward(self.feedforward, self.reference_rows, self.h, self.robot)
 
     @property
     def n_steps(self) -> int:
@@ -79,12 +100,14 @@ class Problem:
     def from_scenario(cls, scenario, initial_pose=None) -> "Problem":
         n = scenario.n_steps
         h = scenario.control_period
+        v, w = scenario.trajectory.twist(scenario.times)
         return cls(robot=scenario.robot, h=h,
                    q0=np.asarray(scenario.initial_pose if initial_pose is None else initial_pose,
                                  float),
                    reference=scenario.reference(), weights=trapezoid_weights(n, h),
                    Q=np.asarray(scenario.Q, float), P=np.asarray(scenario.P, float),
-                   features=scenario.features, saturation=scenario.saturation)
+                   features=scenario.features, saturation=scenario.saturation,
+                   reference_twist=np.column_stack([v, w]), feedforward=scenario.feedforward_mode)
 
 
 def trapezoid_weights(n_steps: int, h: float) -> np.ndarray:
@@ -106,7 +129,7 @@ class Rollout:
     inputs : ndarray (B, N, 2)
         Saturated wheel speeds ``u_k`` [rad/s] applied over ``[t_k, t_{k+1})``.
     raw_inputs : ndarray (B, N, 2)
-        ``K phi(q_k)`` before saturation.
+        ``u_ff,k + K phi(q_k, r_k)`` before saturation.
     jac : dict or None
         Per-step Jacobians for the adjoint (``A`` (B,N,3,3), ``Bu`` (B,N,3,2),
         ``S`` (B,N,2,2), ``phi`` (B,N,m), ``dphi`` (N,m,3) or (B,N,m,3)).
@@ -177,21 +200,21 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Ro
 
 def lti_law(problem: Problem, K):
     """
-    Return the law ``k, q -> K phi(q, q^d(t_k))`` in the form :func:`closed_loop` runs.
+    Return the law ``k, q -> u_ff,k + K phi(q, r_k)`` in the form :func:`closed_loop` runs.
 
     ``K`` (B, 2, m), ``q`` (B, 3); the result (B, 2) are wheel speeds before saturation.
     """
     K = as_batch(K, problem.features)
-    feats, ref = problem.features, problem.reference
+    feats, rows, u_ff = problem.features, problem.reference_rows, problem.u_ff
 
     def law(k, q):
-        return np.matmul(K, feats.value(q, ref[k])[:, :, None])[:, :, 0]
+        return u_ff[k] + np.matmul(K, feats.value(q, rows[k])[:, :, None])[:, :, 0]
     return law
 
 
 def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_noise=None) -> Rollout:
     """
-    Roll the LTI closed loop ``u_k = sat(K phi(q_k))`` forward for every gain of the batch.
+    Roll the closed loop ``u_k = sat(u_ff,k + K phi(q_k, r_k))`` forward for every gain.
 
     Parameters
     ----------
@@ -209,12 +232,12 @@ def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_nois
     K = as_batch(K, problem.features)
     if measurement_noise is not None and with_jacobians:
         raise ValueError("measurement_noise is for evaluation; the adjoint assumes exact feedback")
-    feats, ref = problem.features, problem.reference
+    feats, rows = problem.features, problem.reference_rows
     ro = closed_loop(problem, lti_law(problem, K), K.shape[0], measurement_noise)
     if with_jacobians:
         ro.jac = step_jacobians(problem, ro)
-        ro.jac["phi"] = feats.value(ro.states[:, :-1], ref[None, :-1])
-        ro.jac["dphi"] = feats.jacobian(ro.states[:, :-1], ref[None, :-1])
+        ro.jac["phi"] = feats.value(ro.states[:, :-1], rows[None, :-1])
+        ro.jac["dphi"] = feats.jacobian(ro.states[:, :-1], rows[None, :-1])
     return ro
 
 

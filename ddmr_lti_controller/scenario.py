@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
+from .feedforward import FEEDFORWARD_MODES
 from .model import SATURATION_MODES, RobotParams
 from .trajectory import Circle, FigureEight, Line, Point, Samples, Trajectory, load_samples_csv
 from .validation import number
@@ -30,6 +31,11 @@ MAX_STEPS = 200_000  # N above this is refused: the rollout stores N x 3 states 
 #: Largest magnitude accepted for any number of a scenario: far above any physical value of a
 #: mobile robot's scenario (poses [m], weights, speeds), small enough that J stays finite.
 MAX_MAGNITUDE = 1e10
+#: Default box ``|K_ij| <= gain_bound`` of the synthesis per kind of feature map. On the
+#: absolute pose 50 (the paper's K is within +-5). On the tracking error the entries scale
+#: with the wheel geometry: Kanayama's ``k_y`` alone gives ``l/(2r) k_y = 1.27 k_y`` (the
+#: textbook k_y of the paper line is 450), so the box must hold such gains.
+DEFAULT_GAIN_BOUND = {"pose": 50.0, "reference": 1e5}
 
 
 class ScenarioError(ValueError):
@@ -48,8 +54,9 @@ class SynthesisConfig:
         Number of starting gains for ``lbfgs`` (the first is ``initial_gain``).
     seed : int
         Seed of the random starts.
-    gain_bound : float
-        Box ``|K_ij| <= gain_bound``: the closed bounded convex set of Sec. III-B.
+    gain_bound : float or None
+        Box ``|K_ij| <= gain_bound``: the closed bounded convex set of Sec. III-B
+        (None: :data:`DEFAULT_GAIN_BOUND` of the feature map).
     max_iterations : int or None
         Iteration cap (method default when None: 300 for lbfgs, 5000 for the paper's).
     tolerance : float
@@ -70,7 +77,7 @@ class SynthesisConfig:
     method: str = "lbfgs"
     n_starts: int = 16
     seed: int = 0
-    gain_bound: float = 50.0
+    gain_bound: float | None = None
     max_iterations: int | None = None
     tolerance: float | None = None
     step: float | None = None
@@ -81,7 +88,12 @@ class SynthesisConfig:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario. ``P`` and ``Q`` are the diagonals of the weight matrices."""
+    """
+    A validated scenario. ``P`` and ``Q`` are the diagonals of the weight matrices.
+
+    ``feedforward`` None means the default of the features (``arc`` for the
+    tracking-error maps, ``none`` for the paper's maps on the absolute pose).
+    """
 
     robot: RobotParams
     trajectory: Trajectory
@@ -93,6 +105,7 @@ class Scenario:
     features: Features
     saturation: str = "clip"
     synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
+    feedforward: str | None = None
     source: str | None = None
     document: dict | None = field(default=None, repr=False, compare=False)
 
@@ -109,6 +122,18 @@ class Scenario:
     def reference(self) -> np.ndarray:
         """Desired poses ``q^d(t_k)``, shape (N+1, 3)."""
         return self.trajectory.pose(self.times)
+
+    @property
+    def feedforward_mode(self) -> str:
+        """Name the feed-forward mode in force (:data:`feedforward.FEEDFORWARD_MODES`)."""
+        return self.feedforward or self.features.default_feedforward
+
+    @property
+    def gain_bound(self) -> float:
+        """Give the box ``|K_ij| <= gain_bound`` of the synthesis (the file's, else the map's)."""
+        if self.synthesis.gain_bound is not None:
+            return self.synthesis.gain_bound
+        return DEFAULT_GAIN_BOUND["reference" if self.features.uses_reference else "pose"]
 
     def initial_gain(self) -> np.ndarray:
         """``K_0`` of shape (2, dim): from the file, or the paper's ``1e-6`` matrix."""
@@ -254,18 +279,21 @@ def parse_weights(node, path="weights"):
 
 
 def parse_feedback(node, path="feedback"):
-    node = _mapping(node, path, ("features", "saturation", "observed"))
+    node = _mapping(node, path, ("features", "saturation", "observed", "feedforward"))
     kind = _choice(node.get("features", "pose"), f"{path}.features", FEATURE_KINDS)
     saturation = _choice(node.get("saturation", "clip"), f"{path}.saturation", SATURATION_MODES)
+    feedforward = None
+    if node.get("feedforward") is not None:
+        feedforward = _choice(node["feedforward"], f"{path}.feedforward", FEEDFORWARD_MODES)
     try:
         features = Features(kind, node.get("observed", POSE_COMPONENTS))
     except ValueError as exc:  # "observed[1]: reason" -> "feedback.observed[1]: reason"
         where, _, reason = str(exc).partition(": ")
         _fail(f"{path}.{where}", reason)
-    return features, saturation
+    return features, saturation, feedforward
 
 
-def parse_synthesis(node, path="synthesis", n_features=3) -> SynthesisConfig:
+def parse_synthesis(node, path="synthesis", n_features=3, default_bound=None) -> SynthesisConfig:
     node = _mapping(node, path, ("method", "n_starts", "seed", "gain_bound", "max_iterations",
                                  "tolerance", "step", "initial_gain", "init_scale", "R"))
     d = SynthesisConfig()
@@ -274,8 +302,8 @@ def parse_synthesis(node, path="synthesis", n_features=3) -> SynthesisConfig:
                              low=1, high=4096)
     kw["seed"] = _number(node.get("seed", d.seed), f"{path}.seed", integer=True, low=0,
                          high=2**32 - 1)
-    kw["gain_bound"] = _number(node.get("gain_bound", d.gain_bound), f"{path}.gain_bound",
-                               positive=True)
+    if node.get("gain_bound") is not None:
+        kw["gain_bound"] = _number(node["gain_bound"], f"{path}.gain_bound", positive=True)
     if node.get("max_iterations") is not None:
         kw["max_iterations"] = _number(node["max_iterations"], f"{path}.max_iterations",
                                        integer=True, low=1, high=10_000_000)
@@ -289,8 +317,9 @@ def parse_synthesis(node, path="synthesis", n_features=3) -> SynthesisConfig:
     if node.get("initial_gain") is not None:
         kw["initial_gain"] = parse_gain_matrix(node["initial_gain"], f"{path}.initial_gain",
                                                n_features)
-        if np.any(np.abs(kw["initial_gain"]) > kw["gain_bound"]):
-            _fail(f"{path}.initial_gain", f"entries exceed gain_bound {kw['gain_bound']}")
+        bound = kw.get("gain_bound", default_bound)
+        if bound is not None and np.any(np.abs(kw["initial_gain"]) > bound):
+            _fail(f"{path}.initial_gain", f"entries exceed gain_bound {bound}")
     return SynthesisConfig(**kw)
 
 
@@ -334,11 +363,13 @@ def parse_scenario(doc, source: str | None = None) -> Scenario:
         _fail("duration",
               f"{duration} s / {h} s = {round(n)} steps exceeds the limit of {MAX_STEPS}")
     P, Q = parse_weights(doc["weights"])
-    features, saturation = parse_feedback(doc.get("feedback", {}))
-    synthesis = parse_synthesis(doc.get("synthesis", {}), n_features=features.dim)
+    features, saturation, feedforward = parse_feedback(doc.get("feedback", {}))
+    default_bound = DEFAULT_GAIN_BOUND["reference" if features.uses_reference else "pose"]
+    synthesis = parse_synthesis(doc.get("synthesis", {}), n_features=features.dim,
+                                default_bound=default_bound)
     return Scenario(robot=robot, trajectory=trajectory, initial_pose=q0, duration=duration,
                     control_period=h, P=P, Q=Q, features=features, saturation=saturation,
-                    synthesis=synthesis, source=source, document=doc)
+                    synthesis=synthesis, source=source, document=doc, feedforward=feedforward)
 
 
 def load_scenario(path: str) -> Scenario:

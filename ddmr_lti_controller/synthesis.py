@@ -35,6 +35,7 @@ from .costate import costate_gradient
 from .gains import Gains, write_gains
 from .optim import NonFiniteError, batched_projected_lbfgs, check_finite
 from .rollout import Problem, metrics
+from .starts import principled_starts
 
 DEFAULT_ITERATIONS = {"lbfgs": 300, "paper_gd": 5000, "paper_vectorized": 5000}
 # epsilon of (18). The paper gives none. On the Sec. IV scenario from K0 = 1e-6 the
@@ -75,6 +76,7 @@ class SynthesisResult:
     cost_history: list = field(default_factory=list)
     message: str = ""
     start_costs: list = field(default_factory=list)
+    start_initial_costs: list = field(default_factory=list)
 
     def summary(self, problem: Problem) -> dict:
         """Return the JSON summary printed by ``ddmr-synthesize --json``."""
@@ -163,38 +165,63 @@ def paper_gradient_descent(problem: Problem, K0, step: float, tolerance: float,
 
 # --------------------------------------------------------------------------- batched L-BFGS
 
+def start_matrix(K0, n_starts: int, seed: int, init_scale: float, extra_starts=(),
+                 spread: float = 0.3) -> np.ndarray:
+    """
+    Return the starting gains of :func:`lbfgs_synthesis`, one row (row-major K) per start.
+
+    Row 0 is ``K0``; then every gain of ``extra_starts``; the remaining rows (up to
+    ``n_starts`` in all) alternate, when there are extra starts, between one of them times
+    independent log-normal factors ``exp(N(0, spread^2))`` per entry, and uniform random
+    gains in ``[-init_scale, init_scale]`` (seeded). Without extra starts this is exactly
+    the paper-setting start set: ``K0`` and uniform random gains.
+    """
+    n = int(np.size(K0))
+    rng = np.random.default_rng(seed)
+    X0 = rng.uniform(-init_scale, init_scale, size=(max(n_starts, 1 + len(extra_starts)), n))
+    X0[0] = np.ravel(K0)
+    extras = [np.ravel(K) for K in extra_starts]
+    for i, K in enumerate(extras, start=1):
+        X0[i] = K
+    for i in range(1 + len(extras), X0.shape[0]):
+        if extras and (i - len(extras)) % 2:
+            base = extras[(i // 2) % len(extras)]
+            X0[i] = base * np.exp(rng.normal(0.0, spread, size=n))
+    return X0
+
+
 def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
                     gain_bound: float = 50.0, max_iterations: int = 300,
                     tolerance: float | None = None, init_scale: float = 2.0,
-                    polish: bool = False, progress=None) -> SynthesisResult:
+                    polish: bool = False, progress=None, extra_starts=()) -> SynthesisResult:
     """
     Multi-start L-BFGS on the exact adjoint gradient (method ``lbfgs``).
 
-    Start 0 is ``K0``; starts 1.. are uniform in ``[-init_scale, init_scale]``
-    (seeded). All starts share one batched rollout per evaluation. With
-    ``polish=True`` the best start is then polished by SciPy's L-BFGS-B in the same box.
+    The starts are those of :func:`start_matrix` (``K0``, ``extra_starts``, perturbations
+    of these, uniform random gains), clipped into the box; all share one batched rollout
+    per evaluation. With ``polish=True`` the best start is then polished by SciPy's
+    L-BFGS-B in the same box.
     """
     t0 = time.perf_counter()
     shape = np.shape(K0)
     n = int(np.prod(shape))
-    rng = np.random.default_rng(seed)
-    X0 = rng.uniform(-init_scale, init_scale, size=(n_starts, n))
-    X0[0] = np.ravel(K0)
-    X0 = np.clip(X0, -gain_bound, gain_bound)
+    X0 = np.clip(start_matrix(K0, n_starts, seed, init_scale, extra_starts), -gain_bound,
+                 gain_bound)
+    n_starts = X0.shape[0]
     gtol = 1e-5 if tolerance is None else tolerance
 
     def fun(X):
         J, G = value_and_grad(problem, X.reshape((-1,) + shape))
         return J, G.reshape(X.shape[0], n)
 
-    J0, _ = fun(X0[:1])
+    J0, _ = fun(X0[:1 + len(extra_starts)])  # K0 and the principled starts, for the record
     try:
         opt = batched_projected_lbfgs(fun, X0, gain_bound, max_iterations=max_iterations,
                                       gtol=gtol, progress=progress)
     except NonFiniteError as exc:
         raise SynthesisError(str(exc)) from None
     f, converged, history = opt.f, opt.converged, opt.history
-    n_eval = opt.evaluations + 1
+    n_eval = opt.evaluations + len(J0)
     best = opt.best
     K, J = opt.x[best], float(f[best])
     message = f"best of {n_starts} starts: start {best}"
@@ -226,16 +253,19 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
                            method="lbfgs", iterations=opt.iterations, rollouts=n_eval,
                            wall_s=time.perf_counter() - t0,
                            converged=bool(converged[best]), cost_history=history, message=message,
-                           start_costs=[float(v) for v in f])
+                           start_costs=[float(v) for v in f],
+                           start_initial_costs=[float(v) for v in J0])
 
 
 # --------------------------------------------------------------------------- entry point
 
-def synthesize(scenario, method: str | None = None, progress=None,
+def synthesize(scenario, method: str | None = None, progress=None, starts=None,
                **overrides) -> tuple[SynthesisResult, Problem]:
     """
     Run the synthesis configured in ``scenario`` (``method``/``overrides`` take precedence).
 
+    ``starts`` (``[(label, K), ...]``) replaces the principled starts of
+    :func:`starts.principled_starts` for ``lbfgs`` (a caller that knows them already).
     Returns the result and the compiled :class:`Problem` it was computed on.
     """
     cfg = scenario.synthesis
@@ -244,15 +274,29 @@ def synthesize(scenario, method: str | None = None, progress=None,
     K0 = scenario.initial_gain()
     max_it = overrides.get("max_iterations") or cfg.max_iterations or DEFAULT_ITERATIONS[method]
     if method == "lbfgs":
+        extra = principled_starts(scenario) if starts is None else list(starts)
+        bound = scenario.gain_bound
+        largest = max((float(np.max(np.abs(K))) for _, K in extra), default=0.0)
+        if cfg.gain_bound is None and largest > bound:
+            # the default box must hold the principled starts (a tuned Kanayama law at a short
+            # period can exceed it); an explicit synthesis.gain_bound is kept, and clips them
+            bound = 2.0 * largest
         result = lbfgs_synthesis(problem, K0, n_starts=overrides.get("n_starts", cfg.n_starts),
-                                 seed=overrides.get("seed", cfg.seed), gain_bound=cfg.gain_bound,
-                                 max_iterations=max_it, tolerance=cfg.tolerance,
-                                 init_scale=cfg.init_scale, progress=progress)
+                                 seed=overrides.get("seed", cfg.seed),
+                                 gain_bound=bound, max_iterations=max_it,
+                                 tolerance=cfg.tolerance, init_scale=cfg.init_scale,
+                                 progress=progress, extra_starts=[K for _, K in extra])
+        if extra:
+            labels = ["initial_gain"] + [label for label, _ in extra]
+            result.message += "; principled starts: " + ", ".join(
+                f"{label} J = {J:.6g}" for label, J in zip(labels, result.start_initial_costs))
+            if bound != scenario.gain_bound:
+                result.message += f"; gain_bound raised to {bound:.6g} to hold the starts"
     elif method in ("paper_gd", "paper_vectorized"):
         step = overrides.get("step") or cfg.step or default_step(method, problem.robot)
         result = paper_gradient_descent(problem, K0, step=step,
                                         tolerance=cfg.tolerance or 0.0, max_iterations=max_it,
-                                        gain_bound=cfg.gain_bound,
+                                        gain_bound=scenario.gain_bound,
                                         vectorized=method == "paper_vectorized",
                                         R=cfg.R, progress=progress)
     else:

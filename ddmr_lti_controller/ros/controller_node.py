@@ -33,7 +33,7 @@ from typing import Optional
 
 import numpy as np
 from geometry_msgs.msg import Twist, TwistStamped
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
@@ -43,12 +43,13 @@ from std_srvs.srv import Trigger
 
 from . import conversions as cv
 from .params import CONTROLLER
-from .qos import reliable_qos
+from .qos import latched_qos, reliable_qos
 from .run import run_node
 from .tracking import TrackingOutput
 from ..controller import Command, ControllerCore, SettingError
 from ..features import Features
 from ..gains import GainsFileError, load_compatible_gains, load_gains, validate_gain_vector
+from ..reference import ReferenceError, ScenarioReference
 from ..resources import ResourceError, resolve_path
 
 NODE_NAME = "lti_controller"
@@ -78,11 +79,12 @@ class LtiControllerNode(Node):
         # time.monotonic() of the last valid odometry
         self._last_valid_wall: Optional[float] = None
         self._holding = False           # timed out: zero published, waiting for odometry
-        # timer trigger: (pose, t, stamp) of the latest odometry
+        # timer trigger: (pose, stamp_ns) of the latest odometry
         self._latest: Optional[tuple] = None
         self.command_count = 0          # commands published (keep-alives not counted)
         self.keepalive_count = 0        # keep-alive re-publications (trigger timer)
         self.watchdog_ticks = 0         # watchdog runs (tests wait on it instead of on time)
+        self.references_received = 0    # ~/reference messages taken or refused
         self.last_command: Optional[Command] = None
         depth = int(self.get_parameter("odom_queue_depth").value)
         self._cmd_pub = self.create_publisher(TwistStamped if self._use_stamped else Twist,
@@ -93,6 +95,9 @@ class LtiControllerNode(Node):
                                                   reliable_qos(depth))
         self._reload_srv = self.create_service(Trigger, "~/reload_gains", self._on_reload_gains)
         self._tracking = TrackingOutput(self, self._scenario) if self._scenario else None
+        self._reference_sub = (self.create_subscription(Path, "~/reference", self._on_reference,
+                                                        latched_qos())
+                               if self._reference_topic else None)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=wall)
         self._control_timer = self._keepalive_timer = None
@@ -134,6 +139,9 @@ class LtiControllerNode(Node):
         for name, attribute in NODE_RUNTIME.items():
             setattr(self, attribute, p[name])
         self._scenario, reference = None, None
+        self._reference_topic = bool(p["reference_topic"])
+        if p["feedforward"] == "auto":
+            p["feedforward"] = self._features.default_feedforward
         if p["scenario_file"]:
             from ..scenario import ScenarioError, load_scenario
             try:
@@ -141,9 +149,10 @@ class LtiControllerNode(Node):
             except (ScenarioError, ResourceError) as exc:
                 raise InvalidParameterValueException("scenario_file", p["scenario_file"],
                                                      f"scenario_file {exc}") from None
-            reference = self._scenario.trajectory.at
+            reference = ScenarioReference(self._scenario.trajectory)
         try:
-            self._core = ControllerCore.from_settings(p, self._features, reference)
+            self._core = ControllerCore.from_settings(p, self._features, reference,
+                                                      reference_topic=self._reference_topic)
         except SettingError as exc:
             raise InvalidParameterValueException(exc.name, p[exc.name], str(exc)) from None
 
@@ -196,7 +205,8 @@ class LtiControllerNode(Node):
             return False, "gains_file is not set"
         try:
             gains = load_compatible_gains(resolve_path(path), self.get_name(), self._features,
-                                          self._core.robot, self._period)
+                                          self._core.robot, self._period,
+                                          self._core.feedforward)
         except (GainsFileError, ResourceError) as exc:
             return False, f"{exc}; the previous K stays in force"
         result = self.set_parameters_atomically(
@@ -214,11 +224,30 @@ class LtiControllerNode(Node):
             self.get_logger().warning(f"reload_gains failed: {response.message}")
         return response
 
+    # ------------------------------------------------------------------ reference topic
+
+    def _on_reference(self, msg: Path) -> None:
+        """Replace the timed reference at once by a valid new one; refuse a bad one."""
+        self.references_received += 1
+        try:
+            reference = cv.path_reference(msg, self._odom_frame)
+            now_ns = self.get_clock().now().nanoseconds
+            if reference.ends_before(now_ns):
+                raise ReferenceError(f"it ends at {reference.end_ns / 1e9:.3f} s, before now "
+                                     f"({now_ns / 1e9:.3f} s)")
+        except ReferenceError as exc:
+            self.get_logger().warning(f"~/reference refused, the previous reference stays: {exc}")
+            return
+        self._core.set_reference(reference)
+        self.get_logger().info(
+            f"~/reference: {len(msg.poses)} poses from "
+            f"{reference.start_ns / 1e9:.3f} s to {reference.end_ns / 1e9:.3f} s")
+
     # ------------------------------------------------------------------ control loop
 
     def _on_odom(self, msg: Odometry) -> None:
         stamp_ns = cv.stamp_to_ns(msg.header.stamp)
-        pose, t, reason = self._core.measure(cv.odometry_values(msg), stamp_ns)
+        pose, reason = self._core.measure(cv.odometry_values(msg), stamp_ns)
         if pose is None:
             self.get_logger().warning(f"ignoring odometry: {reason}; commanding zero",
                                       throttle_duration_sec=WARN_THROTTLE)
@@ -230,9 +259,9 @@ class LtiControllerNode(Node):
             self._holding = False
             self.get_logger().info("odometry resumed")
         if self._trigger == "odom":
-            self._command_from(pose, t, stamp_ns)
+            self._command_from(pose, stamp_ns)
         else:
-            self._latest = (pose, t, stamp_ns)
+            self._latest = (pose, stamp_ns)
 
     def _on_control_tick(self) -> None:
         if self._latest is not None and not self._holding:
@@ -243,15 +272,15 @@ class LtiControllerNode(Node):
         if not self._holding and self.last_command is not None and self._latest is not None:
             self._publish(self.last_command, keepalive=True)
 
-    def _command_from(self, pose: np.ndarray, t: float, stamp_ns: int) -> None:
-        cmd = self._core.law(pose, t)
+    def _command_from(self, pose: np.ndarray, stamp_ns: int) -> None:
+        cmd = self._core.law(pose, stamp_ns)
         if not cmd.valid:
             self.get_logger().warning(f"{cmd.reason}; commanding zero",
                                       throttle_duration_sec=WARN_THROTTLE)
         # trigger odom: the command carries the stamp of the odometry it answers (lockstep)
         self._publish(cmd, stamp_ns if self._trigger == "odom" else None)
         if self._tracking is not None:
-            self._tracking.publish(pose, t, stamp_ns, self._core.first_stamp_ns, self._odom_frame)
+            self._tracking.publish(pose, stamp_ns, self._core.first_stamp_ns, self._odom_frame)
 
     def _on_watchdog(self) -> None:
         self.watchdog_ticks += 1

@@ -13,6 +13,7 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 
 from .. import model
+from ..reference import ReferenceError, TimedReference
 
 NS_PER_S = 1_000_000_000
 
@@ -122,3 +123,43 @@ def pose_stamped(pose, stamp, frame_id: str) -> PoseStamped:
     o = ps.pose.orientation
     o.x, o.y, o.z, o.w = model.quaternion_from_yaw(pose[2])
     return ps
+
+
+def path_reference(msg, frame_id: str) -> TimedReference:
+    """
+    Return the :class:`~ddmr_lti_controller.reference.TimedReference` of a nav_msgs/Path.
+
+    One PoseStamped per sample, each with its absolute stamp, all in ``frame_id``.
+
+    Raises
+    ------
+    ReferenceError
+        For a frame other than ``frame_id`` (the Path's or a pose's), or what
+        :class:`TimedReference` refuses (fewer than 2 poses, stamps that do not increase,
+        a non-finite number, a zero-norm quaternion).
+
+    """
+    if msg.header.frame_id != frame_id:
+        raise ReferenceError(f"frame {msg.header.frame_id!r} is not {frame_id!r}")
+    stamps, poses = [], []
+    for i, ps in enumerate(msg.poses):
+        if ps.header.frame_id not in ("", frame_id):
+            raise ReferenceError(f"pose {i} is in frame {ps.header.frame_id!r}, not {frame_id!r}")
+        o = ps.pose.orientation
+        if not (o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w) > 0.0:
+            raise ReferenceError(f"pose {i} has a zero-norm orientation quaternion")
+        stamps.append(stamp_to_ns(ps.header.stamp))
+        poses.append((ps.pose.position.x, ps.pose.position.y,
+                      model.yaw_from_quaternion(o.x, o.y, o.z, o.w)))
+    return TimedReference(stamps, np.array(poses, dtype=float).reshape(-1, 3))
+
+
+def reference_path(stamps_ns, poses, frame_id: str = "odom"):
+    """Return a nav_msgs/Path of poses ``[x, y, theta]`` at absolute stamps [ns]."""
+    from nav_msgs.msg import Path
+
+    msg = Path()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = ns_to_stamp(stamps_ns[0])
+    msg.poses = [pose_stamped(q, ns_to_stamp(ns), frame_id) for ns, q in zip(stamps_ns, poses)]
+    return msg

@@ -27,6 +27,7 @@ from rclpy.parameter import Parameter
 
 from ..controller import CONTROL_LAWS, DEFAULT_KANAYAMA_GAINS
 from ..features import FEATURE_KINDS, POSE_COMPONENTS, check_observed
+from ..feedforward import FEEDFORWARD_MODES
 from ..model import SATURATION_MODES
 from ..scenario import METHODS
 from ..validation import number_problem
@@ -284,11 +285,22 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
 CONTROLLER = ParamTable("lti_controller", _robot() + [
     Param("gains_file", "", "Gains file (written by ddmr-synthesize or gain_synthesis; "
           "package://<pkg>/<path> and ~/ are resolved). At start its gain_matrix, features, "
-          "observed, saturation, wheel_radius, wheel_base, max_wheel_speed and control_period "
-          "override these parameters; ~/reload_gains re-reads it. Without gains_file, "
-          "gain_matrix must be given.", check=path_value),
-    Param("features", "pose", "Feature map phi(q): 'pose' (phi = C q) or 'pose_affine' "
-          "(phi = [C q, 1]).", True, choices=FEATURE_KINDS),
+          "observed, feedforward, saturation, wheel_radius, wheel_base, max_wheel_speed and "
+          "control_period override these parameters; ~/reload_gains re-reads it. Without "
+          "gains_file, gain_matrix must be given.", check=path_value),
+    Param("features", "pose", "Feature map phi: 'pose' (phi = C q), 'pose_affine' "
+          "(phi = [C q, 1]), 'tracking_error' ([e_x, e_y, e_theta] in the robot frame) or "
+          "'tracking_error_kanayama' (with v_r e_y, v_r sin e_theta, v_r (cos e_theta - 1)); the "
+          "tracking maps need a reference (scenario_file or reference_topic).", True,
+          choices=FEATURE_KINDS),
+    Param("feedforward", "auto", "Feed-forward u_ff of u = sat(u_ff + K phi): 'none', 'twist' "
+          "(the reference's twist), 'arc' (the exact arc to the next reference pose) or 'auto' "
+          "(the features' default: arc for the tracking maps, none for the pose maps).", True,
+          choices=("auto",) + FEEDFORWARD_MODES),
+    Param("reference_topic", False, "Subscribe ~/reference (nav_msgs/Path, absolute stamps, "
+          "frame odom_frame; reliable, transient local): a new Path replaces the reference at "
+          "once; before its first stamp the robot holds still, after its last it stabilises at "
+          "the last pose.", True),
     Param("observed", list(POSE_COMPONENTS), "Observed pose components.", True,
           check=observed_components, constraint="non-empty subset of x, y, theta"),
     Param("gain_matrix", Parameter.Type.DOUBLE_ARRAY, "Gain K, row-major, 2 x features.dim "
@@ -307,12 +319,15 @@ CONTROLLER = ParamTable("lti_controller", _robot() + [
           "this many seconds between two control updates, so that a receiver's command timeout "
           "(epuck_sim cmd_timeout, diff_drive_controller cmd_vel_timeout) does not stop the "
           "robot while the controller runs; 0 disables.", True, range=(0.0, 100.0)),
-    Param("controller_mode", "lti", "Control law: 'lti' (u = sat(K phi(q))) or 'kanayama' "
-          "(baseline; needs scenario_file).", True, choices=CONTROL_LAWS),
+    Param("controller_mode", "lti", "Control law: 'lti' (u = sat(u_ff + K phi)) or 'kanayama' "
+          "(baseline; needs scenario_file or reference_topic).", True, choices=CONTROL_LAWS),
     Param("kanayama_gains", list(DEFAULT_KANAYAMA_GAINS), "Kanayama law gains [k_x 1/s, "
           "k_y 1/m^2, k_theta 1/m].", length=3, range=(0.0, 1e9)),
-    Param("scenario_file", "", "Optional scenario YAML: enables ~/desired_path, ~/driven_path "
-          "and ~/tracking_error (reference timed from the first accepted odometry).", True,
+    Param("scenario_file", "", "Optional scenario YAML: its trajectory is the reference of the "
+          "tracking-error features, the feed-forward and the kanayama mode, timed from the "
+          "first accepted odometry (t = 0 there, again after a restart); enables "
+          "~/desired_path, ~/driven_path and ~/tracking_error. With reference_topic too, the "
+          "first Path replaces it.", True,
           check=path_value),
     Param("odom_timeout", 0.5, "Without valid odometry for this long [s] a zero command is "
           "published once and the controller holds until odometry returns.",

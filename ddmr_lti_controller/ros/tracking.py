@@ -29,9 +29,10 @@ class TrackingOutput:
         self._error_pub = node.create_publisher(Float64, "~/tracking_error", reliable_qos())
         self._driven = Path()
 
-    def publish(self, pose, t: float, stamp_ns: int, first_stamp_ns: int, frame: str) -> None:
-        """One commanded pose ``[x, y, theta]`` at reference time ``t`` [s]."""
+    def publish(self, pose, stamp_ns: int, first_stamp_ns: int, frame: str) -> None:
+        """Publish one commanded pose ``[x, y, theta]`` (``t = 0`` at ``first_stamp_ns``)."""
         stamp = cv.ns_to_stamp(stamp_ns)
+        t = (int(stamp_ns) - int(first_stamp_ns)) / cv.NS_PER_S  # [s], the scenario's time
         if not self._driven.poses:  # first command: the whole desired path, once (latched)
             desired = Path()
             desired.header.frame_id, desired.header.stamp = frame, stamp

@@ -11,8 +11,10 @@ from hypothesis import strategies as st
 from ddmr_lti_controller import model
 from ddmr_lti_controller.controller import (CONTROL_LAWS, ODOMETRY_FIELDS, ControllerCore,
                                             SettingError, planar_pose)
-from ddmr_lti_controller.features import Features
+from ddmr_lti_controller.features import FEATURE_KINDS, Features
+from ddmr_lti_controller.feedforward import FEEDFORWARD_MODES
 from ddmr_lti_controller.kanayama import kanayama_wheels
+from ddmr_lti_controller.reference import ScenarioReference
 from ddmr_lti_controller.trajectory import Line
 
 ROBOT = model.RobotParams()
@@ -46,11 +48,12 @@ def test_law_is_the_saturated_feature_map():
 
 
 def test_heading_is_unwrapped_and_time_runs_from_the_first_stamp():
-    c = core(max_pose_jump=10.0)
+    c = core(max_pose_jump=10.0, reference=ScenarioReference(LINE))
     for k, theta in enumerate([3.0, 3.3, 3.6, 4.5, 5.5, 2 * math.pi + 0.5]):
-        pose, t, reason = c.measure(values(0.1, 0.0, theta), 7_000_000_000 + k * 400_000_000)
+        pose, reason = c.measure(values(0.1, 0.0, theta), 7_000_000_000 + k * 400_000_000)
         assert reason is None
         assert pose[2] == pytest.approx(theta, abs=1e-12)  # continuous beyond pi
+        t = c.reference.time(7_000_000_000 + k * 400_000_000, c.first_stamp_ns)
         assert t == pytest.approx(0.4 * k, abs=1e-12)
 
 
@@ -59,7 +62,7 @@ def test_any_non_finite_number_is_rejected_by_name(index):
     c = core()
     bad = values(0.3, -0.2, 0.4)
     bad[index] = NAN if index % 2 else -INF
-    pose, _, reason = c.measure(bad, 0)
+    pose, reason = c.measure(bad, 0)
     assert pose is None and ODOMETRY_FIELDS[index] in reason and "non-finite" in reason
     cmd = c.command(bad, 0)
     assert not cmd.valid and np.all(cmd.u == 0.0)
@@ -77,18 +80,18 @@ def test_quaternions_zero_norm_rejected_non_unit_normalised():
 
 def test_position_jumps_are_rejected_until_the_reference_is_cleared():
     c = core(max_pose_jump=0.2)
-    assert c.measure(values(0.3, -0.2, 0.4), 0)[2] is None
+    assert c.measure(values(0.3, -0.2, 0.4), 0)[1] is None
     for jump in [(0.55, -0.2), (0.3, 5.0), (-1e308, 1e308)]:
-        pose, _, reason = c.measure(values(*jump, 0.4), 0)
+        pose, reason = c.measure(values(*jump, 0.4), 0)
         assert pose is None and "max_pose_jump" in reason
-    assert c.measure(values(0.45, -0.1, 0.4), 0)[2] is None  # 0.18 m: accepted
+    assert c.measure(values(0.45, -0.1, 0.4), 0)[1] is None  # 0.18 m: accepted
     c.clear_jump_reference()  # after an odometry timeout
-    assert c.measure(values(5.0, 5.0, 0.4), 0)[2] is None
+    assert c.measure(values(5.0, 5.0, 0.4), 0)[1] is None
 
 
 def test_kanayama_law_uses_the_reference_at_the_odometry_time():
     gains = (1.4, 450.0, 29.7)
-    c = core(mode="kanayama", reference=LINE.at, kanayama_gains=gains)
+    c = core(mode="kanayama", reference=ScenarioReference(LINE), kanayama_gains=gains)
     for k, q in enumerate([(-1.5, 0.0, 0.0), (-1.45, 0.02, 0.3), (-1.2, 0.1, 0.7)]):
         cmd = c.command(values(*q), 5_000_000_000 + k * 400_000_000)
         q_ref, v_r, w_r = LINE.at(0.4 * k)
@@ -115,7 +118,7 @@ def test_runtime_updates_by_name():
 
 SETTINGS = dict(controller_mode="lti", gain_matrix=None, wheel_radius=0.0205, wheel_base=0.052,
                 max_wheel_speed=7.0, saturation="clip", max_pose_jump=0.5,
-                kanayama_gains=[1.4, 450.0, 29.7])
+                kanayama_gains=[1.4, 450.0, 29.7], feedforward="none", control_period=0.4)
 
 
 @pytest.mark.parametrize("features", [Features(), Features("pose_affine", ["x", "y"])])
@@ -126,11 +129,15 @@ def test_no_gains_is_refused_naming_both_sources(features):
     text = str(info.value)
     assert "gains_file" in text and "gain_matrix" in text and f"2 x {features.dim}" in text
     kanayama = ControllerCore.from_settings(dict(SETTINGS, controller_mode="kanayama"), features,
-                                            reference=LINE.at)
+                                            reference=ScenarioReference(LINE))
     assert kanayama.mode == "kanayama"  # needs no K
     with pytest.raises(SettingError) as info:
         ControllerCore.from_settings(dict(SETTINGS, controller_mode="kanayama"), features)
     assert info.value.name == "controller_mode" and "scenario_file" in str(info.value)
+    with pytest.raises(SettingError) as info:  # a tracking-error map needs a reference too
+        ControllerCore.from_settings(dict(SETTINGS, gain_matrix=[0.0] * 6),
+                                     Features("tracking_error"))
+    assert info.value.name == "features" and "reference" in str(info.value)
 
 
 # ------------------------------------------------------------------------- property
@@ -166,11 +173,12 @@ def assert_safe(cmd, umax):
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(messages=st.lists(odometry_numbers(), min_size=1, max_size=8),
-       kind=st.sampled_from(["pose", "pose_affine"]), mode=st.sampled_from(["clip", "scale"]),
-       umax=st.floats(1e-3, 1e4), gains=st.lists(_gain, min_size=8, max_size=8),
+       kind=st.sampled_from(FEATURE_KINDS), mode=st.sampled_from(["clip", "scale"]),
+       feedforward=st.sampled_from(FEEDFORWARD_MODES),
+       umax=st.floats(1e-3, 1e4), gains=st.lists(_gain, min_size=12, max_size=12),
        law=st.sampled_from(CONTROL_LAWS), jump=st.floats(1e-6, 1e6))
-def test_property_no_unsafe_command_from_any_odometry(messages, kind, mode, umax, gains, law,
-                                                      jump):
+def test_property_no_unsafe_command_from_any_odometry(messages, kind, mode, feedforward, umax,
+                                                      gains, law, jump):
     """
     No command that is non-finite or beyond +-u_max leaves the controller.
 
@@ -179,8 +187,9 @@ def test_property_no_unsafe_command_from_any_odometry(messages, kind, mode, umax
     features = Features(kind)
     robot = model.RobotParams(ROBOT.wheel_radius, ROBOT.wheel_base, umax)
     K = np.array(gains[:2 * features.dim]).reshape(2, features.dim)
-    c = ControllerCore(K, features, robot, mode, jump, reference=LINE.at, mode=law,
-                       kanayama_gains=[abs(g) % 1e3 for g in gains[:3]])
+    c = ControllerCore(K, features, robot, mode, jump, reference=ScenarioReference(LINE),
+                       mode=law, kanayama_gains=[abs(g) % 1e3 for g in gains[:3]],
+                       feedforward=feedforward)
     for numbers, stamp in messages:
         assert_safe(c.command(numbers, stamp), umax)
         if c.heading is not None:

@@ -15,21 +15,40 @@ from ddmr_lti_controller.gains import (Gains, GainsFileError, dump_gains, load_g
 from ddmr_lti_controller.model import RobotParams
 
 
-def make_gains(K=None, features=Features("pose")):
+def make_gains(K=None, features=Features("pose"), feedforward=None):
     K = np.arange(2 * features.dim, dtype=float).reshape(2, features.dim) / 7 if K is None else K
-    return Gains(np.asarray(K, float), features, "clip", RobotParams(), 0.4)
+    return Gains(np.asarray(K, float), features, "clip", RobotParams(), 0.4,
+                 feedforward or features.default_feedforward)
 
 
-@pytest.mark.parametrize("features", [Features("pose"), Features("pose_affine"),
-                                      Features("pose", ("x", "y"))])
-def test_round_trip_is_exact(tmp_path, features):
-    g = make_gains(features=features)
+@pytest.mark.parametrize("features,feedforward", [
+    (Features("pose"), None), (Features("pose_affine"), "twist"),
+    (Features("pose", ("x", "y")), None),
+    (Features("tracking_error"), "arc"), (Features("tracking_error_kanayama"), "twist")])
+def test_round_trip_is_exact(tmp_path, features, feedforward):
+    g = make_gains(features=features, feedforward=feedforward)
     path = tmp_path / "gains.yaml"
     write_gains(str(path), g, header="test")
     back = load_gains(str(path))
     np.testing.assert_array_equal(back.K, g.K)
     assert back.features == features and back.saturation == "clip" and back.robot == RobotParams()
+    assert back.feedforward == g.feedforward
     assert "ros__parameters" in path.read_text()
+
+
+def test_feedforward_defaults_to_the_features_and_is_validated(tmp_path):
+    path = tmp_path / "g.yaml"
+    for kind, default in (("pose", "none"), ("tracking_error", "arc")):
+        path.write_text(f"/**/lti_controller: {{ros__parameters: {{features: {kind}, "
+                        f"gain_matrix: [1, 2, 3, 4, 5, 6]}}}}\n")
+        assert load_gains(str(path)).feedforward == default  # a file without the key
+    path.write_text("/**/lti_controller: {ros__parameters: {features: pose, feedforward: fast, "
+                    "gain_matrix: [1, 2, 3, 4, 5, 6]}}\n")
+    with pytest.raises(GainsFileError, match="feedforward must be one of"):
+        load_gains(str(path))
+    g = make_gains(features=Features("tracking_error"))
+    assert g.mismatches(g.features, g.robot, 0.4, "arc") == []
+    assert g.mismatches(g.features, g.robot, 0.4, "twist") == ["feedforward arc (running: twist)"]
 
 
 def test_written_for_any_node_name_and_namespace(tmp_path):

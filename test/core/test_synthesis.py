@@ -31,7 +31,7 @@ def test_lbfgs_on_the_paper_scenario(paper_lbfgs):
     res, pb = paper_lbfgs
     assert res.method == "lbfgs" and res.converged
     assert res.J < 0.02 * res.initial_J
-    assert np.all(np.abs(res.K) <= load_scenario(CONFIG).synthesis.gain_bound)
+    assert np.all(np.abs(res.K) <= load_scenario(CONFIG).gain_bound)
     m = metrics(pb, res.K)
     assert m["J"] == res.J  # the reported J is the contract's J of the returned K
     assert m["max_wheel_speed"] <= 7.0

@@ -17,6 +17,8 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent.parent
 PACKAGE = "ddmr_lti_controller"
 EXECUTABLES = ("lti_controller", "gain_synthesis", "epuck_sim")
+#: Command-line tools the README runs with ``ros2 run`` too.
+TOOLS = ("ddmr-synthesize", "ddmr-evaluate", "ddmr-demo", "ddmr-trigger", "ddmr-reference")
 
 # Top-level entries of the work tree that are not part of the package sources.
 _SKIP_TOP = {".venv", ".git", ".ci", "build", "install", "log", "bench", "test",
@@ -62,7 +64,7 @@ def install_dir(tmp_path_factory) -> Path:
     return work / "install"
 
 
-@pytest.mark.parametrize("exe", EXECUTABLES)
+@pytest.mark.parametrize("exe", EXECUTABLES + TOOLS)
 def test_executables_installed_under_lib(install_dir, exe):
     path = install_dir / PACKAGE / "lib" / PACKAGE / exe
     assert path.is_file(), f"missing {path}"

@@ -14,9 +14,11 @@ executor, nodes destroyed before the context is shut down, every wait bounded).
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
+import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -26,7 +28,7 @@ from ddmr_lti_controller.rollout import Problem, metrics  # noqa: E402
 from ddmr_lti_controller.scenario import load_scenario  # noqa: E402
 from ddmr_lti_controller.synthesis import run_synthesis  # noqa: E402
 from ddmr_lti_controller.tools import demo  # noqa: E402
-from helpers import PAPER, write_scenario  # noqa: E402
+from helpers import PAPER, SUITE, write_scenario  # noqa: E402
 
 
 def synthesized(scenario, folder) -> tuple[str, object]:
@@ -50,6 +52,35 @@ def test_lockstep_over_dds_reproduces_offline_prediction(ros_context, tmp_path):
     for key in ("J", "E", "final_position_error", "max_wheel_speed"):
         assert result["ros"][key] == pytest.approx(result["offline"][key], rel=1e-6, abs=1e-9), key
     assert result["max_trajectory_deviation"] == pytest.approx(deviation.max())
+
+
+@pytest.mark.parametrize("kind,feedforward", [("tracking_error", "arc"),
+                                              ("tracking_error_kanayama", "arc"),
+                                              ("tracking_error_kanayama", "twist")])
+def test_lockstep_with_error_features_reproduces_offline_prediction(ros_context, tmp_path, kind,
+                                                                    feedforward):
+    """
+    Run the tracking-error laws online as the offline rollout does.
+
+    Reference and feed-forward come from the node's scenario_file, timed from its first
+    odometry.
+    """
+    doc = yaml.safe_load(open(os.path.join(SUITE, "circle.yaml"), encoding="utf-8"))
+    doc.update(initial_pose=[-0.5, -0.5, 0.0], duration=20.0,
+               feedback={"features": kind, "feedforward": feedforward},
+               synthesis={"method": "lbfgs", "n_starts": 4, "max_iterations": 40})
+    path = tmp_path / f"{kind}.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    scenario = load_scenario(str(path))
+    gains_path, gains = synthesized(scenario, tmp_path)
+    assert gains.features.kind == kind and gains.feedforward == feedforward
+    run = run_loop(scenario, gains_path, context=ros_context, namespace=f"/lockstep_{kind}")
+    offline = metrics(Problem.from_scenario(scenario), gains.K)
+    deviation = np.linalg.norm(run.states[:, :2] - offline["states"][:, :2], axis=1)
+    assert run.steps == scenario.n_steps
+    assert deviation.max() < 1e-6, deviation.max()
+    np.testing.assert_allclose(run.inputs, offline["inputs"], atol=1e-6)
+    assert np.max(np.abs(offline["inputs"])) == gains.robot.max_wheel_speed  # it saturates
 
 
 def test_realtime_final_position_within_2cm_of_prediction(ros_context, tmp_path):

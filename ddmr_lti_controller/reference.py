@@ -1,0 +1,127 @@
+"""
+The reference a running controller tracks: what to ask at odometry time, and since when.
+
+A reference gives, at the stamp of an odometry message [ns], the reference row
+``[x_d, y_d, theta_d, v_r, omega_r]`` and the feed-forward wheel speeds
+(:mod:`ddmr_lti_controller.feedforward`) over the control period that starts there.
+
+:class:`ScenarioReference` (parameter ``scenario_file``)
+    The scenario's trajectory, timed from the first odometry the controller accepts
+    (``t = 0`` there). A restarted controller starts the trajectory again from its own
+    first odometry: the time origin is not kept across restarts.
+:class:`TimedReference` (topic ``~/reference``, nav_msgs/Path)
+    Poses with **absolute** stamps, interpolated as :class:`trajectory.Samples` does
+    (positions linearly, headings linearly between vertex headings, the twist of the
+    interpolation). Before the first stamp the robot holds still (no reference yet); after
+    the last stamp the last pose is a point to stabilise at (zero twist and feed-forward).
+    A restarted controller that receives the same Path tracks it at the same times.
+
+Both are plain numpy; nothing here imports ROS.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .feedforward import feedforward
+from .trajectory import Samples
+
+NS_PER_S = 1_000_000_000
+
+
+class ReferenceError(ValueError):
+    """A reference cannot be used; the message says why."""
+
+
+class Reference:
+    """
+    Interface of a reference (see the module docstring).
+
+    ``row(stamp_ns)`` is None before the reference starts (the controller then holds).
+    """
+
+    def row(self, stamp_ns: int, first_stamp_ns: int):
+        """Return ``[x_d, y_d, theta_d, v_r, omega_r]`` at ``stamp_ns`` (None before it starts)."""
+        raise NotImplementedError
+
+    def time(self, stamp_ns: int, first_stamp_ns: int) -> float:
+        """Return the reference time [s] of a stamp (for logs and the tracking output)."""
+        raise NotImplementedError
+
+    def feedforward(self, mode: str, stamp_ns: int, first_stamp_ns: int, h: float,
+                    robot) -> np.ndarray:
+        """Return ``u_ff`` [rad/s] (2,) over ``[t, t + h)``: rows at ``t`` and ``t + h``."""
+        if mode == "none":
+            return np.zeros(2)
+        rows = [self.row(stamp_ns, first_stamp_ns),
+                self.row(stamp_ns + round(h * NS_PER_S), first_stamp_ns)]
+        if rows[0] is None:
+            return np.zeros(2)
+        return feedforward(mode, np.vstack(rows), h, robot)[0]
+
+
+class ScenarioReference(Reference):
+    """A scenario's trajectory, ``t = 0`` at the first accepted odometry."""
+
+    def __init__(self, trajectory):
+        self.trajectory = trajectory
+
+    def time(self, stamp_ns, first_stamp_ns):
+        return (int(stamp_ns) - int(first_stamp_ns)) / NS_PER_S
+
+    def row(self, stamp_ns, first_stamp_ns):
+        q, v, w = self.trajectory.at(self.time(stamp_ns, first_stamp_ns))
+        return np.array([q[0], q[1], q[2], v, w])
+
+
+class TimedReference(Reference):
+    """
+    Poses at absolute stamps (from a nav_msgs/Path).
+
+    Parameters
+    ----------
+    stamps_ns : sequence of int
+        Absolute stamps [ns], strictly increasing, at least two.
+    poses : array_like (n, 3)
+        ``[x, y, yaw]`` [m, m, rad]; yaws in any branch (they are unwrapped along the path).
+
+    Raises
+    ------
+    ReferenceError
+        For fewer than 2 poses, stamps that do not increase, or a non-finite number.
+
+    """
+
+    def __init__(self, stamps_ns, poses):
+        stamps = np.asarray([int(s) for s in stamps_ns], dtype=np.int64)
+        poses = np.asarray(poses, dtype=float)
+        if stamps.size < 2 or poses.shape != (stamps.size, 3):
+            raise ReferenceError(f"a reference needs at least 2 poses, got {stamps.size}")
+        if np.any(np.diff(stamps) <= 0):
+            i = int(np.flatnonzero(np.diff(stamps) <= 0)[0])
+            raise ReferenceError(
+                f"stamps must increase: pose {i + 1} is stamped "
+                f"{stamps[i + 1] / NS_PER_S:.9f} s, after {stamps[i] / NS_PER_S:.9f} s")
+        if not np.all(np.isfinite(poses)):
+            i = int(np.flatnonzero(~np.all(np.isfinite(poses), axis=1))[0])
+            raise ReferenceError(f"pose {i} is not finite: {poses[i].tolist()}")
+        self.start_ns, self.end_ns = int(stamps[0]), int(stamps[-1])
+        t = (stamps - stamps[0]) / NS_PER_S  # [s] from the first stamp, exact offsets
+        self.samples = Samples(tuple(t), tuple(poses[:, 0]), tuple(poses[:, 1]),
+                               tuple(np.unwrap(poses[:, 2])))
+        self._last = np.array([poses[-1, 0], poses[-1, 1], self.samples.pose(t[-1])[0, 2],
+                               0.0, 0.0])
+
+    def time(self, stamp_ns, first_stamp_ns):
+        return (int(stamp_ns) - self.start_ns) / NS_PER_S
+
+    def row(self, stamp_ns, first_stamp_ns):
+        if int(stamp_ns) < self.start_ns:
+            return None
+        if int(stamp_ns) >= self.end_ns:
+            return self._last.copy()
+        q, v, w = self.samples.at(self.time(stamp_ns, first_stamp_ns))
+        return np.array([q[0], q[1], q[2], v, w])
+
+    def ends_before(self, now_ns: int) -> bool:
+        """Tell whether the last stamp is before ``now_ns`` (a reference wholly in the past)."""
+        return self.end_ns < int(now_ns)
