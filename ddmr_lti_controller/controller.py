@@ -72,6 +72,9 @@ class Command:
         Reference time [s] of that odometry (stamp minus the first accepted stamp).
     reason : str or None
         Why a zero command replaced the law's output; None for a normal command.
+    waiting : bool
+        True for the zero of a law that waits for its reference to start (no reference
+        yet, or before its first stamp): normal operation, not a fault.
 
     """
 
@@ -81,6 +84,7 @@ class Command:
     pose: Optional[np.ndarray] = None
     t: Optional[float] = None
     reason: Optional[str] = None
+    waiting: bool = False
 
     @property
     def valid(self) -> bool:
@@ -102,13 +106,30 @@ def planar_pose(values) -> tuple[Optional[np.ndarray], Optional[str]]:
     if not np.all(np.isfinite(values)):
         bad = int(np.flatnonzero(~np.isfinite(values))[0])
         return None, f"non-finite odometry ({ODOMETRY_FIELDS[bad]} = {values[bad]})"
-    quat = values[3:7]
+    yaw, reason = quaternion_yaw(values[3:7])
+    if yaw is None:
+        return None, reason
+    return np.array([values[0], values[1], yaw]), None
+
+
+def quaternion_yaw(quat) -> tuple[Optional[float], Optional[str]]:
+    """
+    Return ``(yaw [rad], None)`` of a quaternion ``(x, y, z, w)``, normalised first.
+
+    ``(None, reason)`` for a non-finite one or one of norm below
+    :data:`QUATERNION_MIN_NORM` (no orientation). The one rule for odometry and for the
+    poses of a reference Path. The norm is computed scaled, so that huge or tiny entries
+    neither overflow nor underflow.
+    """
+    quat = np.asarray(quat, dtype=float).reshape(4)
+    if not np.all(np.isfinite(quat)):
+        return None, f"non-finite orientation quaternion {quat.tolist()}"
     scale = float(np.max(np.abs(quat)))
     norm = scale * float(np.sqrt(np.sum((quat / scale) ** 2))) if scale > 0.0 else 0.0
     if not norm >= QUATERNION_MIN_NORM:
         return None, f"zero-norm orientation quaternion (norm {norm:.3g})"
     qx, qy, qz, qw = (quat / scale) / float(np.sqrt(np.sum((quat / scale) ** 2)))
-    return np.array([values[0], values[1], model.yaw_from_quaternion(qx, qy, qz, qw)]), None
+    return float(model.yaw_from_quaternion(qx, qy, qz, qw)), None
 
 
 class SettingError(ValueError):
@@ -170,6 +191,7 @@ class ControllerCore:
         self.heading: Optional[float] = None             # continuous heading [rad]
         self.last_position: Optional[np.ndarray] = None  # last accepted [x, y] [m]
         self.first_stamp_ns: Optional[int] = None
+        self.last_stamp_ns: Optional[int] = None  # of the latest accepted odometry [ns]
 
     @property
     def needs_reference(self) -> bool:
@@ -287,6 +309,7 @@ class ControllerCore:
                               f"{self.max_pose_jump} m")
         if self.first_stamp_ns is None:
             self.first_stamp_ns = int(stamp_ns)
+        self.last_stamp_ns = int(stamp_ns)
         theta = pose[2] if self.heading is None else model.unwrap_heading(self.heading, pose[2])
         self.heading = float(theta)
         self.last_position = pose[:2].copy()
@@ -302,12 +325,14 @@ class ControllerCore:
         t, row = None, None
         if self.needs_reference:
             if self.reference is None:
-                return Command(np.zeros(2), 0.0, 0.0, pose, None, "no reference yet")
+                return Command(np.zeros(2), 0.0, 0.0, pose, None, "no reference yet",
+                               waiting=True)
             t = self.reference.time(stamp_ns, first)
             row = self.reference.row(stamp_ns, first)
             if row is None:
                 return Command(np.zeros(2), 0.0, 0.0, pose, t,
-                               f"the reference starts in {-t:.3f} s: holding still")
+                               f"the reference starts in {-t:.3f} s: holding still",
+                               waiting=True)
         with np.errstate(all="ignore"):
             if self.mode == "kanayama":
                 u = np.asarray(kanayama_wheels(pose, row[:3], row[3], row[4], self.kanayama_gains,

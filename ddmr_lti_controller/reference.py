@@ -7,14 +7,18 @@ A reference gives, at the stamp of an odometry message [ns], the reference row
 
 :class:`ScenarioReference` (parameter ``scenario_file``)
     The scenario's trajectory, timed from the first odometry the controller accepts
-    (``t = 0`` there). A restarted controller starts the trajectory again from its own
-    first odometry: the time origin is not kept across restarts.
+    (``t = 0`` there), over the scenario's ``duration``; after it the pose at ``duration``
+    is a point to stabilise at (zero twist), as after a Path's last stamp. A restarted
+    controller starts the trajectory again from its own first odometry: the time origin
+    is not kept across restarts.
 :class:`TimedReference` (topic ``~/reference``, nav_msgs/Path)
     Poses with **absolute** stamps, interpolated as :class:`trajectory.Samples` does
     (positions linearly, headings linearly between vertex headings, the twist of the
     interpolation). Before the first stamp the robot holds still (no reference yet); after
     the last stamp the last pose is a point to stabilise at (zero twist and feed-forward).
-    A restarted controller that receives the same Path tracks it at the same times.
+    A restarted controller that receives the same Path (it is latched) while it has not
+    ended tracks it at the same times; once it has ended, it is refused as one in the
+    past and the restarted controller holds still.
 
 Both are plain numpy; nothing here imports ROS.
 """
@@ -47,6 +51,10 @@ class Reference:
         """Return the reference time [s] of a stamp (for logs and the tracking output)."""
         raise NotImplementedError
 
+    def samples_ns(self, first_stamp_ns: int):
+        """Return ``(stamps [ns], poses (n, 3))`` to show the reference (a desired path)."""
+        raise NotImplementedError
+
     def feedforward(self, mode: str, stamp_ns: int, first_stamp_ns: int, h: float,
                     robot) -> np.ndarray:
         """Return ``u_ff`` [rad/s] (2,) over ``[t, t + h)``: rows at ``t`` and ``t + h``."""
@@ -60,16 +68,43 @@ class Reference:
 
 
 class ScenarioReference(Reference):
-    """A scenario's trajectory, ``t = 0`` at the first accepted odometry."""
+    """
+    A scenario's trajectory, ``t = 0`` at the first accepted odometry.
 
-    def __init__(self, trajectory):
+    Parameters
+    ----------
+    trajectory : Trajectory
+    duration : float, optional
+        End of the reference [s]; after it the pose at ``duration`` with zero twist
+        (None: the trajectory goes on).
+
+    """
+
+    def __init__(self, trajectory, duration=None, times=None):
         self.trajectory = trajectory
+        self.duration = None if duration is None else float(duration)
+        self.times = None if times is None else np.asarray(times, dtype=float)
+
+    @classmethod
+    def from_scenario(cls, scenario) -> "ScenarioReference":
+        """Return the reference of a scenario: its trajectory over its duration."""
+        return cls(scenario.trajectory, scenario.duration, scenario.times)
+
+    def samples_ns(self, first_stamp_ns):
+        times = self.times if self.times is not None else np.arange(
+            0.0, (self.duration or 0.0) + 0.05, 0.1)
+        stamps = [int(first_stamp_ns) + round(float(t) * NS_PER_S) for t in times]
+        return stamps, self.trajectory.pose(times)
 
     def time(self, stamp_ns, first_stamp_ns):
         return (int(stamp_ns) - int(first_stamp_ns)) / NS_PER_S
 
     def row(self, stamp_ns, first_stamp_ns):
-        q, v, w = self.trajectory.at(self.time(stamp_ns, first_stamp_ns))
+        t = self.time(stamp_ns, first_stamp_ns)
+        if self.duration is not None and t > self.duration:
+            q = self.trajectory.pose(np.array([self.duration]))[0]
+            return np.array([q[0], q[1], q[2], 0.0, 0.0])
+        q, v, w = self.trajectory.at(t)
         return np.array([q[0], q[1], q[2], v, w])
 
 
@@ -105,6 +140,7 @@ class TimedReference(Reference):
             i = int(np.flatnonzero(~np.all(np.isfinite(poses), axis=1))[0])
             raise ReferenceError(f"pose {i} is not finite: {poses[i].tolist()}")
         self.start_ns, self.end_ns = int(stamps[0]), int(stamps[-1])
+        self.stamps_ns = [int(s) for s in stamps]
         t = (stamps - stamps[0]) / NS_PER_S  # [s] from the first stamp, exact offsets
         self.samples = Samples(tuple(t), tuple(poses[:, 0]), tuple(poses[:, 1]),
                                tuple(np.unwrap(poses[:, 2])))
@@ -113,6 +149,9 @@ class TimedReference(Reference):
 
     def time(self, stamp_ns, first_stamp_ns):
         return (int(stamp_ns) - self.start_ns) / NS_PER_S
+
+    def samples_ns(self, first_stamp_ns):
+        return list(self.stamps_ns), self.samples.pose(np.asarray(self.samples.t, float))
 
     def row(self, stamp_ns, first_stamp_ns):
         if int(stamp_ns) < self.start_ns:

@@ -259,6 +259,28 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
 
 # --------------------------------------------------------------------------- entry point
 
+def _kanayama_comparison(scenario, starts, J: float) -> str:
+    """
+    Say how J compares with tuned Kanayama's law, for ``tracking_error_kanayama``.
+
+    Under the ``twist`` feed-forward the tuned start *is* Kanayama's law, so J is at most
+    its J. Under another feed-forward that start is a different law; then Kanayama's own
+    J (the same K under ``twist``) is computed and a J above it is reported as a warning.
+    """
+    tuned = dict(starts).get("kanayama_tuned")
+    if scenario.features.kind != "tracking_error_kanayama" or tuned is None:
+        return ""
+    if scenario.feedforward_mode == "twist":
+        return ""
+    twist = Problem.from_scenario(scenario.with_changes(feedforward="twist"))
+    J_kan = float(metrics(twist, tuned)["J"])
+    text = f"; tuned Kanayama's law (twist feed-forward) J = {J_kan:.6g}"
+    if J > J_kan:
+        text += (f"; WARNING: J is above it by {J / J_kan - 1:.2%} (with feedforward: twist "
+                 "the synthesis cannot end above it)")
+    return text
+
+
 def synthesize(scenario, method: str | None = None, progress=None, starts=None,
                **overrides) -> tuple[SynthesisResult, Problem]:
     """
@@ -277,10 +299,13 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
         extra = principled_starts(scenario) if starts is None else list(starts)
         bound = scenario.gain_bound
         largest = max((float(np.max(np.abs(K))) for _, K in extra), default=0.0)
+        clipped = []
         if cfg.gain_bound is None and largest > bound:
             # the default box must hold the principled starts (a tuned Kanayama law at a short
             # period can exceed it); an explicit synthesis.gain_bound is kept, and clips them
             bound = 2.0 * largest
+        elif largest > bound:
+            clipped = [label for label, K in extra if np.max(np.abs(K)) > bound]
         result = lbfgs_synthesis(problem, K0, n_starts=overrides.get("n_starts", cfg.n_starts),
                                  seed=overrides.get("seed", cfg.seed),
                                  gain_bound=bound, max_iterations=max_it,
@@ -292,6 +317,10 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
                 f"{label} J = {J:.6g}" for label, J in zip(labels, result.start_initial_costs))
             if bound != scenario.gain_bound:
                 result.message += f"; gain_bound raised to {bound:.6g} to hold the starts"
+            if clipped:
+                result.message += (f"; starts clipped to synthesis.gain_bound = {bound:.6g}: "
+                                   + ", ".join(clipped))
+            result.message += _kanayama_comparison(scenario, extra, result.J)
     elif method in ("paper_gd", "paper_vectorized"):
         step = overrides.get("step") or cfg.step or default_step(method, problem.robot)
         result = paper_gradient_descent(problem, K0, step=step,

@@ -172,7 +172,9 @@ class Samples(Trajectory):
     ``theta``, or, without it, the mean of the (unwrapped) directions of the two
     segments that meet at a sample (the segment direction at the ends). The
     feed-forward twist is that of the interpolation itself: ``v_r`` the segment
-    speed, ``omega_r`` the slope of the heading, so that pose and twist agree.
+    speed, signed (negative where the segment runs against the interpolated heading, a
+    robot driving backwards), ``omega_r`` the slope of the heading, so that pose and twist
+    agree.
     Outside the sample range the first/last sample is held (zero twist).
     """
 
@@ -221,7 +223,9 @@ class Samples(Trajectory):
         t = np.atleast_1d(np.asarray(t, dtype=float))
         ts = np.asarray(self.t, float)
         _, dp, _ = self._position_derivatives(t)
-        v = np.hypot(dp[:, 0], dp[:, 1])
+        heading = self.pose(t)[:, 2]
+        along = dp[:, 0] * np.cos(heading) + dp[:, 1] * np.sin(heading)
+        v = np.where(along < 0.0, -1.0, 1.0) * np.hypot(dp[:, 0], dp[:, 1])  # [m/s], signed
         seg_w = np.diff(self._vertex_heading) / np.diff(ts)
         w = seg_w[self._segment(np.clip(t, ts[0], ts[-1]))]
         outside = (t < ts[0]) | (t > ts[-1])

@@ -85,6 +85,7 @@ class LtiControllerNode(Node):
         self.keepalive_count = 0        # keep-alive re-publications (trigger timer)
         self.watchdog_ticks = 0         # watchdog runs (tests wait on it instead of on time)
         self.references_received = 0    # ~/reference messages taken or refused
+        self._waiting_logged = object()  # the reference whose "waiting" was logged
         self.last_command: Optional[Command] = None
         depth = int(self.get_parameter("odom_queue_depth").value)
         self._cmd_pub = self.create_publisher(TwistStamped if self._use_stamped else Twist,
@@ -94,7 +95,8 @@ class LtiControllerNode(Node):
         self._odom_sub = self.create_subscription(Odometry, "odom", self._on_odom,
                                                   reliable_qos(depth))
         self._reload_srv = self.create_service(Trigger, "~/reload_gains", self._on_reload_gains)
-        self._tracking = TrackingOutput(self, self._scenario) if self._scenario else None
+        self._tracking = (TrackingOutput(self) if self._scenario or self._reference_topic
+                          else None)
         self._reference_sub = (self.create_subscription(Path, "~/reference", self._on_reference,
                                                         latched_qos())
                                if self._reference_topic else None)
@@ -149,7 +151,7 @@ class LtiControllerNode(Node):
             except (ScenarioError, ResourceError) as exc:
                 raise InvalidParameterValueException("scenario_file", p["scenario_file"],
                                                      f"scenario_file {exc}") from None
-            reference = ScenarioReference(self._scenario.trajectory)
+            reference = ScenarioReference.from_scenario(self._scenario)
         try:
             self._core = ControllerCore.from_settings(p, self._features, reference,
                                                       reference_topic=self._reference_topic)
@@ -231,10 +233,14 @@ class LtiControllerNode(Node):
         self.references_received += 1
         try:
             reference = cv.path_reference(msg, self._odom_frame)
-            now_ns = self.get_clock().now().nanoseconds
+            # "now" in the time base the law looks the reference up in: the stamp of the
+            # latest accepted odometry (the node's clock before the first one)
+            now_ns, now_of = self._core.last_stamp_ns, "the latest odometry"
+            if now_ns is None:
+                now_ns, now_of = self.get_clock().now().nanoseconds, "the node's clock"
             if reference.ends_before(now_ns):
                 raise ReferenceError(f"it ends at {reference.end_ns / 1e9:.3f} s, before now "
-                                     f"({now_ns / 1e9:.3f} s)")
+                                     f"({now_ns / 1e9:.3f} s by {now_of})")
         except ReferenceError as exc:
             self.get_logger().warning(f"~/reference refused, the previous reference stays: {exc}")
             return
@@ -274,13 +280,18 @@ class LtiControllerNode(Node):
 
     def _command_from(self, pose: np.ndarray, stamp_ns: int) -> None:
         cmd = self._core.law(pose, stamp_ns)
-        if not cmd.valid:
+        if cmd.waiting:  # normal: once per reference, not a warning
+            if self._waiting_logged is not self._core.reference:
+                self._waiting_logged = self._core.reference
+                self.get_logger().info(f"{cmd.reason}; commanding zero")
+        elif not cmd.valid:
             self.get_logger().warning(f"{cmd.reason}; commanding zero",
                                       throttle_duration_sec=WARN_THROTTLE)
         # trigger odom: the command carries the stamp of the odometry it answers (lockstep)
         self._publish(cmd, stamp_ns if self._trigger == "odom" else None)
         if self._tracking is not None:
-            self._tracking.publish(pose, stamp_ns, self._core.first_stamp_ns, self._odom_frame)
+            self._tracking.publish(pose, stamp_ns, self._core.first_stamp_ns,
+                                   self._core.reference, self._odom_frame)
 
     def _on_watchdog(self) -> None:
         self.watchdog_ticks += 1

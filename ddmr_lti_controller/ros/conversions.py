@@ -13,6 +13,7 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 
 from .. import model
+from ..controller import quaternion_yaw
 from ..reference import ReferenceError, TimedReference
 
 NS_PER_S = 1_000_000_000
@@ -134,9 +135,10 @@ def path_reference(msg, frame_id: str) -> TimedReference:
     Raises
     ------
     ReferenceError
-        For a frame other than ``frame_id`` (the Path's or a pose's), or what
-        :class:`TimedReference` refuses (fewer than 2 poses, stamps that do not increase,
-        a non-finite number, a zero-norm quaternion).
+        For a frame other than ``frame_id`` (the Path's or a pose's), a non-finite
+        position or quaternion, a zero-norm quaternion, or what :class:`TimedReference`
+        refuses (fewer than 2 poses, stamps that do not increase). A quaternion is
+        normalised before its yaw is taken, as for odometry.
 
     """
     if msg.header.frame_id != frame_id:
@@ -145,12 +147,14 @@ def path_reference(msg, frame_id: str) -> TimedReference:
     for i, ps in enumerate(msg.poses):
         if ps.header.frame_id not in ("", frame_id):
             raise ReferenceError(f"pose {i} is in frame {ps.header.frame_id!r}, not {frame_id!r}")
-        o = ps.pose.orientation
-        if not (o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w) > 0.0:
-            raise ReferenceError(f"pose {i} has a zero-norm orientation quaternion")
+        o, p = ps.pose.orientation, ps.pose.position
+        if not (np.isfinite(p.x) and np.isfinite(p.y)):
+            raise ReferenceError(f"pose {i} has a non-finite position ({p.x}, {p.y})")
+        yaw, reason = quaternion_yaw((o.x, o.y, o.z, o.w))
+        if yaw is None:
+            raise ReferenceError(f"pose {i}: {reason}")
         stamps.append(stamp_to_ns(ps.header.stamp))
-        poses.append((ps.pose.position.x, ps.pose.position.y,
-                      model.yaw_from_quaternion(o.x, o.y, o.z, o.w)))
+        poses.append((p.x, p.y, yaw))
     return TimedReference(stamps, np.array(poses, dtype=float).reshape(-1, 3))
 
 

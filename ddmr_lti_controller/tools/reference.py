@@ -50,6 +50,8 @@ def sample_trajectory(scenario, period: float):
         raise ValueError(f"--period must be a positive number of seconds, got {period}")
     n = int(np.ceil(scenario.duration / period - 1e-9))
     t = np.minimum(np.arange(n + 1) * period, scenario.duration)
+    if t.size > 2 and t[-1] - t[-2] < 1e-6:  # a last step of < 1 us would round to 0 ns
+        t = np.delete(t, -2)
     return t, scenario.trajectory.pose(t)
 
 

@@ -210,6 +210,28 @@ def test_adjoint_matches_finite_differences_on_the_error_maps(kind, ff, saturati
     assert regimes == {"saturated", "free"}, regimes
 
 
+@pytest.mark.parametrize("saturation", ["clip", "scale"])
+@pytest.mark.parametrize("ff", ["twist", "arc"])
+@pytest.mark.parametrize("kind", ["pose", "pose_affine"])
+def test_adjoint_matches_finite_differences_on_the_pose_maps_with_feedforward(kind, ff,
+                                                                              saturation):
+    """Check the adjoint of the paper's maps with a feed-forward added, in both regimes."""
+    sc = scenario("circle", features=Features(kind), feedforward=ff, saturation=saturation,
+                  duration=20.0, initial_pose=np.array([-0.4, -0.5, 0.3]))
+    pb = Problem.from_scenario(sc)
+    rng = np.random.default_rng(11)
+    regimes = set()
+    for scale in (0.02, 5.0):
+        K = scale * rng.normal(0.0, 1.0, (2, Features(kind).dim))
+        _, G = value_and_grad(pb, K)
+        fd = central_differences(pb, K, 1e-6 * max(1.0, np.max(np.abs(K))))
+        rel = np.max(np.abs(G[0] - fd)) / np.max(np.abs(fd))
+        assert rel < 1e-6, (scale, rel)
+        saturated = np.mean(np.abs(simulate(pb, K).raw_inputs) > ROBOT.max_wheel_speed)
+        regimes.add("saturated" if saturated > 0.0 else "free")
+    assert regimes == {"saturated", "free"}, regimes
+
+
 @pytest.mark.parametrize("kind", ERROR_MAPS)
 def test_paper_costate_generalises_to_the_error_maps(kind):
     """
@@ -251,6 +273,31 @@ def test_synthesis_on_kanayama_features_is_never_worse_than_tuned_kanayama():
     assert res.J <= tuned.J
     assert res.J < 0.99 * tuned.J  # and here it does better
     assert res.J == pytest.approx(float(cost(pb, simulate(pb, res.K).states)[0]), rel=1e-12)
+
+
+def test_synthesis_under_arc_reports_tuned_kanayamas_own_law():
+    """Under ``arc`` the tuned start is not Kanayama's law: its own J is computed and said."""
+    sc = scenario("figure_eight", features=Features("tracking_error_kanayama"),
+                  feedforward="arc", duration=20.0,
+                  synthesis={"n_starts": 4, "max_iterations": 30})
+    tuned = kan.tune_kanayama(sc, textbook=kan.scenario_textbook_gains(sc, standstill=True))
+    res, _ = synthesize(sc)
+    text = "tuned Kanayama's law (twist feed-forward) J = "
+    assert text in res.message, res.message
+    assert float(res.message.split(text)[1].split(";")[0]) == pytest.approx(tuned.J, rel=1e-5)
+    twist = Problem.from_scenario(sc.with_changes(feedforward="twist"))
+    J_kan = float(cost(twist, simulate(twist, kan.kanayama_gain_matrix(tuned.gains, ROBOT))
+                       .states)[0])
+    assert ("WARNING" in res.message) == (res.J > J_kan), (res.J, J_kan, res.message)
+
+
+def test_explicit_gain_bound_that_clips_a_start_is_reported():
+    sc = scenario("circle", features=Features("tracking_error_kanayama"), duration=8.0,
+                  initial_pose=np.array([-0.5, -0.5, 0.0]),
+                  synthesis={"n_starts": 2, "max_iterations": 5, "gain_bound": 10.0})
+    res, _ = synthesize(sc)
+    assert "starts clipped to synthesis.gain_bound = 10" in res.message, res.message
+    assert np.max(np.abs(res.K)) <= 10.0
 
 
 def test_paper_method_runs_on_an_error_map():
@@ -297,6 +344,35 @@ def test_scenario_reference_runs_from_the_first_odometry():
     u_ff = ref.feedforward("arc", first, first, 0.4, ROBOT)
     np.testing.assert_allclose(u_ff, Problem.from_scenario(sc.with_changes(
         features=Features("tracking_error"))).u_ff[0], rtol=0, atol=1e-12)
+
+
+def test_scenario_reference_stabilises_at_its_end_pose_after_the_duration():
+    sc = scenario("circle")
+    ref = ScenarioReference.from_scenario(sc)
+    first = 1_000_000_000
+    end = sc.trajectory.pose(np.array([sc.duration]))[0]
+    for after in (0.001, 30.0):
+        row = ref.row(first + round((sc.duration + after) * 1e9), first)
+        np.testing.assert_allclose(row, [*end, 0.0, 0.0], rtol=0, atol=1e-15)
+    q, v, w = sc.trajectory.at(sc.duration - 1.0)  # before the end: the trajectory itself
+    np.testing.assert_allclose(ref.row(first + round((sc.duration - 1.0) * 1e9), first),
+                               [*q, v, w], rtol=0, atol=1e-12)
+    stamps, poses = ref.samples_ns(first)
+    assert len(stamps) == sc.n_steps + 1 and stamps[0] == first
+    np.testing.assert_allclose(poses, sc.reference(), rtol=0, atol=1e-15)
+
+
+def test_samples_speed_is_signed_for_a_path_driven_backwards():
+    """Heading 0 while moving towards -x: v_r < 0, as the arc feed-forward says."""
+    t = (0.0, 10.0, 20.0)
+    backwards = Samples(t, (1.0, 0.5, 0.0), (0.0, 0.0, 0.0), theta=(0.0, 0.0, 0.0))
+    v, w = backwards.twist(np.array([5.0, 15.0]))
+    np.testing.assert_allclose(v, -0.05, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(w, 0.0, atol=1e-15)
+    v_arc, _ = arc_twist(backwards.pose(np.array([5.0])), backwards.pose(np.array([5.4])), 0.4)
+    np.testing.assert_allclose(v_arc, -0.05, rtol=0, atol=1e-12)
+    forwards = Samples(t, (0.0, 0.5, 1.0), (0.0, 0.2, 0.0))  # headings from the segments
+    assert np.all(forwards.twist(np.linspace(0.0, 20.0, 41))[0] > 0.0)
 
 
 def test_reference_tool_samples_the_trajectory_up_to_its_duration():

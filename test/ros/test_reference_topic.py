@@ -27,7 +27,7 @@ from ddmr_lti_controller import kanayama as kan  # noqa: E402
 from ddmr_lti_controller import model  # noqa: E402
 from ddmr_lti_controller.features import Features  # noqa: E402
 from ddmr_lti_controller.gains import Gains, load_gains, write_gains  # noqa: E402
-from ddmr_lti_controller.reference import TimedReference  # noqa: E402
+from ddmr_lti_controller.reference import ReferenceError, TimedReference  # noqa: E402
 from ddmr_lti_controller.ros import conversions as cv  # noqa: E402
 from ddmr_lti_controller.ros.qos import latched_qos, reliable_qos  # noqa: E402
 from ddmr_lti_controller.rollout import Problem, metrics  # noqa: E402
@@ -72,17 +72,14 @@ class ReferenceHarness:
     def __init__(self, ctx, gains_path: str, namespace: str, sim_time: bool):
         from rclpy.executors import SingleThreadedExecutor
 
-        from ddmr_lti_controller.ros.controller_node import LtiControllerNode
-
         self.executor = SingleThreadedExecutor(context=ctx)
         self.nodes = []
         self.ctx, self.namespace = ctx, namespace
-        overrides = [
+        self._overrides = [
             Parameter("gains_file", value=gains_path), Parameter("reference_topic", value=True),
             Parameter("trigger", value="odom"), Parameter("use_stamped", value=True),
             Parameter("use_sim_time", value=sim_time), Parameter("odom_timeout", value=5.0)]
-        self.controller = self.add(LtiControllerNode(context=ctx, namespace=namespace,
-                                                     parameter_overrides=overrides))
+        self.controller = self.add(self._new_controller())
         self.probe = self.add(rclpy.create_node("reference_probe", namespace=namespace,
                                                 context=ctx))
         self.path_pub = self.probe.create_publisher(Path, "lti_controller/reference",
@@ -93,10 +90,25 @@ class ReferenceHarness:
     def _on_odom(self, msg):
         self.odom.setdefault(cv.stamp_to_ns(msg.header.stamp), cv.odometry_pose(msg))
 
+    def _new_controller(self):
+        from ddmr_lti_controller.ros.controller_node import LtiControllerNode
+
+        return LtiControllerNode(context=self.ctx, namespace=self.namespace,
+                                 parameter_overrides=self._overrides)
+
     def add(self, node):
         self.nodes.append(node)
         self.executor.add_node(node)
         return node
+
+    def restart_controller(self):
+        """Destroy the controller and start a fresh one in its place (a restart)."""
+        old = self.controller
+        self.nodes.remove(old)
+        self.executor.remove_node(old)
+        old.destroy_node()
+        self.controller = self.add(self._new_controller())
+        return self.controller
 
     def publish(self, path: Path) -> None:
         """Publish a Path and wait until the controller has taken or refused it."""
@@ -241,3 +253,92 @@ def test_reference_tool_process_publishes_a_latched_scenario_path(ros_context, t
         code = tool.stop()
     assert code == 0, tool.output()[-3000:]
     assert "Traceback" not in tool.output()
+
+
+def test_path_orientations_are_normalised_and_non_finite_ones_refused():
+    """A Path's quaternions follow the odometry rule: normalised, refused if not finite."""
+    scenario = samples_scenario()
+    msg = path_of(scenario, t0_ns=10**9)
+    o = msg.poses[2].pose.orientation
+    o.x, o.y, o.z, o.w = 0.0, 0.0, 0.5, 0.5  # 90 degrees, not unit
+    ref = cv.path_reference(msg, "odom")
+    assert ref.samples.pose(np.array([ref.samples.t[2]]))[0, 2] % (2 * np.pi) == \
+        pytest.approx(np.pi / 2, abs=1e-12)
+    for value, match in ((float("inf"), "non-finite orientation"),
+                         (float("nan"), "non-finite orientation"), (0.0, "zero-norm")):
+        bad = path_of(scenario, t0_ns=10**9)
+        o = bad.poses[3].pose.orientation
+        o.x, o.y, o.z, o.w = 0.0, 0.0, value, value if value == 0.0 else 1.0
+        with pytest.raises(ReferenceError, match=match):
+            cv.path_reference(bad, "odom")
+    bad = path_of(scenario, t0_ns=10**9)
+    bad.poses[1].pose.position.x = float("inf")
+    with pytest.raises(ReferenceError, match="non-finite position"):
+        cv.path_reference(bad, "odom")
+
+
+def test_restarted_controller_tracks_the_latched_path_at_the_same_times(ros_context, tmp_path):
+    """The same latched Path gives a restarted controller the same law at the same stamps."""
+    path = str(tmp_path / "gains.yaml")
+    K = kan.kanayama_gain_matrix([1.4, 450.0, 29.7], ROBOT)
+    write_gains(path, Gains(K, Features("tracking_error_kanayama"), "clip", ROBOT, H, "arc"))
+    h = ReferenceHarness(ros_context, path, "/reference_restart", sim_time=False)
+    scenario = samples_scenario()
+    try:
+        assert spin_until(h.executor, lambda: h.path_pub.get_subscription_count() > 0, WAIT)
+        now = h.controller.get_clock().now().nanoseconds
+        assert h.publish(path_of(scenario, t0_ns=now - 5_000_000_000))  # 5 s in progress
+        pose, later = np.array([-0.8, 0.1, 0.2]), now + 3_000_000_000
+        before = h.controller.core.law(pose, later)
+        assert before.valid
+        ctrl = h.restart_controller()
+        assert spin_until(h.executor, lambda: ctrl.references_received > 0, WAIT)
+        assert isinstance(ctrl.core.reference, TimedReference)
+        assert ctrl.core.reference.start_ns == now - 5_000_000_000
+        after = ctrl.core.law(pose, later)
+        np.testing.assert_array_equal(after.u, before.u)
+        assert after.t == before.t == pytest.approx(8.0)
+        # once the latched Path has ended, a restarted controller refuses it and holds still
+        h.path_pub.publish(path_of(scenario, t0_ns=now - 100_000_000_000))
+        assert spin_until(h.executor, lambda: ctrl.references_received > 1, WAIT)
+        ctrl = h.restart_controller()
+        assert spin_until(h.executor, lambda: ctrl.references_received > 0, WAIT)
+        assert ctrl.core.reference is None
+        cmd = ctrl.core.command(cv.odometry_values(odom_msg(-1.0, 0.0, 0.0)), now)
+        assert cmd.waiting and np.all(cmd.u == 0.0)
+    finally:
+        h.close()
+
+
+def test_tracking_output_follows_the_path_in_force(ros_context, tmp_path):
+    """~/desired_path is the Path in force (sent again on replacement), ~/tracking_error to it."""
+    from std_msgs.msg import Float64
+
+    path = str(tmp_path / "gains.yaml")
+    K = kan.kanayama_gain_matrix([1.4, 450.0, 29.7], ROBOT)
+    write_gains(path, Gains(K, Features("tracking_error_kanayama"), "clip", ROBOT, H, "arc"))
+    h = ReferenceHarness(ros_context, path, "/reference_output", sim_time=False)
+    scenario = samples_scenario()
+    desired, errors = [], []
+    h.probe.create_subscription(Path, "lti_controller/desired_path", desired.append,
+                                latched_qos())
+    h.probe.create_subscription(Float64, "lti_controller/tracking_error",
+                                lambda m: errors.append(m.data), reliable_qos())
+    odom_pub = h.probe.create_publisher(Odometry, "odom", reliable_qos())
+    try:
+        assert spin_until(h.executor, lambda: h.path_pub.get_subscription_count() > 0
+                          and odom_pub.get_subscription_count() > 0, WAIT)
+        now = h.controller.get_clock().now().nanoseconds
+        for shift, n in ((0.0, 1), (0.3, 2)):
+            msg = path_of(scenario, t0_ns=now - 1_000_000_000)
+            for ps in msg.poses:
+                ps.pose.position.y += shift
+            assert h.publish(msg)
+            odom_pub.publish(odom_msg(-1.0, 0.0, 0.0, t=now / 1e9))
+            assert spin_until(h.executor, lambda: len(desired) >= n and len(errors) >= n, WAIT)
+            assert len(desired[-1].poses) == len(msg.poses)
+            assert desired[-1].poses[0].pose.position.y == pytest.approx(Y[0] + shift)
+            row = h.controller.core.reference.row(now, now)
+            assert errors[-1] == pytest.approx(float(np.hypot(-1.0 - row[0], 0.0 - row[1])))
+    finally:
+        h.close()
