@@ -199,7 +199,7 @@ def run_load(n_messages: int, rate: float = 500.0, namespace: str | None = None,
                 probe_exec.spin_once(timeout_sec=end - now)
 
         cpu0 = time.process_time()
-        count0 = ctrl.command_count if ctrl is not None else 0  # the warm-up answers
+        count0 = ctrl.output.command_count if ctrl is not None else 0  # the warm-up answers
         ctrl_cpu0 = process_cpu_s(proc.pid) if proc is not None else None
         t0 = time.perf_counter()
         for i, (msg, _) in enumerate(msgs):
@@ -222,7 +222,7 @@ def run_load(n_messages: int, rate: float = 500.0, namespace: str | None = None,
         active_s = max(max(received.values()), time.perf_counter() if lost_any() else 0.0) - t0
         ctrl_cpu1 = process_cpu_s(proc.pid) if proc is not None else None
         wall_s = time.perf_counter() - t0
-        command_count = ctrl.command_count - count0 if ctrl is not None else None
+        command_count = ctrl.output.command_count - count0 if ctrl is not None else None
     finally:
         stop.set()
         if spinner is not None:

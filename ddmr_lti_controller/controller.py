@@ -39,7 +39,7 @@ from .features import Features
 from .feedforward import FEEDFORWARD_MODES
 from .gains import validate_gain_vector
 from .kanayama import kanayama_wheels
-from .reference import Reference
+from .reference import Reference, ReferenceError
 
 #: Names of the 13 numbers of an odometry message, in the order :meth:`measure` takes them.
 ODOMETRY_FIELDS = ("position.x", "position.y", "position.z", "orientation.x", "orientation.y",
@@ -268,6 +268,28 @@ class ControllerCore:
     def set_reference(self, reference: Optional[Reference]) -> None:
         """Track ``reference`` from the next command on (it replaces the previous one at once)."""
         self.reference = reference
+
+    def take_timed_reference(self, reference, clock_now_ns: int) -> None:
+        """
+        Track a timed reference at once, unless it has already ended.
+
+        "Now" is taken in the time base the law looks the reference up in: the stamp of
+        the latest accepted odometry, or ``clock_now_ns`` (the node's clock) before the
+        first one.
+
+        Raises
+        ------
+        ReferenceError
+            If the reference's last stamp is before now; the reference in force stays.
+
+        """
+        now_ns, now_of = self.last_stamp_ns, "the latest odometry"
+        if now_ns is None:
+            now_ns, now_of = int(clock_now_ns), "the node's clock"
+        if reference.ends_before(now_ns):
+            raise ReferenceError(f"it ends at {reference.end_ns / 1e9:.3f} s, before now "
+                                 f"({now_ns / 1e9:.3f} s by {now_of})")
+        self.set_reference(reference)
 
     def clear_jump_reference(self) -> None:
         """Forget the last accepted position: the next sane pose is accepted whatever it is."""

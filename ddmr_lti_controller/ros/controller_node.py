@@ -21,9 +21,11 @@ Gains
 Safety
     No valid odometry for ``odom_timeout`` [s]: one zero command, then hold (nothing
     published) until odometry returns. A rejected odometry message gets a zero command.
-Tracking output (with ``scenario_file``)
-    :mod:`ddmr_lti_controller.ros.tracking`; the reference time is the odometry stamp
-    minus the first accepted one.
+Reference (the tracking-error features, a feed-forward, ``controller_mode: kanayama``)
+    ``scenario_file`` (``t = 0`` at the first accepted odometry) or, with
+    ``reference_topic``, ``~/reference`` (:mod:`ddmr_lti_controller.ros.reference_topic`);
+    the law looks it up at each odometry's stamp. Tracking output:
+    :mod:`ddmr_lti_controller.ros.tracking`.
 """
 from __future__ import annotations
 
@@ -32,24 +34,24 @@ import time
 from typing import Optional
 
 import numpy as np
-from geometry_msgs.msg import Twist, TwistStamped
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from . import conversions as cv
+from .command_output import CommandOutput
 from .params import CONTROLLER
-from .qos import latched_qos, reliable_qos
+from .qos import reliable_qos
+from .reference_topic import ReferenceTopic
 from .run import run_node
 from .tracking import TrackingOutput
-from ..controller import Command, ControllerCore, SettingError
+from ..controller import ControllerCore, SettingError
 from ..features import Features
 from ..gains import GainsFileError, load_compatible_gains, load_gains, validate_gain_vector
-from ..reference import ReferenceError, ScenarioReference
+from ..reference import ScenarioReference
 from ..resources import ResourceError, resolve_path
 
 NODE_NAME = "lti_controller"
@@ -81,25 +83,18 @@ class LtiControllerNode(Node):
         self._holding = False           # timed out: zero published, waiting for odometry
         # timer trigger: (pose, stamp_ns) of the latest odometry
         self._latest: Optional[tuple] = None
-        self.command_count = 0          # commands published (keep-alives not counted)
-        self.keepalive_count = 0        # keep-alive re-publications (trigger timer)
         self.watchdog_ticks = 0         # watchdog runs (tests wait on it instead of on time)
-        self.references_received = 0    # ~/reference messages taken or refused
         self._waiting_logged = object()  # the reference whose "waiting" was logged
-        self.last_command: Optional[Command] = None
         depth = int(self.get_parameter("odom_queue_depth").value)
-        self._cmd_pub = self.create_publisher(TwistStamped if self._use_stamped else Twist,
-                                              "cmd_vel", reliable_qos(depth))
-        self._wheel_pub = self.create_publisher(Float64MultiArray, "~/wheel_speeds",
-                                                reliable_qos())
+        self.output = CommandOutput(self, self._use_stamped, depth, lambda: self._base_frame)
+        self._publish = self.output.publish
         self._odom_sub = self.create_subscription(Odometry, "odom", self._on_odom,
                                                   reliable_qos(depth))
         self._reload_srv = self.create_service(Trigger, "~/reload_gains", self._on_reload_gains)
         self._tracking = (TrackingOutput(self) if self._scenario or self._reference_topic
                           else None)
-        self._reference_sub = (self.create_subscription(Path, "~/reference", self._on_reference,
-                                                        latched_qos())
-                               if self._reference_topic else None)
+        self._reference_input = (ReferenceTopic(self, self._core, lambda: self._odom_frame)
+                                 if self._reference_topic else None)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=wall)
         self._control_timer = self._keepalive_timer = None
@@ -194,6 +189,11 @@ class LtiControllerNode(Node):
         return self._core
 
     @property
+    def references_received(self) -> int:
+        """Count the ``~/reference`` Paths taken or refused (0 without reference_topic)."""
+        return self._reference_input.received if self._reference_input else 0
+
+    @property
     def holding(self) -> bool:
         """Return True after an odometry timeout until valid odometry returns."""
         return self._holding
@@ -226,29 +226,6 @@ class LtiControllerNode(Node):
             self.get_logger().warning(f"reload_gains failed: {response.message}")
         return response
 
-    # ------------------------------------------------------------------ reference topic
-
-    def _on_reference(self, msg: Path) -> None:
-        """Replace the timed reference at once by a valid new one; refuse a bad one."""
-        self.references_received += 1
-        try:
-            reference = cv.path_reference(msg, self._odom_frame)
-            # "now" in the time base the law looks the reference up in: the stamp of the
-            # latest accepted odometry (the node's clock before the first one)
-            now_ns, now_of = self._core.last_stamp_ns, "the latest odometry"
-            if now_ns is None:
-                now_ns, now_of = self.get_clock().now().nanoseconds, "the node's clock"
-            if reference.ends_before(now_ns):
-                raise ReferenceError(f"it ends at {reference.end_ns / 1e9:.3f} s, before now "
-                                     f"({now_ns / 1e9:.3f} s by {now_of})")
-        except ReferenceError as exc:
-            self.get_logger().warning(f"~/reference refused, the previous reference stays: {exc}")
-            return
-        self._core.set_reference(reference)
-        self.get_logger().info(
-            f"~/reference: {len(msg.poses)} poses from "
-            f"{reference.start_ns / 1e9:.3f} s to {reference.end_ns / 1e9:.3f} s")
-
     # ------------------------------------------------------------------ control loop
 
     def _on_odom(self, msg: Odometry) -> None:
@@ -275,8 +252,9 @@ class LtiControllerNode(Node):
 
     def _on_keepalive(self) -> None:
         """Re-publish the command in force (trigger timer), unless holding after a timeout."""
-        if not self._holding and self.last_command is not None and self._latest is not None:
-            self._publish(self.last_command, keepalive=True)
+        last = self.output.last_command
+        if not self._holding and last is not None and self._latest is not None:
+            self._publish(last, keepalive=True)
 
     def _command_from(self, pose: np.ndarray, stamp_ns: int) -> None:
         cmd = self._core.law(pose, stamp_ns)
@@ -304,21 +282,6 @@ class LtiControllerNode(Node):
                 f"no valid odometry for more than odom_timeout = {self._odom_timeout} s: zero "
                 "command published, holding until odometry returns")
             self._publish(self._core.zero("odometry timeout"))
-
-    def _publish(self, cmd: Command, stamp_ns: Optional[int] = None, keepalive: bool = False):
-        """Publish a command (finite, within +-max_wheel_speed by the core's guarantee)."""
-        if self._use_stamped:
-            stamp = stamp_ns if stamp_ns is not None else self.get_clock().now().nanoseconds
-            msg = cv.twist_msg(cmd.v, cmd.omega, stamp, self._base_frame)
-        else:
-            msg = cv.twist_msg(cmd.v, cmd.omega)
-        self._cmd_pub.publish(msg)
-        if keepalive:
-            self.keepalive_count += 1
-            return
-        self._wheel_pub.publish(Float64MultiArray(data=[float(cmd.u[0]), float(cmd.u[1])]))
-        self.command_count += 1
-        self.last_command = cmd
 
 
 def main(args=None) -> int:

@@ -225,7 +225,7 @@ def run_loop(scenario, gains_path: str, *, realtime: bool = False, context=None,
         for k, rec in enumerate(record.samples(n_steps, realtime)):
             theta = rec[3] if theta is None else model.unwrap_heading(theta, rec[3])
             states[k] = (rec[1], rec[2], theta)
-        steps = controller.command_count if realtime else max(record.by_step)
+        steps = controller.output.command_count if realtime else max(record.by_step)
         inputs = np.asarray(record.wheels[:n_steps], dtype=float).reshape(-1, 2)
         return LoopRun("realtime" if realtime else "lockstep", states, inputs,
                        list(record.odometry), steps, wall)

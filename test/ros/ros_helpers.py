@@ -110,8 +110,7 @@ class ControllerHarness:
                                            self.qos)
             assert spin_until(self.executor, lambda: (
                 self.odom_pub.get_subscription_count() > 0
-                and node._cmd_pub.get_subscription_count() > 0
-                and node._wheel_pub.get_subscription_count() > 0), WAIT), "no DDS match"
+                and node.output.matched()), WAIT), "no DDS match"
         return node
 
     def exchange(self, msg: Odometry) -> tuple:

@@ -182,7 +182,7 @@ def test_timer_trigger_commands_the_latest_odometry_and_keeps_it_alive(harness):
     q = [0.2, 0.1, 0.0]
     timer = harness.probe.create_timer(0.02, lambda: harness.odom_pub.publish(odom_msg(*q)))
     assert spin_until(harness.executor, lambda: len(harness.wheels) >= 4
-                      and ctrl.keepalive_count >= 4, 10 * WAIT)
+                      and ctrl.output.keepalive_count >= 4, 10 * WAIT)
     harness.probe.destroy_timer(timer)
     for u in harness.wheels:  # every control update is the law on the latest pose
         np.testing.assert_allclose(u, expected_u(K_A, q), atol=TOL)
@@ -191,8 +191,8 @@ def test_timer_trigger_commands_the_latest_odometry_and_keeps_it_alive(harness):
         assert twist_of(cmd) == pytest.approx((float(v), float(w)), abs=TOL)
     # every cmd_vel message is one of the two (wheel_speeds carry the control updates only)
     assert spin_until(harness.executor, lambda: len(harness.cmds)
-                      == ctrl.command_count + ctrl.keepalive_count, WAIT)
-    assert len(harness.wheels) <= ctrl.command_count
+                      == ctrl.output.command_count + ctrl.output.keepalive_count, WAIT)
+    assert len(harness.wheels) <= ctrl.output.command_count
 
 
 def test_scenario_file_publishes_paths_and_tracking_error(harness, tmp_path):

@@ -123,7 +123,8 @@ def test_non_finite_odometry_ignored_with_zero_command(harness, field, value):
     setattr(obj, last, value)
     u, cmd = harness.exchange(bad)
     assert_zero(u, cmd)
-    assert "non-finite" in ctrl.last_command.reason and last in ctrl.last_command.reason
+    reason = ctrl.output.last_command.reason
+    assert "non-finite" in reason and last in reason
     u, _ = harness.exchange(odom_msg(*q, t=0.8))
     np.testing.assert_allclose(u, u_good, atol=1e-12)
 
@@ -135,7 +136,7 @@ def test_zero_norm_quaternion_ignored(harness):
     for quat in [(0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1e-300, 0.0)]:
         u, cmd = harness.exchange(odom_msg(*q, quaternion=quat))
         assert_zero(u, cmd)
-        assert "zero-norm" in ctrl.last_command.reason
+        assert "zero-norm" in ctrl.output.last_command.reason
     u, _ = harness.exchange(odom_msg(*q))
     np.testing.assert_allclose(u, u_good, atol=1e-12)
 
@@ -156,7 +157,7 @@ def test_position_jump_ignored_with_zero_command(harness):
     for jump in [(0.3 + 0.25, -0.2), (0.3, 5.0), (-1e6, 1e6)]:
         u, cmd = harness.exchange(odom_msg(jump[0], jump[1], q[2]))
         assert_zero(u, cmd)
-        assert "max_pose_jump" in ctrl.last_command.reason
+        assert "max_pose_jump" in ctrl.output.last_command.reason
     q2 = (0.45, -0.1, 0.4)  # 0.18 m from the last accepted position
     u, _ = harness.exchange(odom_msg(*q2))
     np.testing.assert_allclose(u, expected_u(K_A, q2), atol=1e-12)
@@ -198,7 +199,7 @@ def test_dds_round_faulty_messages_never_give_unsafe_commands(harness):
         assert_safe(u, cmd.linear.x, cmd.angular.z, umax)
         v, w = model.wheels_to_twist(u, ROBOT)
         assert (cmd.linear.x, cmd.angular.z) == pytest.approx((float(v), float(w)), abs=1e-12)
-    assert ctrl.command_count == 10
+    assert ctrl.output.command_count == 10
     reasons = [ctrl.core.command(cv.odometry_values(m), cv.stamp_to_ns(m.header.stamp)).reason
                for m in _faulty_messages()[1:5]]
     assert all(r is not None for r in reasons)

@@ -166,10 +166,10 @@ def test_simulator_restart_controller_times_out_holds_and_resumes(loop_factory, 
     # it answers no odometry: the watchdog's
     assert stamp_to_ns(zero.header.stamp) not in loop.odom
     assert zero.twist.linear.x == 0.0 and zero.twist.angular.z == 0.0
-    assert ctrl.last_command.reason == "odometry timeout"
+    assert ctrl.output.last_command.reason == "odometry timeout"
     for cmd in after[:-1]:  # answers already in flight when the simulator stopped
         assert_law_answer(loop, cmd, K_A)
-    assert ctrl.holding and ctrl.command_count == len(loop.cmds)
+    assert ctrl.holding and ctrl.output.command_count == len(loop.cmds)
 
     # --- a new simulator, far from the last accepted position (> max_pose_jump: accepted only
     #     because the timeout cleared the jump reference)

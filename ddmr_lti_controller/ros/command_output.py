@@ -1,0 +1,54 @@
+"""
+The controller's command output: ``cmd_vel`` and ``~/wheel_speeds``.
+
+``cmd_vel`` is geometry_msgs/Twist, or TwistStamped (frame ``base_frame``) with
+``use_stamped``; reliable, keep-last ``odom_queue_depth``. ``~/wheel_speeds`` is
+std_msgs/Float64MultiArray ``[u_R, u_L]`` [rad/s]. Every command comes from
+:class:`~ddmr_lti_controller.controller.ControllerCore`, which guarantees it finite and
+within ``+-max_wheel_speed``.
+"""
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+from geometry_msgs.msg import Twist, TwistStamped
+from std_msgs.msg import Float64MultiArray
+
+from . import conversions as cv
+from .qos import reliable_qos
+from ..controller import Command
+
+
+class CommandOutput:
+    """Publishers of ``node``'s commands, with the counters the tests and tools read."""
+
+    def __init__(self, node, stamped: bool, depth: int, base_frame: Callable[[], str]):
+        self._node, self._stamped, self._base_frame = node, stamped, base_frame
+        self._cmd_pub = node.create_publisher(TwistStamped if stamped else Twist, "cmd_vel",
+                                              reliable_qos(depth))
+        self._wheel_pub = node.create_publisher(Float64MultiArray, "~/wheel_speeds",
+                                                reliable_qos())
+        self.command_count = 0  # commands published (keep-alives not counted)
+        self.keepalive_count = 0  # keep-alive re-publications (trigger timer)
+        self.last_command: Optional[Command] = None
+
+    def matched(self) -> bool:
+        """Tell whether both topics have at least one subscriber (DDS discovery done)."""
+        return (self._cmd_pub.get_subscription_count() > 0
+                and self._wheel_pub.get_subscription_count() > 0)
+
+    def publish(self, cmd: Command, stamp_ns: Optional[int] = None,
+                keepalive: bool = False) -> None:
+        """Publish ``cmd``; a TwistStamped carries ``stamp_ns`` (default: the node's clock)."""
+        if self._stamped:
+            stamp = stamp_ns if stamp_ns is not None else self._node.get_clock().now().nanoseconds
+            msg = cv.twist_msg(cmd.v, cmd.omega, stamp, self._base_frame())
+        else:
+            msg = cv.twist_msg(cmd.v, cmd.omega)
+        self._cmd_pub.publish(msg)
+        if keepalive:
+            self.keepalive_count += 1
+            return
+        self._wheel_pub.publish(Float64MultiArray(data=[float(cmd.u[0]), float(cmd.u[1])]))
+        self.command_count += 1
+        self.last_command = cmd
