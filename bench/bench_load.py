@@ -38,6 +38,8 @@ import time
 import _common  # noqa: F401  (environment first)
 import numpy as np
 
+from ddmr_lti_controller.ros.run import default_sigint
+
 #: gain of the load run: any moderate 2x3 K (the law's cost does not depend on it)
 LOAD_K = [-1.0, 0.5, -0.3, -0.8, 0.4, 0.6]
 #: bound [s] on the wait for DDS matching and for the last answers
@@ -150,7 +152,7 @@ def run_load(n_messages: int, rate: float = 500.0, namespace: str | None = None,
             ctrl_exec.add_node(ctrl)
         else:
             proc = subprocess.Popen(controller_command(namespace), stdout=log,
-                                    stderr=subprocess.STDOUT,
+                                    stderr=subprocess.STDOUT, preexec_fn=default_sigint,
                                     env=dict(os.environ, PYTHONUNBUFFERED="1"))
         probe = rclpy.create_node("load_probe", namespace=namespace, context=context)
         probe_exec.add_node(probe)

@@ -36,6 +36,8 @@ import time
 import _common  # noqa: F401  (environment first)
 import numpy as np
 
+from ddmr_lti_controller.ros.run import default_sigint
+
 BIN = os.path.dirname(sys.executable)
 PARAMS = os.path.join(_common.ROOT, "config", "params")
 CMD_TIMEOUT = 0.5  # [s] the shipped epuck_sim cmd_timeout
@@ -43,17 +45,20 @@ WAIT = 120.0       # [s] bound for the processes to start and match
 
 
 def start(argv, env, log):
+    """Start a node as a terminal would (SIGINT at its default even in a background job)."""
     return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=default_sigint)
 
 
 def stop(procs):
+    """SIGINT to every node at once, then SIGKILL what has not ended 30 s later."""
     for p in procs:
         if p.poll() is None:
             p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + 30.0
     for p in procs:
         try:
-            p.wait(timeout=30)
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait(timeout=10)

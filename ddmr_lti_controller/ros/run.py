@@ -7,6 +7,12 @@ executors' guard conditions while the main thread, woken by the same signal, is 
 destroying them in ``executor.shutdown()`` (a race that segfaulted ``epuck_sim`` in about
 3 % of immediate Ctrl-Cs on this machine, rclpy 7.1.6). Without that thread, the executor
 is spun in slices of :data:`SPIN_SLICE` seconds so that the signal is seen between them.
+
+A process that starts with SIGINT *ignored* keeps ignoring it (Python installs no
+handler then): that is what a non-interactive shell does to its background jobs (``cmd
+&`` in a script), and their children inherit it. SIGTERM still ends such a node cleanly.
+A harness that wants Ctrl-C semantics whatever it runs in passes
+:func:`default_sigint` as ``preexec_fn``.
 """
 from __future__ import annotations
 
@@ -23,6 +29,11 @@ from rclpy.signals import SignalHandlerOptions
 EXIT_BAD_PARAMETER = 2
 #: Longest wait [s] of one spin: the latency of Ctrl-C / SIGTERM when the node is idle.
 SPIN_SLICE = 0.1
+
+
+def default_sigint() -> None:
+    """Reset SIGINT to its default in a child before exec (``subprocess.Popen(preexec_fn=)``)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _terminate(signum, frame):

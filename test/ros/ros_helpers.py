@@ -27,6 +27,7 @@ from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.ros import conversions as cv
 from ddmr_lti_controller.ros.controller_node import LtiControllerNode
 from ddmr_lti_controller.ros.qos import reliable_qos
+from ddmr_lti_controller.ros.run import default_sigint
 from helpers import REPO
 
 T = TypeVar("T")
@@ -168,8 +169,10 @@ class NodeProcess:
         self.argv = [str(a) for a in argv]
         self.log_path = str(log_path)
         self._log = open(self.log_path, "wb")
+        # SIGINT at its default as in a terminal, even when the test run is a background job
         self.proc = subprocess.Popen(self.argv, stdout=self._log, stderr=subprocess.STDOUT,
-                                     env=env, cwd=cwd, start_new_session=True)
+                                     env=env, cwd=cwd, start_new_session=True,
+                                     preexec_fn=default_sigint)
 
     def output(self) -> str:
         with open(self.log_path, encoding="utf-8", errors="replace") as fh:
