@@ -38,11 +38,10 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from std_srvs.srv import Trigger
 
 from . import conversions as cv
 from .command_output import CommandOutput
+from .gains_reload import GainsReload
 from .params import CONTROLLER
 from .qos import reliable_qos
 from .reference_topic import ReferenceTopic
@@ -50,7 +49,7 @@ from .run import run_node
 from .tracking import TrackingOutput
 from ..controller import ControllerCore, SettingError
 from ..features import Features
-from ..gains import GainsFileError, load_compatible_gains, load_gains, validate_gain_vector
+from ..gains import GainsFileError, load_gains, validate_gain_vector
 from ..reference import ScenarioReference
 from ..resources import ResourceError, resolve_path
 
@@ -90,7 +89,8 @@ class LtiControllerNode(Node):
         self._publish = self.output.publish
         self._odom_sub = self.create_subscription(Odometry, "odom", self._on_odom,
                                                   reliable_qos(depth))
-        self._reload_srv = self.create_service(Trigger, "~/reload_gains", self._on_reload_gains)
+        self.gains_reload = GainsReload(self, lambda: (
+            self._features, self._core.robot, self._period, self._core.feedforward))
         self._tracking = (TrackingOutput(self) if self._scenario or self._reference_topic
                           else None)
         self._reference_input = (ReferenceTopic(self, self._core, lambda: self._odom_frame)
@@ -197,34 +197,6 @@ class LtiControllerNode(Node):
     def holding(self) -> bool:
         """Return True after an odometry timeout until valid odometry returns."""
         return self._holding
-
-    # ------------------------------------------------------------------ gains reload
-
-    def reload_gains(self) -> tuple[bool, str]:
-        """Re-read ``gains_file``; apply its K, saturation and speed limit, or say why not."""
-        path = str(self.get_parameter("gains_file").value)
-        if not path:
-            return False, "gains_file is not set"
-        try:
-            gains = load_compatible_gains(resolve_path(path), self.get_name(), self._features,
-                                          self._core.robot, self._period,
-                                          self._core.feedforward)
-        except (GainsFileError, ResourceError) as exc:
-            return False, f"{exc}; the previous K stays in force"
-        result = self.set_parameters_atomically(
-            [Parameter(name, value=value) for name, value in gains.parameters().items()
-             if name in ("gain_matrix", "saturation", "max_wheel_speed")])
-        if not result.successful:
-            return False, f"{path}: rejected: {result.reason}; the previous K stays in force"
-        return True, f"loaded K = {self._core.K.tolist()} from {path}"
-
-    def _on_reload_gains(self, request, response):
-        response.success, response.message = self.reload_gains()
-        if response.success:  # (rclpy wants one severity per call site)
-            self.get_logger().info(f"reload_gains: {response.message}")
-        else:
-            self.get_logger().warning(f"reload_gains failed: {response.message}")
-        return response
 
     # ------------------------------------------------------------------ control loop
 
