@@ -179,6 +179,19 @@ def test_kanayama_law_is_one_K_of_the_kanayama_features(name):
 
 # ------------------------------------------------------------------------- gradients
 
+def assert_adjoint_in_both_regimes(pb, gains):
+    """Adjoint = central differences (rel. 1e-6) for each K; one K saturates, one does not."""
+    regimes = set()
+    for K in gains:
+        _, G = value_and_grad(pb, K)
+        fd = central_differences(pb, K, 1e-6 * max(1.0, np.max(np.abs(K))))
+        rel = np.max(np.abs(G[0] - fd)) / np.max(np.abs(fd))
+        assert rel < 1e-6, (np.max(np.abs(K)), rel)
+        saturated = np.mean(np.abs(simulate(pb, K).raw_inputs) > ROBOT.max_wheel_speed)
+        regimes.add("saturated" if saturated > 0.0 else "free")
+    assert regimes == {"saturated", "free"}, regimes
+
+
 @pytest.mark.parametrize("saturation", ["clip", "scale"])
 @pytest.mark.parametrize("ff", FEEDFORWARD_MODES)
 @pytest.mark.parametrize("kind", ERROR_MAPS)
@@ -197,17 +210,9 @@ def test_adjoint_matches_finite_differences_on_the_error_maps(kind, ff, saturati
     base = (kan.kanayama_gain_matrix([0.4, 50.0, 78.0], ROBOT) if kind.endswith("kanayama")
             else kan.linearised_kanayama_matrix([0.4, 50.0, 78.0], v_bar, ROBOT))
     rng = np.random.default_rng(7)
-    regimes = set()
-    for scale in (0.2, 1.0):
-        K = (scale * base * np.exp(rng.normal(0.0, 0.3, base.shape))
-             + rng.normal(0, 0.5, base.shape))
-        _, G = value_and_grad(pb, K)
-        fd = central_differences(pb, K, 1e-6 * max(1.0, np.max(np.abs(K))))
-        rel = np.max(np.abs(G[0] - fd)) / np.max(np.abs(fd))
-        assert rel < 1e-6, (scale, rel)
-        saturated = np.mean(np.abs(simulate(pb, K).raw_inputs) > ROBOT.max_wheel_speed)
-        regimes.add("saturated" if saturated > 0.0 else "free")
-    assert regimes == {"saturated", "free"}, regimes
+    assert_adjoint_in_both_regimes(pb, [
+        scale * base * np.exp(rng.normal(0.0, 0.3, base.shape)) + rng.normal(0, 0.5, base.shape)
+        for scale in (0.2, 1.0)])
 
 
 @pytest.mark.parametrize("saturation", ["clip", "scale"])
@@ -220,16 +225,8 @@ def test_adjoint_matches_finite_differences_on_the_pose_maps_with_feedforward(ki
                   duration=20.0, initial_pose=np.array([-0.4, -0.5, 0.3]))
     pb = Problem.from_scenario(sc)
     rng = np.random.default_rng(11)
-    regimes = set()
-    for scale in (0.02, 5.0):
-        K = scale * rng.normal(0.0, 1.0, (2, Features(kind).dim))
-        _, G = value_and_grad(pb, K)
-        fd = central_differences(pb, K, 1e-6 * max(1.0, np.max(np.abs(K))))
-        rel = np.max(np.abs(G[0] - fd)) / np.max(np.abs(fd))
-        assert rel < 1e-6, (scale, rel)
-        saturated = np.mean(np.abs(simulate(pb, K).raw_inputs) > ROBOT.max_wheel_speed)
-        regimes.add("saturated" if saturated > 0.0 else "free")
-    assert regimes == {"saturated", "free"}, regimes
+    assert_adjoint_in_both_regimes(pb, [scale * rng.normal(0.0, 1.0, (2, Features(kind).dim))
+                                        for scale in (0.02, 5.0)])
 
 
 @pytest.mark.parametrize("kind", ERROR_MAPS)

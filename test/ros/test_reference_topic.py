@@ -126,6 +126,15 @@ class ReferenceHarness:
         self.executor.shutdown()
 
 
+def kanayama_gains_file(folder, feedforward: str) -> str:
+    """Write Kanayama's law (textbook gains) as a K of tracking_error_kanayama."""
+    path = str(folder / "gains.yaml")
+    K = kan.kanayama_gain_matrix([1.4, 450.0, 29.7], ROBOT)
+    write_gains(path, Gains(K, Features("tracking_error_kanayama"), "clip", ROBOT, H,
+                            feedforward))
+    return path
+
+
 @pytest.fixture
 def kanayama_gains(tmp_path):
     """Synthesise a K of tracking_error_kanayama (arc feed-forward) for the S-curve."""
@@ -166,9 +175,7 @@ def test_path_over_dds_is_tracked_as_the_offline_prediction(ros_context, kanayam
 
 def test_reference_semantics_hold_replace_refuse(ros_context, tmp_path):
     """Wall clock (no sim time): Paths stamped relative to now."""
-    path = str(tmp_path / "gains.yaml")
-    K = kan.kanayama_gain_matrix([1.4, 450.0, 29.7], ROBOT)
-    write_gains(path, Gains(K, Features("tracking_error_kanayama"), "clip", ROBOT, H, "twist"))
+    path = kanayama_gains_file(tmp_path, "twist")
     h = ReferenceHarness(ros_context, path, "/reference_rules", sim_time=False)
     scenario = samples_scenario()
     try:
@@ -226,9 +233,7 @@ def test_reference_tool_process_publishes_a_latched_scenario_path(ros_context, t
         pytest.skip("ddmr-reference is not installed next to this interpreter")
     scenario_file = os.path.join(REPO, "config", "scenarios", "epuck_circle.yaml")
     scenario = load_scenario(scenario_file)
-    gains = str(tmp_path / "gains.yaml")
-    K = kan.kanayama_gain_matrix([1.4, 450.0, 29.7], ROBOT)
-    write_gains(gains, Gains(K, Features("tracking_error_kanayama"), "clip", ROBOT, H, "arc"))
+    gains = kanayama_gains_file(tmp_path, "arc")
     tool = NodeProcess([exe, scenario_file, "--start-in", "3", "--period", "0.8",
                         "--ros-args", "-r", "__ns:=/reference_tool"],
                        ros_env(tmp_path), tmp_path / "ddmr_reference.log")
@@ -279,9 +284,7 @@ def test_path_orientations_are_normalised_and_non_finite_ones_refused():
 
 def test_restarted_controller_tracks_the_latched_path_at_the_same_times(ros_context, tmp_path):
     """The same latched Path gives a restarted controller the same law at the same stamps."""
-    path = str(tmp_path / "gains.yaml")
-    K = kan.kanayama_gain_matrix([1.4, 450.0, 29.7], ROBOT)
-    write_gains(path, Gains(K, Features("tracking_error_kanayama"), "clip", ROBOT, H, "arc"))
+    path = kanayama_gains_file(tmp_path, "arc")
     h = ReferenceHarness(ros_context, path, "/reference_restart", sim_time=False)
     scenario = samples_scenario()
     try:
@@ -314,9 +317,7 @@ def test_tracking_output_follows_the_path_in_force(ros_context, tmp_path):
     """~/desired_path is the Path in force (sent again on replacement), ~/tracking_error to it."""
     from std_msgs.msg import Float64
 
-    path = str(tmp_path / "gains.yaml")
-    K = kan.kanayama_gain_matrix([1.4, 450.0, 29.7], ROBOT)
-    write_gains(path, Gains(K, Features("tracking_error_kanayama"), "clip", ROBOT, H, "arc"))
+    path = kanayama_gains_file(tmp_path, "arc")
     h = ReferenceHarness(ros_context, path, "/reference_output", sim_time=False)
     scenario = samples_scenario()
     desired, errors = [], []
