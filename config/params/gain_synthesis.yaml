@@ -11,4 +11,4 @@
     method: "lbfgs"                     # "lbfgs" | "paper_gd" | "paper_vectorized"
     n_starts: 0                         # 0: the scenario's synthesis.n_starts
     controller_nodes: ["lti_controller"]   # their ~/reload_gains is called after a synthesis
-    reload_timeout: 5.0                 # [s]
+    reload_timeout: 10.0                # [s]

@@ -354,7 +354,8 @@ SYNTHESIS = ParamTable("gain_synthesis", [
     Param("controller_nodes", ["lti_controller"], "Controllers whose ~/reload_gains is called "
           "after a successful synthesis (relative names resolve in this node's namespace).",
           check=node_names, constraint="non-empty list of node names"),
-    Param("reload_timeout", 5.0, "Longest wait [s] for each controller's reload_gains answer.",
+    Param("reload_timeout", 10.0, "Longest wait [s] for each controller's reload_gains "
+          "answer (the request is re-sent every 1 s meanwhile).",
           range=(1e-3, 600.0)),
 ])
 

@@ -9,7 +9,8 @@ Service ``~/synthesize`` (std_srvs/Trigger):
    meanwhile, and a second request while one runs gets ``success: false``, ``busy``;
 3. writes ``gains_file`` atomically (a failed synthesis leaves it byte for byte);
 4. calls ``<name>/reload_gains`` of every name in ``controller_nodes`` (each answer
-   awaited at most ``reload_timeout`` s), so the running controllers use the new K. The
+   awaited at most ``reload_timeout`` s, the request re-sent every 1 s meanwhile, since
+   a reply lost to discovery never comes), so the running controllers use the new K. The
    file, not a remote ``gain_matrix``, carries the features, saturation and robot the K
    was made for, which the controller checks. The synthesis succeeds once the file is
    written, even with no controller running (one started later loads the file).
@@ -26,6 +27,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
+import time
 from typing import Optional
 
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -44,6 +46,8 @@ NODE_NAME = "gain_synthesis"
 BUSY = "busy"
 #: Threads of the executor in :func:`main` (service, busy answers, reload reply, parameters).
 EXECUTOR_THREADS = 4
+#: Wait [s] for a reload_gains answer before the (idempotent) request is sent again.
+RELOAD_RESEND_PERIOD = 1.0
 
 
 class GainSynthesisNode(Node):
@@ -167,20 +171,32 @@ class GainSynthesisNode(Node):
     def _notify_controller(self, name: str) -> tuple[bool, str]:
         """Ask controller ``name`` to reload the gains file; wait for its answer (bounded)."""
         timeout = float(self._param("reload_timeout"))  # [s]
+        deadline = time.monotonic() + timeout
         client = self._reload_client(name)
         if not client.wait_for_service(timeout_sec=timeout):
             msg = (f"controller {name!r} not reachable ({client.service_name}); it will load the "
                    "file at start")
             self.get_logger().warning(msg)
             return False, msg
-        done = threading.Event()
-        future = client.call_async(Trigger.Request())
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout):
-            client.remove_pending_request(future)
-            msg = f"controller {name!r} did not answer reload_gains within {timeout} s"
-            self.get_logger().warning(msg)
-            return False, msg
+        # A reply can be lost, not just late: right after discovery the controller may not
+        # yet see this client's response reader and drops its answer ("failed to send
+        # response (timeout)" in its log). Reloading is idempotent, so the request is sent
+        # again every RELOAD_RESEND_PERIOD until an answer arrives or the timeout is spent.
+        future = None
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                msg = f"controller {name!r} did not answer reload_gains within {timeout} s"
+                self.get_logger().warning(msg)
+                return False, msg
+            if future is not None:
+                client.remove_pending_request(future)
+                self.get_logger().info(f"no answer from {name!r} yet; sending reload_gains again")
+            done = threading.Event()
+            future = client.call_async(Trigger.Request())
+            future.add_done_callback(lambda _, d=done: d.set())
+            if done.wait(min(remaining, RELOAD_RESEND_PERIOD)):
+                break
         reply = future.result()
         if reply is None or not reply.success:
             msg = (f"controller {name!r} refused the new gains: "

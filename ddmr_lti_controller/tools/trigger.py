@@ -3,13 +3,19 @@
 
 ::
 
-    ddmr-trigger /gain_synthesis/synthesize [--timeout 120] [--ros-args ...]
+    ddmr-trigger /gain_synthesis/synthesize [--timeout 120] [--resend S] [--ros-args ...]
 
 does what ``ros2 service call /gain_synthesis/synthesize std_srvs/srv/Trigger`` does:
 waits for the service (at most ``--timeout`` seconds), calls it once, prints the
 answer's ``success`` and ``message`` and exits 0 when ``success`` is true, 1 when it
 is false, 2 when the service did not answer in time. A relative service name
 resolves in the namespace given by ``--ros-args -r __ns:=/robot_1``.
+
+``--resend S`` sends the request again when ``S`` seconds pass without an answer. Use it
+only for idempotent services such as ``reload_gains``: a server that has just appeared
+may not see this client's response reader yet and then drops its reply ("failed to send
+response (timeout)" in its log), which no longer wait brings back. A synthesis is not
+re-sent by default: a second request while the first runs is answered ``busy``.
 """
 from __future__ import annotations
 
@@ -20,8 +26,13 @@ import time
 EXIT_OK, EXIT_REFUSED, EXIT_UNREACHABLE = 0, 1, 2
 
 
-def call_trigger(service: str, timeout: float, args=None) -> tuple[int, str]:
-    """Call ``service`` once; return ``(exit code, text to print)``."""
+def call_trigger(service: str, timeout: float, args=None,
+                 resend: float = 0.0) -> tuple[int, str]:
+    """
+    Call ``service``; return ``(exit code, text to print)``.
+
+    ``resend`` > 0 [s]: send the request again after that long without an answer.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import Trigger
@@ -40,10 +51,15 @@ def call_trigger(service: str, timeout: float, args=None) -> tuple[int, str]:
                                           f"within {timeout:g} s")
             executor.spin_once(timeout_sec=0.05)
         future = client.call_async(Trigger.Request())
+        sent = time.monotonic()
         while not future.done():
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if now > deadline:
                 return EXIT_UNREACHABLE, (f"ddmr-trigger: {client.srv_name} did not answer within "
                                           f"{timeout:g} s")
+            if resend > 0.0 and now - sent > resend:
+                client.remove_pending_request(future)
+                future, sent = client.call_async(Trigger.Request()), now
             executor.spin_once(timeout_sec=0.05)
         reply = future.result()
         text = f"success: {str(bool(reply.success)).lower()}\nmessage: {reply.message}"
@@ -67,11 +83,18 @@ def main(argv=None) -> int:
     ap.add_argument("service", help="service name, e.g. /gain_synthesis/synthesize")
     ap.add_argument("--timeout", type=float, default=120.0,
                     help="longest wait [s] for the service and its answer (default 120)")
+    ap.add_argument("--resend", type=float, default=0.0, metavar="S",
+                    help="send the request again after S seconds without an answer; only for "
+                         "idempotent services such as reload_gains (default 0: never)")
     args = ap.parse_args(remove_ros_args(["ddmr-trigger"] + argv)[1:])
     if not args.timeout > 0:
         print("ddmr-trigger: --timeout must be > 0", file=sys.stderr)
         return EXIT_UNREACHABLE
-    code, text = call_trigger(args.service, args.timeout, args=["ddmr-trigger"] + argv)
+    if not args.resend >= 0:
+        print("ddmr-trigger: --resend must be >= 0", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    code, text = call_trigger(args.service, args.timeout, args=["ddmr-trigger"] + argv,
+                              resend=args.resend)
     print(text, file=sys.stdout if code != EXIT_UNREACHABLE else sys.stderr)
     return code
 
