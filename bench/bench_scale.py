@@ -15,9 +15,21 @@ N = 150, 1,500 and 15,000 steps:
   K's inputs, each finer N from the optimum of the coarser one held over 10 periods, with
   an iteration cap; whether it converged is recorded.
 
+- the memory layout of the rollout and the adjoint against the baseline commit
+  (:data:`BASELINE`, before the step-major / component-major rework), side by side in
+  this run: the same probe (``_eval_probe.py``) times one batched J + gradient with each
+  package in its own subprocess, alternating, for B = 1 ... 256 gains at N = 150 and for
+  N = 150 ... 15,000 at B = 4, with the relative difference of the two J (round-off).
+
 Writes bench/results/scale.json.
 """
+import json
+import os
 import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 
 import _common  # noqa: F401  (environment first)
@@ -33,6 +45,78 @@ PERIODS = (0.4, 0.04, 0.004)
 N_STARTS, SEED = 4, 0
 SYNTH_MAX_ITERATIONS = 100          # same cap for every N
 JSTAR_MAX_ITERATIONS = {150: 5000, 1500: 1500, 15000: 400}   # L-BFGS-B cap per N (coarse-to-fine)
+#: The commit before the layout rework (the figures issue 11 quotes as "today").
+BASELINE = "f4a158f"
+#: (scenario, features, control period [s], batch, repeats) of the layout comparison
+LAYOUT_CASES = [("epuck_line.yaml", "pose", 0.4, b, 15) for b in (1, 4, 16, 64, 256, 1024)] + [
+    ("epuck_line.yaml", "pose", 0.04, 4, 5), ("epuck_line.yaml", "pose", 0.004, 4, 3),
+    ("suite/circle.yaml", "tracking_error_kanayama", 0.4, 256, 15)]
+LAYOUT_GOAL_S = 0.010  # one evaluation of 256 gains at N = 150
+
+
+def _baseline_package(workdir: str) -> str | None:
+    """Extract the package at :data:`BASELINE` into ``workdir``; None without git history."""
+    archive = os.path.join(workdir, "baseline.tar")
+    try:
+        subprocess.run(["git", "-C", _common.ROOT, "archive", "-o", archive, BASELINE,
+                        "ddmr_lti_controller"], check=True, capture_output=True)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        print(f"layout comparison skipped: cannot read commit {BASELINE} ({exc})")
+        return None
+    with tarfile.open(archive) as tar:
+        tar.extractall(workdir, filter="data")
+    return workdir
+
+
+def _probe(pythonpath: str, case) -> dict:
+    path, features, period, batch, repeats = case
+    env = dict(os.environ, PYTHONPATH=pythonpath)
+    args = [os.path.join(_common.SCENARIOS, path), features, str(period), str(batch), str(repeats)]
+    out = subprocess.run([sys.executable, os.path.join(_common.ROOT, "bench", "_eval_probe.py"),
+                          *args], env=env, cwd=tempfile.gettempdir(), check=True,
+                         capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def layout_comparison() -> dict | None:
+    """Baseline vs current evaluation cost, case by case, alternating (module docstring)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        base = _baseline_package(tmp)
+        if base is None:
+            return None
+        rows = []
+        for case in LAYOUT_CASES:
+            old = _probe(base, case)
+            new = _probe(_common.ROOT, case)
+            rel = abs(old["J_sum"] - new["J_sum"]) / abs(old["J_sum"])
+            rows.append({"scenario": case[0], "features": case[1], "N": new["N"],
+                         "batch": case[3], "baseline_s": old["median_s"],
+                         "current_s": new["median_s"],
+                         "speedup": old["median_s"] / new["median_s"],
+                         "J_relative_difference": rel})
+            print(f"{case[1]:>24} N = {new['N']:6d} B = {case[3]:4d}: baseline "
+                  f"{1e3 * old['median_s']:8.2f} ms, current {1e3 * new['median_s']:8.2f} ms "
+                  f"(baseline / current = {old['median_s'] / new['median_s']:.2f}), "
+                  f"J differs by {rel:.1e} (relative)",
+                  flush=True)
+    pose = [r for r in rows if r["features"] == "pose"]
+    pose150 = {r["batch"]: r["current_s"] for r in pose if r["N"] == 150}
+    b4 = {r["N"]: r["current_s"] for r in pose if r["batch"] == 4}
+    summary = {
+        "baseline_commit": BASELINE,
+        "goal_256_gains_N150_s": LAYOUT_GOAL_S,
+        "current_256_gains_N150_s": pose150[256],
+        "goal_met": pose150[256] <= LAYOUT_GOAL_S,
+        "current_growth_B1_to_B256": pose150[256] / pose150[1],
+        "current_growth_N150_to_N1500_at_B4": b4[1500] / b4[150],
+        "current_growth_N1500_to_N15000_at_B4": b4[15000] / b4[1500],
+    }
+    print(f"256 gains at N = 150: {1e3 * pose150[256]:.2f} ms (goal <= "
+          f"{1e3 * LAYOUT_GOAL_S:.0f} ms: {'met' if summary['goal_met'] else 'NOT met'}); "
+          f"x{summary['current_growth_B1_to_B256']:.2f} from 1 to 256 gains; "
+          f"x{summary['current_growth_N150_to_N1500_at_B4']:.2f} from N = 150 to 1500 and "
+          f"x{summary['current_growth_N1500_to_N15000_at_B4']:.2f} from 1500 to 15000 (B = 4)")
+    return {"rows": rows, "summary": summary}
 
 
 def eval_cost(problem, K, repeats):
@@ -104,8 +188,9 @@ def main():
               f"batched evaluation x{g['batched_evaluation_ratio']:.2f}, "
               f"synthesis wall x{g['synthesis_wall_ratio']:.2f}, "
               f"J* wall/evaluation x{g['J_star_wall_per_evaluation_ratio']:.2f}")
+    layout = layout_comparison()
     out = {"machine": _common.machine(), "scenario": "config/scenarios/epuck_line.yaml (60 s)",
-           "rows": rows}
+           "rows": rows, "evaluation_layout": layout}
     print("wrote", _common.write_json("scale.json", out))
     return out
 

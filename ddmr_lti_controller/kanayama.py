@@ -285,8 +285,8 @@ def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobian
     gains_batch : array_like, shape (3,) or (B, 3)
         ``(k_x, k_y, k_theta)`` per rollout.
     with_jacobians : bool
-        Also return ``jac`` for :func:`adjoint.backward_pass`: ``A``, ``Bu``,
-        ``S`` (B,N,...) as in :func:`rollout.step_jacobians`, ``dphi = dz/dq``
+        Also return ``jac`` for :func:`adjoint.backward_pass`: ``a``, ``C``
+        as in :func:`rollout.step_jacobians`, ``dphi = dz/dq``
         (B,N,2,3) (use with ``K = I``) and ``dz_dgains`` (B,N,2,3).
     measurement_noise : array_like (N, 3) or (B, N, 3), optional
         Odometry noise ``n_k`` as in :func:`rollout.simulate`: the law sees
@@ -312,7 +312,7 @@ def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobian
         raise ValueError("measurement_noise is for evaluation; the adjoint assumes exact feedback")
     ro = closed_loop(problem, kanayama_law(problem, v_ref, w_ref, G), B, measurement_noise)
     if with_jacobians:
-        ro.jac = step_jacobians(problem, ro)
+        ro.jac = step_jacobians(problem, ro.states, ro.inputs, ro.raw_inputs)
         qk = ro.states[:, :-1]
         ro.jac["dphi"], ro.jac["dz_dgains"] = _kanayama_jacobians(
             qk, problem.reference[None, :-1], v_ref[None, :N], G[:, None, :], problem.robot)
@@ -338,7 +338,7 @@ def kanayama_value_and_grad(problem: Problem, v_ref, w_ref, gains_batch):
     ro = simulate_kanayama(problem, v_ref, w_ref, gains_batch, with_jacobians=True)
     B = ro.states.shape[0]
     e = tracking_error(problem, ro.states)
-    J = cost(problem, ro.states)
+    J = cost(problem, ro.states, e)
     g = backward_pass(problem, ro.jac, e, np.broadcast_to(np.eye(2), (B, 2, 2)))
     grad = np.einsum("bki,bkij->bj", g, ro.jac["dz_dgains"])
     return J, grad, ro

@@ -31,7 +31,7 @@ from scipy.optimize import minimize
 from . import model
 from .adjoint import backward_pass
 from .kanayama import reference_twist, scenario_textbook_gains, simulate_kanayama
-from .rollout import Problem, Rollout, cost, tracking_error
+from .rollout import Problem, Rollout, cost, step_jacobians, tracking_error
 
 
 # --------------------------------------------------------------------------- open-loop optimum
@@ -54,8 +54,7 @@ def simulate_open_loop(problem: Problem, U, with_jacobians: bool = False) -> Rol
     U : array_like, shape (N, 2) or (B, N, 2)
         Wheel speeds [rad/s].
     with_jacobians : bool
-        Also return ``jac`` = ``A`` (B,N,3,3), ``Bu`` (B,N,3,2), ``S = I`` (B,N,2,2)
-        from :func:`model.arc_step_with_jacobians`, for
+        Also return ``jac`` of :func:`rollout.step_jacobians` (no saturation), for
         :func:`adjoint.backward_pass` with ``K = None``.
 
     """
@@ -85,8 +84,7 @@ def simulate_open_loop(problem: Problem, U, with_jacobians: bool = False) -> Rol
     states[..., 2] = theta
     ro = Rollout(states, U, U)
     if with_jacobians:
-        _, A, Btw = model.arc_step_with_jacobians(states[:, :-1], vw[..., 0], vw[..., 1], h)
-        ro.jac = {"A": A, "Bu": Btw @ T, "S": np.broadcast_to(np.eye(2), (B, N, 2, 2))}
+        ro.jac = step_jacobians(problem, states, U)  # no saturation: C = B
     return ro
 
 
@@ -99,7 +97,7 @@ def open_loop_value_and_grad(problem: Problem, U):
     """
     ro = simulate_open_loop(problem, U, with_jacobians=True)
     e = tracking_error(problem, ro.states)
-    return cost(problem, ro.states), backward_pass(problem, ro.jac, e, None), ro
+    return cost(problem, ro.states, e), backward_pass(problem, ro.jac, e, None), ro
 
 
 @dataclass

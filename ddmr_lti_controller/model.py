@@ -233,6 +233,62 @@ def arc_step(q: np.ndarray, v, omega, h: float) -> np.ndarray:
     return out
 
 
+def arc_step_into(q: np.ndarray, v: np.ndarray, omega: np.ndarray, h: float,
+                  out: np.ndarray) -> np.ndarray:
+    """
+    :func:`arc_step` for a batch of poses ``q`` (B, 3), written into ``out`` (B, 3).
+
+    The same arithmetic as :func:`arc_step` (bit for bit), with no shape handling:
+    the inner step of the rollout loop.
+    """
+    d = omega * h
+    x = 0.5 * d
+    zero = x == 0.0
+    chord = v * h * ((np.sin(x) + zero) / (x + zero))  # [m]
+    mid = q[:, 2] + x  # heading of the chord [rad]
+    out[:, 0] = q[:, 0] + chord * np.cos(mid)
+    out[:, 1] = q[:, 1] + chord * np.sin(mid)
+    out[:, 2] = q[:, 2] + d
+    return out
+
+
+def arc_jacobians(theta, v, omega, h: float):
+    """
+    Jacobians of :func:`arc_step` at many steps, component-major.
+
+    Parameters
+    ----------
+    theta, v, omega : ndarray, same shape S
+        Heading [rad] at the step and the twist [m/s], [rad/s] held over it.
+    h : float
+        Duration [s].
+
+    Returns
+    -------
+    a : ndarray (2, *S)
+        ``a02 = dx'/dtheta = -L sin m`` and ``a12 = dy'/dtheta = L cos m`` (the rest of
+        ``dq'/dq`` is the identity).
+    Btw : ndarray (3, 2, *S)
+        ``d q' / d [v, omega]`` as in :func:`arc_step_with_jacobians`.
+
+    """
+    d = omega * h
+    sigma, dsigma = _sinc_half(d, derivative=True)
+    chord = v * h * sigma
+    mid = theta + 0.5 * d
+    cm, sm = np.cos(mid), np.sin(mid)
+    dx, dy = chord * cm, chord * sm
+    a = np.stack([-dy, dx])
+    Btw = np.zeros((3, 2) + np.shape(d))
+    Btw[0, 0] = h * sigma * cm
+    Btw[1, 0] = h * sigma * sm
+    dchord = v * h * h * dsigma  # d chord / d omega
+    Btw[0, 1] = dchord * cm - 0.5 * h * dy
+    Btw[1, 1] = dchord * sm + 0.5 * h * dx
+    Btw[2, 1] = h
+    return a, Btw
+
+
 def arc_step_with_jacobians(q, v, omega, h: float, jacobians: bool = True):
     """
     :func:`arc_step` and its Jacobians with respect to the pose and the twist.

@@ -131,8 +131,8 @@ class Rollout:
     raw_inputs : ndarray (B, N, 2)
         ``u_ff,k + K phi(q_k, r_k)`` before saturation.
     jac : dict or None
-        Per-step Jacobians for the adjoint (``A`` (B,N,3,3), ``Bu`` (B,N,3,2),
-        ``S`` (B,N,2,2), ``phi`` (B,N,m), ``dphi`` (N,m,3) or (B,N,m,3)).
+        Per-step Jacobians for the adjoint: ``a`` and ``C`` of :func:`step_jacobians`
+        (component-major), ``phi`` (B,N,m) and ``dphi`` (B,N,m,3), possibly broadcast.
 
     """
 
@@ -162,6 +162,10 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Ro
     over k does only what is sequential; the Jacobians of a rollout are formed
     afterwards for all steps at once (:func:`step_jacobians`).
 
+    Memory layout: the loop writes step-major buffers (``(N+1, B, 3)`` and so on), so
+    that each step touches one contiguous block whatever B; the :class:`Rollout`
+    exposes them as the (B, N+1, 3) views its users index.
+
     Parameters
     ----------
     problem : Problem
@@ -178,24 +182,25 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Ro
     """
     B, N = batch, problem.n_steps
     robot, h = problem.robot, problem.h
-    TT = robot.wheel_to_twist.T
-    umax, mode = robot.max_wheel_speed, problem.saturation
-    states = np.empty((B, N + 1, 3))
-    inputs = np.empty((B, N, 2))
-    raw = np.empty((B, N, 2))
-    states[:, 0] = problem.q0
-    q = states[:, 0]
-    noise = None if measurement_noise is None else np.broadcast_to(
-        np.asarray(measurement_noise, float), (B, N, 3))
+    umax, clip = robot.max_wheel_speed, problem.saturation == "clip"
+    states = np.empty((N + 1, B, 3))
+    inputs = np.empty((N, B, 2))
+    raw = np.empty((N, B, 2))
+    states[0] = problem.q0
+    noise = None if measurement_noise is None else np.moveaxis(np.broadcast_to(
+        np.asarray(measurement_noise, float), (B, N, 3)), 1, 0)
     for k in range(N):
-        u_raw = law(k, q if noise is None else q + noise[:, k])
-        u = model.saturate(u_raw, umax, mode)
-        vw = u @ TT
-        q = model.arc_step(q, vw[:, 0], vw[:, 1], h)
-        raw[:, k] = u_raw
-        inputs[:, k] = u
-        states[:, k + 1] = q
-    return Rollout(states, inputs, raw)
+        q = states[k]
+        z = law(k, q if noise is None else q + noise[k])
+        raw[k] = z
+        u = inputs[k]
+        if clip:  # model.saturate's clip, in place
+            np.minimum(np.maximum(z, -umax, out=u), umax, out=u)
+        else:
+            u[...] = model.saturate(z, umax, "scale")
+        v, omega = model.wheels_to_twist(u, robot)  # elementwise: the same in any batch
+        model.arc_step_into(q, v, omega, h, states[k + 1])
+    return Rollout(np.moveaxis(states, 0, 1), np.moveaxis(inputs, 0, 1), np.moveaxis(raw, 0, 1))
 
 
 def lti_law(problem: Problem, K):
@@ -205,10 +210,17 @@ def lti_law(problem: Problem, K):
     ``K`` (B, 2, m), ``q`` (B, 3); the result (B, 2) are wheel speeds before saturation.
     """
     K = as_batch(K, problem.features)
-    feats, rows, u_ff = problem.features, problem.reference_rows, problem.u_ff
+    feats, rows = problem.features, problem.reference_rows
+    u_ff = problem.u_ff if problem.feedforward != "none" else None
+    columns = [np.ascontiguousarray(K[:, :, m]) for m in range(K.shape[2])]  # (B, 2) each
 
     def law(k, q):
-        return u_ff[k] + np.matmul(K, feats.value(q, rows[k])[:, :, None])[:, :, 0]
+        phi = feats.value(q, rows[k])
+        # K phi as a sum in a fixed order: a gain's rollout is the same in any batch
+        z = columns[0] * phi[:, 0:1]
+        for m in range(1, len(columns)):
+            z += columns[m] * phi[:, m:m + 1]
+        return z if u_ff is None else z + u_ff[k]
     return law
 
 
@@ -235,26 +247,73 @@ def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_nois
     feats, rows = problem.features, problem.reference_rows
     ro = closed_loop(problem, lti_law(problem, K), K.shape[0], measurement_noise)
     if with_jacobians:
-        ro.jac = step_jacobians(problem, ro)
+        ro.jac = step_jacobians(problem, ro.states, ro.inputs, ro.raw_inputs)
         ro.jac["phi"] = feats.value(ro.states[:, :-1], rows[None, :-1])
         ro.jac["dphi"] = feats.jacobian(ro.states[:, :-1], rows[None, :-1])
     return ro
 
 
-def step_jacobians(problem: Problem, ro: Rollout) -> dict:
-    """
-    Jacobians of the plant and the saturation at every step of a rollout, vectorised over (B, N).
+def step_jacobians(problem: Problem, states, inputs, raw_inputs=None) -> dict:
+    r"""
+    Jacobians of the plant and the saturation at every step, vectorised over (N, B).
 
-    Returns a dict with ``A = dF/dq`` (B,N,3,3), ``Bu = dF/du`` (B,N,3,2) and
-    ``S = dsat/dz`` (B,N,2,2). The law's own Jacobian (``dphi``, ``dz/dq``) is
-    added by the caller that knows the law.
+    With ``A_k = dF/dq``, ``B_k = dF/du`` (wheel speeds) and ``S_k = dsat/dz`` at step k,
+    the adjoint needs ``A_k`` and ``C_k = B_k S_k``. Both are stored component-major,
+    each entry a contiguous (N, B) block, so that every product below is a handful of
+    elementwise operations on N B numbers (no batched small-matrix products):
+
+    - ``A_k = I + a02 e_0 e_2^T + a12 e_1 e_2^T`` (only the chord depends on theta):
+      ``a02 = -dy``, ``a12 = dx`` (key ``"a"``, shape (2, N, B));
+    - ``C_k`` (key ``"C"``, shape (3, 2, N, B)).
+
+    ``raw_inputs`` None means no saturation (``S = I``, an open-loop input sequence).
+    The law's own Jacobian (``dphi``, ``dz/dq``) is added by the caller that knows the law.
     """
-    robot = problem.robot
+    robot, h = problem.robot, problem.h
     T = robot.wheel_to_twist
-    _, S = model.saturate_with_jacobian(ro.raw_inputs, robot.max_wheel_speed, problem.saturation)
-    vw = ro.inputs @ T.T
-    _, A, Btw = model.arc_step_with_jacobians(ro.states[:, :-1], vw[..., 0], vw[..., 1], problem.h)
-    return {"A": A, "Bu": Btw @ T, "S": S}
+    Q = np.moveaxis(states, 1, 0)[:-1]  # (N, B, 3), a view when states is step-major
+    v, omega = model.wheels_to_twist(np.moveaxis(inputs, 1, 0), robot)
+    a, Btw = model.arc_jacobians(Q[..., 2], v, omega, h)  # (2, N, B), (3, 2, N, B)
+    Bu = _times_constant(Btw, T)  # d q_next / d u = (d q_next / d [v, omega]) T
+    if raw_inputs is None:
+        C = Bu
+    elif problem.saturation == "clip":
+        Z = np.moveaxis(raw_inputs, 1, 0)
+        inside = np.abs(np.moveaxis(Z, -1, 0)) < robot.max_wheel_speed  # (2, N, B)
+        C = Bu * inside[None]
+    else:
+        _, S = model.saturate_with_jacobian(np.moveaxis(raw_inputs, 1, 0),
+                                            robot.max_wheel_speed, "scale")
+        C = small_matmul(Bu, np.moveaxis(S, (2, 3), (0, 1)))
+    return {"a": a, "C": C}
+
+
+def _times_constant(X, T):
+    """``X @ T`` for X component-major (a, 2, ...) and a constant 2x2 matrix T."""
+    out = np.empty(X.shape)
+    for j in range(2):
+        out[:, j] = X[:, 0] * T[0, j] + X[:, 1] * T[1, j]
+    return out
+
+
+def small_matmul(X, Y):
+    """
+    Matrix product of component-major arrays: ``X`` (a, b, ...) times ``Y`` (b, c, ...).
+
+    Each entry of the result is ``sum_k X[i, k] * Y[k, j]`` on whole (...) blocks, which
+    for the 2x2 and 3x3 matrices of a rollout is far faster than a batched ``@`` over
+    N B tiny matrices. The trailing shapes broadcast.
+    """
+    a, b = X.shape[:2]
+    c = Y.shape[1]
+    out = np.empty((a, c) + np.broadcast_shapes(X.shape[2:], Y.shape[2:]))
+    for i in range(a):
+        for j in range(c):
+            acc = X[i, 0] * Y[0, j]
+            for k in range(1, b):
+                acc = acc + X[i, k] * Y[k, j]
+            out[i, j] = acc
+    return out
 
 
 def tracking_error(problem: Problem, states: np.ndarray) -> np.ndarray:
@@ -264,12 +323,30 @@ def tracking_error(problem: Problem, states: np.ndarray) -> np.ndarray:
     return e
 
 
-def cost(problem: Problem, states: np.ndarray) -> np.ndarray:
-    """Return the discrete cost J of (12) for each rollout, shape (B,)."""
-    e = tracking_error(problem, states)
-    running = 0.5 * np.einsum("k,bkj,j,bkj->b", problem.weights, e, problem.Q, e)
-    terminal = 0.5 * np.einsum("bj,j,bj->b", e[:, -1], problem.P, e[:, -1])
+def cost(problem: Problem, states: np.ndarray, e: np.ndarray | None = None) -> np.ndarray:
+    """
+    Return the discrete cost J of (12) for each rollout, shape (B,).
+
+    ``e`` is :func:`tracking_error` of ``states`` when the caller has it already.
+    """
+    if e is None:
+        e = tracking_error(problem, states)
+    # sums along C-contiguous last axes only: each rollout's J is the same in any batch
+    # and any memory layout of the states
+    per_step = np.ascontiguousarray(np.sum(e * e * problem.Q, axis=-1))  # (B, N+1)
+    running = 0.5 * np.sum(per_step * problem.weights, axis=-1)
+    terminal = 0.5 * np.sum(e[:, -1] * e[:, -1] * problem.P, axis=-1)
     return running + terminal
+
+
+def sum_over_steps(x: np.ndarray) -> np.ndarray:
+    """
+    Sum ``x`` (B, N, ...) over its step axis, the same for a rollout in any batch.
+
+    The steps are moved to a C-contiguous last axis first, so that NumPy's pairwise
+    summation runs in the same order whatever B and the layout of ``x``.
+    """
+    return np.sum(np.ascontiguousarray(np.moveaxis(x, 1, -1)), axis=-1)
 
 
 def position_error_integral(problem: Problem, states: np.ndarray) -> np.ndarray:

@@ -39,11 +39,14 @@ from .starts import principled_starts
 
 DEFAULT_ITERATIONS = {"lbfgs": 300, "paper_gd": 5000, "paper_vectorized": 5000}
 # epsilon of (18). The paper gives none. On the Sec. IV scenario from K0 = 1e-6 the
-# fixed-step iteration is erratic: 2e-8 and 5e-8 descend steadily, 7e-8 and 1.5e-7
-# jump to a plateau near J = 1e4 and stay there (README, "Reproducing Sec. IV").
-# 5e-8 is the default. paper_vectorized's gradient carries the r/2 of (9) that M^T
-# of (18) omits, so its default is the same step times 2/r.
-PAPER_GD_STEP = 5e-8
+# fixed-step iteration is chaotic from 3e-8 up: J jumps to ~1e4 within a few steps, and
+# whether it comes back down depends on last-bit rounding (at 5e-8 after 5000 steps:
+# J = 67.6 by paper_gd, 10533 by paper_vectorized, whose update is the same up to
+# rounding). 2e-8 descends steadily and gives the same J to 1e-14 under either memory
+# layout of the rollout, so it is the default (README, "Reproducing Sec. IV").
+# paper_vectorized's gradient carries the r/2 of (9) that M^T of (18) omits, so its
+# default is the same step times 2/r.
+PAPER_GD_STEP = 2e-8
 
 
 def default_step(method: str, robot) -> float:

@@ -50,20 +50,22 @@ def test_paper_gd_descends_and_stops_at_delta():
     sc = load_scenario(CONFIG)
     pb = Problem.from_scenario(sc)
     K0 = sc.initial_gain()
-    res = paper_gradient_descent(pb, K0, step=5e-8, tolerance=0.0, max_iterations=300,
+    res = paper_gradient_descent(pb, K0, step=2e-8, tolerance=0.0, max_iterations=300,
                                  gain_bound=50.0)
     assert res.iterations == 300 and not res.converged
-    # 300 fixed steps of 5e-8: J 5845 -> ~740
-    assert res.cost_history[-1] < 0.2 * res.cost_history[0]
+    # 300 fixed steps of 2e-8: J 5845 -> 1574 (after a first step up to 9879)
+    assert res.cost_history[-1] < 0.3 * res.cost_history[0]
     assert res.J == pytest.approx(metrics(pb, res.K)["J"])
     delta = 2000.0
-    res2 = paper_gradient_descent(pb, K0, step=5e-8, tolerance=delta, max_iterations=300,
+    res2 = paper_gradient_descent(pb, K0, step=2e-8, tolerance=delta, max_iterations=300,
                                   gain_bound=50.0)
     # Step 5 stops at the first J <= delta
     assert res2.converged and res2.J <= delta < res2.cost_history[-2]
 
 
 def test_paper_vectorized_R_term_shrinks_gains():
+    # the default eps (2e-8 times 2/r); from 3e-8 up the fixed steps are chaotic and where
+    # they end depends on last-bit rounding
     sc = load_scenario(CONFIG).with_changes(synthesis={"max_iterations": 200})
     free, _ = synthesize(sc, method="paper_vectorized")
     penalised, _ = synthesize(sc.with_changes(synthesis={"R": 50.0}), method="paper_vectorized")
