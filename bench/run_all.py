@@ -15,6 +15,8 @@ BENCHES = [
     ("synthesis", "bench_synthesis.py"),   # lbfgs vs the paper's method (speed, rollouts)
     ("reproduction", "reproduce_paper.py"),  # Sec. IV table and Fig. 3
     ("tracking", "bench_tracking.py"),     # Kanayama, J*, trajectory suite
+    ("global", "bench_global.py"),         # default synthesis against a 512-start search
+    ("robust", "bench_robust.py"),         # ensemble K against nominal K on imperfect robots
     ("scale", "bench_scale.py"),           # cost against N
     ("dds", "bench_dds.py"),               # lockstep over DDS, latency
     ("load", "bench_load.py"),             # 60 s of odometry at 500 Hz

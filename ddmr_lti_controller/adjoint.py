@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rollout import (Problem, as_batch, cost, simulate, small_matmul, sum_over_steps,
+from .rollout import (Plant, Problem, as_batch, cost, simulate, small_matmul, sum_over_steps,
                       tracking_error)
 
 
@@ -84,7 +84,7 @@ def _gain_times_dphi(K, dphi) -> np.ndarray:
     return F
 
 
-def value_and_grad(problem: Problem, K):
+def value_and_grad(problem: Problem, K, plant: Plant | None = None):
     """
     Cost J and its exact gradient with respect to K, for a batch of gains.
 
@@ -94,6 +94,10 @@ def value_and_grad(problem: Problem, K):
         The compiled scenario (:meth:`rollout.Problem.from_scenario`).
     K : array_like (2, m) or (B, 2, m)
         The gain, or a batch of B gains.
+    plant : rollout.Plant, optional
+        Per-rollout initial poses, robots and odometry noise (an ensemble's members).
+        A fixed noise realisation keeps the loop a smooth map of K, so the gradient is
+        still exact for it.
 
     Returns
     -------
@@ -102,7 +106,7 @@ def value_and_grad(problem: Problem, K):
 
     """
     K = as_batch(K, problem.features)
-    ro = simulate(problem, K, with_jacobians=True)
+    ro = simulate(problem, K, with_jacobians=True, plant=plant)
     e = tracking_error(problem, ro.states)
     J = cost(problem, ro.states, e)
     g = backward_pass(problem, ro.jac, e, K)

@@ -38,7 +38,7 @@ import yaml
 from .features import POSE_COMPONENTS, Features
 from .feedforward import FEEDFORWARD_MODES
 from .model import SATURATION_MODES, RobotParams
-from .validation import number_problem
+from .validation import number_problem, yaml_error_summary
 
 #: Node name the gains file is written for (the controller's default name).
 NODE_NAME = "lti_controller"
@@ -227,8 +227,10 @@ def load_gains(path: str, node_name: str = NODE_NAME) -> Gains:
             doc = yaml.safe_load(fh)
     except OSError as exc:
         raise GainsFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except (yaml.YAMLError, UnicodeDecodeError, ValueError) as exc:
-        raise GainsFileError(f"{path}: malformed YAML: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise GainsFileError(f"{path}: malformed YAML: {yaml_error_summary(exc)}") from None
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise GainsFileError(f"{path}: malformed YAML: {type(exc).__name__}") from None
     if not isinstance(doc, dict):
         raise GainsFileError(f"{path}: expected a mapping with a '{node_key()}' entry, got "
                              f"{type(doc).__name__}")

@@ -267,7 +267,7 @@ def kanayama_law(problem: Problem, v_ref, w_ref, gains):
 
 
 def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobians: bool = False,
-                      measurement_noise=None) -> Rollout:
+                      measurement_noise=None, plant=None) -> Rollout:
     """
     Closed-loop rollout of the Kanayama law for a batch of gain triples.
 
@@ -291,6 +291,8 @@ def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobian
     measurement_noise : array_like (N, 3) or (B, N, 3), optional
         Odometry noise ``n_k`` as in :func:`rollout.simulate`: the law sees
         ``q_k + n_k`` while the robot moves from the true ``q_k`` (evaluation only).
+    plant : rollout.Plant, optional
+        Per-rollout initial poses, robots and noise (evaluation only).
 
     Returns
     -------
@@ -308,9 +310,11 @@ def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobian
     w_ref = np.asarray(w_ref, dtype=float)
     if v_ref.shape[0] < N or w_ref.shape[0] < N:
         raise ValueError(f"v_ref and w_ref need at least N = {N} samples")
-    if measurement_noise is not None and with_jacobians:
-        raise ValueError("measurement_noise is for evaluation; the adjoint assumes exact feedback")
-    ro = closed_loop(problem, kanayama_law(problem, v_ref, w_ref, G), B, measurement_noise)
+    if (measurement_noise is not None or plant is not None) and with_jacobians:
+        raise ValueError("measurement_noise and plant are for evaluation; the Kanayama tuning "
+                         "runs on the nominal robot")
+    ro = closed_loop(problem, kanayama_law(problem, v_ref, w_ref, G), B, measurement_noise,
+                     plant)
     if with_jacobians:
         ro.jac = step_jacobians(problem, ro.states, ro.inputs, ro.raw_inputs)
         qk = ro.states[:, :-1]

@@ -313,13 +313,17 @@ def feedforward_residual(scenario, features, feedforward: str | None = None) -> 
 
 
 def linearised_spectral_radius(problem: Problem, law, k: int = 10, eps: float = 1e-7) -> float:
-    """
+    r"""
     Spectral radius of a sampled closed loop linearised on the reference at step k.
 
-    ``q -> F(q, sat(law(k, q)))`` differentiated by central differences at
-    ``q = q^d(t_k)``. For a line this is the same at every k; a value above 1 means
-    that the reference is locally unstable for the sampled loop (errors grow by that
-    factor per period), whatever the noise-free J says.
+    ``M = d/dq F(q, sat(law(k, q)))`` by central differences at ``q = q^d(t_k)``, taken
+    in the reference's frame: with ``R_k = diag(Rot(-theta^d_k), 1)`` the error
+    ``e_k = R_k (q_k - q^d_k)`` evolves by ``R_{k+1} M R_k^T`` to first order, whose
+    eigenvalues are those of ``R_k^T R_{k+1} M``. On a line the two frames agree; on a
+    circle this matrix is the same at every k (the error dynamics are time-invariant
+    there), while ``M`` alone is not. A value above 1 means that the reference is
+    locally unstable for the sampled loop (errors grow by that factor per period),
+    whatever the noise-free J says.
 
     Parameters
     ----------
@@ -329,7 +333,7 @@ def linearised_spectral_radius(problem: Problem, law, k: int = 10, eps: float = 
         ``law(k, q) -> z``, ``q`` (B, 3), ``z`` (B, 2) wheel speeds before saturation
         (e.g. :func:`kanayama.kanayama_law`).
     k : int
-        Step whose reference pose ``q^d(t_k)`` is linearised on.
+        Step whose reference pose ``q^d(t_k)`` is linearised on (``0 <= k < N``).
     eps : float
         Central-difference step of the pose.
 
@@ -343,4 +347,22 @@ def linearised_spectral_radius(problem: Problem, law, k: int = 10, eps: float = 
 
     M = np.column_stack([(step(ref + eps * e) - step(ref - eps * e)) / (2 * eps)
                          for e in np.eye(3)])
-    return float(np.max(np.abs(np.linalg.eigvals(M))))
+    turn = float(problem.reference[k + 1, 2] - ref[2])  # reference heading change [rad]
+    c, s = np.cos(turn), np.sin(turn)
+    frame = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # R_{k+1} R_k^T
+    return float(np.max(np.abs(np.linalg.eigvals(frame @ M))))
+
+
+def largest_linearised_spectral_radius(problem: Problem, law, samples: int = 100) -> float:
+    """
+    Largest :func:`linearised_spectral_radius` over about ``samples`` steps of the run.
+
+    On a line or a circle the loop linearised on the reference is the same at every
+    step (in the tracking-error coordinates); on a curve whose curvature changes, such
+    as the figure-eight, it is not, and the worst step is reported. A frozen-time value
+    below 1 at every step does not prove stability of the time-varying loop, but one
+    above 1 shows a reference along which errors grow.
+    """
+    N = problem.n_steps
+    steps = np.unique(np.linspace(0, N - 1, min(samples, N)).round().astype(int))
+    return max(linearised_spectral_radius(problem, law, k=int(k)) for k in steps)

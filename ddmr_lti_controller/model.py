@@ -92,6 +92,50 @@ def wheels_to_twist(u: np.ndarray, robot: RobotParams) -> tuple[np.ndarray, np.n
     return 0.5 * r * (u[..., 0] + u[..., 1]), (r / base) * (u[..., 0] - u[..., 1])
 
 
+def mismatched_wheel_to_twist(robot: RobotParams, wheel_radius_scale=(1.0, 1.0),
+                              wheel_base_scale=1.0) -> np.ndarray:
+    r"""
+    Matrix ``T`` of a robot whose geometry differs from its nominal ``robot``.
+
+    With right and left wheel radii ``s_R r``, ``s_L r`` and the wheel base ``b l``,
+
+    .. math::
+
+        v = \tfrac{r}{2}(s_R u_R + s_L u_L), \qquad
+        \omega = \tfrac{r}{b l}(s_R u_R - s_L u_L).
+
+    The controller and the motor driver know only the nominal geometry (they turn a
+    twist into wheel speeds with :func:`twist_to_wheels` of ``robot``); this matrix is
+    how the real robot then moves. Scales broadcast: ``wheel_radius_scale`` (..., 2)
+    ``[s_R, s_L]`` and ``wheel_base_scale`` (...) give ``T`` (..., 2, 2).
+    """
+    s = np.asarray(wheel_radius_scale, dtype=float)
+    b = np.asarray(wheel_base_scale, dtype=float)
+    if np.any(~(s > 0.0)) or np.any(~(b > 0.0)):
+        raise ValueError("wheel_radius_scale and wheel_base_scale must be > 0 and finite")
+    r, base = robot.wheel_radius, robot.wheel_base
+    shape = np.broadcast_shapes(s.shape[:-1], b.shape)
+    T = np.empty(shape + (2, 2))
+    T[..., 0, 0] = 0.5 * r * s[..., 0]
+    T[..., 0, 1] = 0.5 * r * s[..., 1]
+    T[..., 1, 0] = r * s[..., 0] / (base * b)
+    T[..., 1, 1] = -r * s[..., 1] / (base * b)
+    return T
+
+
+def wheels_to_twist_by(u: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Body twist ``[v, omega] = T u`` for a plant matrix ``T`` (..., 2, 2).
+
+    ``T`` e.g. from :func:`mismatched_wheel_to_twist`, ``u`` (..., 2) [rad/s]. Elementwise
+    (no BLAS), so a rollout gives the same numbers in any batch.
+    """
+    u = np.asarray(u, dtype=float)
+    T = np.asarray(T, dtype=float)
+    return (T[..., 0, 0] * u[..., 0] + T[..., 0, 1] * u[..., 1],
+            T[..., 1, 0] * u[..., 0] + T[..., 1, 1] * u[..., 1])
+
+
 def twist_to_wheels(v, omega, robot: RobotParams) -> np.ndarray:
     """
     Wheel speeds ``[u_R, u_L]`` [rad/s] from a body twist (inverse of :func:`wheels_to_twist`).
@@ -334,14 +378,15 @@ def arc_step_with_jacobians(q, v, omega, h: float, jacobians: bool = True):
     return q_next, A, B
 
 
-def step(q, u, robot: RobotParams, h: float) -> np.ndarray:
+def step(q, u, robot: RobotParams, h: float, plant: np.ndarray | None = None) -> np.ndarray:
     """
     Advance the pose by one control period with wheel speeds ``u`` held constant.
 
     ``u`` must already be saturated; this is the plant, shared by the offline
-    rollout and the simulator node.
+    rollout and the simulator node. ``plant`` (2, 2) is the wheel-to-twist matrix of a
+    robot that differs from ``robot`` (:func:`mismatched_wheel_to_twist`); None: ``robot``.
     """
-    v, w = wheels_to_twist(u, robot)
+    v, w = wheels_to_twist(u, robot) if plant is None else wheels_to_twist_by(u, plant)
     return arc_step(q, v, w, h)
 
 

@@ -25,7 +25,7 @@ URL_SCHEME = "package://"
 
 
 class ResourceError(ValueError):
-    """A ``package://`` path names a package or file that cannot be found."""
+    """A path parameter cannot be used: no such package, or a link out of its folder."""
 
 
 def _declares_package(folder: str, name: str) -> bool:
@@ -105,3 +105,34 @@ def scenario_path(name: str = "epuck_line.yaml") -> str:
 def params_path(name: str) -> str:
     """Return a shipped node parameter file, ``<share>/config/params/<name>``."""
     return os.path.join(share_directory(), "config", "params", name)
+
+
+def confined_path(path: str, parameter: str) -> str:
+    """
+    Return ``path`` if the file it names lies in the folder that ``path`` names.
+
+    The nodes read and write only the files their operator chose at start, and their
+    path parameters are read-only. What could still redirect them is a symbolic link
+    put in place of such a file: ``path`` is therefore resolved (every link followed,
+    ``..`` collapsed) and must stay inside the resolved folder of ``path`` itself. A link
+    to a sibling file in the same folder is accepted; one that leaves the folder is
+    refused before anything is opened. A file that does not exist yet passes.
+
+    Raises
+    ------
+    ResourceError
+        Naming ``parameter`` and the kind of failure (never the target's contents).
+
+    """
+    absolute = os.path.abspath(path)
+    folder = os.path.realpath(os.path.dirname(absolute))
+    target = os.path.realpath(absolute)
+    if os.path.commonpath([folder, target]) != folder:
+        raise ResourceError(f"{parameter}: {path} is a symbolic link to a file outside its "
+                            "folder; refused")
+    return path
+
+
+def resolve_confined(value: str, parameter: str) -> str:
+    """:func:`resolve_path` of a path parameter, then :func:`confined_path` of the result."""
+    return confined_path(resolve_path(value), parameter)

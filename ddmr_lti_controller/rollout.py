@@ -142,6 +142,41 @@ class Rollout:
     jac: dict | None = None
 
 
+@dataclass(frozen=True)
+class Plant:
+    """
+    Per-rollout differences of the simulated robot from the nominal scenario.
+
+    The law, its feed-forward and the saturation stay nominal (the controller knows only
+    the nominal robot); only the robot that moves differs. Used by the ensemble synthesis
+    (:mod:`ddmr_lti_controller.ensemble`).
+
+    Attributes
+    ----------
+    q0 : ndarray (B, 3) or None
+        Initial pose of each rollout (None: ``problem.q0``).
+    wheel_to_twist : ndarray (B, 2, 2) or None
+        ``[v, omega] = T_b u`` of each rollout's robot
+        (:func:`model.mismatched_wheel_to_twist`; None: the nominal robot).
+    measurement_noise : ndarray (B, N, 3) or None
+        Odometry noise ``n_k`` of each rollout (the law sees ``q_k + n_k``).
+
+    """
+
+    q0: np.ndarray | None = None
+    wheel_to_twist: np.ndarray | None = None
+    measurement_noise: np.ndarray | None = None
+
+    @property
+    def size(self) -> int | None:
+        """B when any field is set (they must agree), None for the nominal plant."""
+        sizes = {np.shape(a)[0] for a in (self.q0, self.wheel_to_twist, self.measurement_noise)
+                 if a is not None}
+        if len(sizes) > 1:
+            raise ValueError(f"plant fields disagree on the batch size: {sorted(sizes)}")
+        return sizes.pop() if sizes else None
+
+
 def as_batch(K, features: Features) -> np.ndarray:
     """Validate gains and return them with shape (B, 2, m)."""
     K = np.asarray(K, dtype=float)
@@ -153,7 +188,8 @@ def as_batch(K, features: Features) -> np.ndarray:
     return K
 
 
-def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Rollout:
+def closed_loop(problem: Problem, law, batch: int, measurement_noise=None,
+                plant: Plant | None = None) -> Rollout:
     """
     Run the sampled-data loop shared by every feedback law.
 
@@ -178,17 +214,24 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Ro
     measurement_noise : array_like (N, 3) or (B, N, 3), optional
         Odometry noise ``n_k``: the law sees ``q_k + n_k`` while the robot moves
         from the true ``q_k``.
+    plant : Plant, optional
+        Per-rollout initial poses, robots and noise (its noise adds to
+        ``measurement_noise``).
 
     """
     B, N = batch, problem.n_steps
     robot, h = problem.robot, problem.h
     umax, clip = robot.max_wheel_speed, problem.saturation == "clip"
+    plant = plant or Plant()
+    if plant.size not in (None, B):
+        raise ValueError(f"plant has {plant.size} rollouts, the batch {B}")
+    T = plant.wheel_to_twist  # (B, 2, 2) or None
     states = np.empty((N + 1, B, 3))
     inputs = np.empty((N, B, 2))
     raw = np.empty((N, B, 2))
-    states[0] = problem.q0
-    noise = None if measurement_noise is None else np.moveaxis(np.broadcast_to(
-        np.asarray(measurement_noise, float), (B, N, 3)), 1, 0)
+    states[0] = problem.q0 if plant.q0 is None else plant.q0
+    noise = _total_noise(measurement_noise, plant, B, N)
+    noise = None if noise is None else np.moveaxis(noise, 1, 0)
     for k in range(N):
         q = states[k]
         z = law(k, q if noise is None else q + noise[k])
@@ -198,9 +241,21 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None) -> Ro
             np.minimum(np.maximum(z, -umax, out=u), umax, out=u)
         else:
             u[...] = model.saturate(z, umax, "scale")
-        v, omega = model.wheels_to_twist(u, robot)  # elementwise: the same in any batch
+        if T is None:
+            v, omega = model.wheels_to_twist(u, robot)  # elementwise: the same in any batch
+        else:
+            v, omega = model.wheels_to_twist_by(u, T)
         model.arc_step_into(q, v, omega, h, states[k + 1])
     return Rollout(np.moveaxis(states, 0, 1), np.moveaxis(inputs, 0, 1), np.moveaxis(raw, 0, 1))
+
+
+def _total_noise(measurement_noise, plant: Plant, B: int, N: int):
+    """``measurement_noise`` plus the plant's, broadcast to (B, N, 3); None when both are."""
+    parts = [np.broadcast_to(np.asarray(n, float), (B, N, 3))
+             for n in (measurement_noise, plant.measurement_noise) if n is not None]
+    if not parts:
+        return None
+    return parts[0] if len(parts) == 1 else parts[0] + parts[1]
 
 
 def lti_law(problem: Problem, K):
@@ -224,7 +279,8 @@ def lti_law(problem: Problem, K):
     return law
 
 
-def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_noise=None) -> Rollout:
+def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_noise=None,
+             plant: Plant | None = None) -> Rollout:
     """
     Roll the closed loop ``u_k = sat(u_ff,k + K phi(q_k, r_k))`` forward for every gain.
 
@@ -238,22 +294,31 @@ def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_nois
         Also return the per-step Jacobians needed by :func:`adjoint.value_and_grad`.
     measurement_noise : array_like (N, 3) or (B, N, 3), optional
         Odometry noise ``n_k``: the law sees ``q_k + n_k`` (``u_k = sat(K phi(q_k + n_k))``)
-        while the robot moves from the true ``q_k``. For evaluation only (no Jacobians).
+        while the robot moves from the true ``q_k``. With a fixed realisation the loop is
+        still a smooth map of K, and the Jacobians are those of that map: ``phi`` and
+        ``dphi`` at the measured pose ``q_k + n_k``.
+    plant : Plant, optional
+        Per-rollout initial poses, robots and noise (:class:`Plant`).
 
     """
     K = as_batch(K, problem.features)
-    if measurement_noise is not None and with_jacobians:
-        raise ValueError("measurement_noise is for evaluation; the adjoint assumes exact feedback")
+    B, N = K.shape[0], problem.n_steps
     feats, rows = problem.features, problem.reference_rows
-    ro = closed_loop(problem, lti_law(problem, K), K.shape[0], measurement_noise)
+    ro = closed_loop(problem, lti_law(problem, K), B, measurement_noise, plant)
     if with_jacobians:
-        ro.jac = step_jacobians(problem, ro.states, ro.inputs, ro.raw_inputs)
-        ro.jac["phi"] = feats.value(ro.states[:, :-1], rows[None, :-1])
-        ro.jac["dphi"] = feats.jacobian(ro.states[:, :-1], rows[None, :-1])
+        T = None if plant is None else plant.wheel_to_twist
+        ro.jac = step_jacobians(problem, ro.states, ro.inputs, ro.raw_inputs, wheel_to_twist=T)
+        seen = ro.states[:, :-1]
+        noise = _total_noise(measurement_noise, plant or Plant(), B, N)
+        if noise is not None:
+            seen = seen + noise
+        ro.jac["phi"] = feats.value(seen, rows[None, :-1])
+        ro.jac["dphi"] = feats.jacobian(seen, rows[None, :-1])
     return ro
 
 
-def step_jacobians(problem: Problem, states, inputs, raw_inputs=None) -> dict:
+def step_jacobians(problem: Problem, states, inputs, raw_inputs=None,
+                   wheel_to_twist=None) -> dict:
     r"""
     Jacobians of the plant and the saturation at every step, vectorised over (N, B).
 
@@ -267,12 +332,18 @@ def step_jacobians(problem: Problem, states, inputs, raw_inputs=None) -> dict:
     - ``C_k`` (key ``"C"``, shape (3, 2, N, B)).
 
     ``raw_inputs`` None means no saturation (``S = I``, an open-loop input sequence).
+    ``wheel_to_twist`` (B, 2, 2): each rollout's robot (:class:`Plant`; None: nominal).
     The law's own Jacobian (``dphi``, ``dz/dq``) is added by the caller that knows the law.
     """
     robot, h = problem.robot, problem.h
-    T = robot.wheel_to_twist
     Q = np.moveaxis(states, 1, 0)[:-1]  # (N, B, 3), a view when states is step-major
-    v, omega = model.wheels_to_twist(np.moveaxis(inputs, 1, 0), robot)
+    U = np.moveaxis(inputs, 1, 0)
+    if wheel_to_twist is None:
+        T = robot.wheel_to_twist
+        v, omega = model.wheels_to_twist(U, robot)
+    else:
+        T = np.moveaxis(wheel_to_twist, 0, -1)  # (2, 2, B): broadcasts over (N, B)
+        v, omega = model.wheels_to_twist_by(U, wheel_to_twist)
     a, Btw = model.arc_jacobians(Q[..., 2], v, omega, h)  # (2, N, B), (3, 2, N, B)
     Bu = _times_constant(Btw, T)  # d q_next / d u = (d q_next / d [v, omega]) T
     if raw_inputs is None:
@@ -289,7 +360,7 @@ def step_jacobians(problem: Problem, states, inputs, raw_inputs=None) -> dict:
 
 
 def _times_constant(X, T):
-    """``X @ T`` for X component-major (a, 2, ...) and a constant 2x2 matrix T."""
+    """``X @ T`` for X component-major (a, 2, ...) and a 2x2 T (or (2, 2, B) per rollout)."""
     out = np.empty(X.shape)
     for j in range(2):
         out[:, j] = X[:, 0] * T[0, j] + X[:, 1] * T[1, j]

@@ -20,11 +20,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import yaml
 
+from .ensemble import MAX_MEMBERS, OBJECTIVES, EnsembleSpec
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .feedforward import FEEDFORWARD_MODES
 from .model import SATURATION_MODES, RobotParams
 from .trajectory import Circle, FigureEight, Line, Point, Samples, Trajectory, load_samples_csv
-from .validation import number
+from .validation import number, yaml_error_summary
 
 METHODS = ("lbfgs", "paper_gd", "paper_vectorized")
 MAX_STEPS = 200_000  # N above this is refused: the rollout stores N x 3 states per start
@@ -71,6 +72,12 @@ class SynthesisConfig:
         Half-width of the uniform distribution of the random starts' gains.
     R : float
         Weight of the ``kbar^T R kbar`` term of (10) (``paper_vectorized``), ``R = R I``.
+    ensemble : EnsembleSpec or None
+        ``lbfgs`` only: optimise one K over an ensemble of perturbed robots
+        (:mod:`ddmr_lti_controller.ensemble`); None: the nominal robot only.
+    warm_start : ndarray or None
+        The K of a related scenario (``synthesis.warm_start``: a gains file for the same
+        feature map), one more start of ``lbfgs`` (:mod:`ddmr_lti_controller.starts`).
 
     """
 
@@ -84,6 +91,8 @@ class SynthesisConfig:
     initial_gain: np.ndarray | None = None
     init_scale: float = 2.0
     R: float = 0.0
+    ensemble: EnsembleSpec | None = None
+    warm_start: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -293,9 +302,11 @@ def parse_feedback(node, path="feedback"):
     return features, saturation, feedforward
 
 
-def parse_synthesis(node, path="synthesis", n_features=3, default_bound=None) -> SynthesisConfig:
+def parse_synthesis(node, path="synthesis", n_features=3, default_bound=None,
+                    features: Features | None = None, base_dir: str = ".") -> SynthesisConfig:
     node = _mapping(node, path, ("method", "n_starts", "seed", "gain_bound", "max_iterations",
-                                 "tolerance", "step", "initial_gain", "init_scale", "R"))
+                                 "tolerance", "step", "initial_gain", "init_scale", "R",
+                                 "ensemble", "warm_start"))
     d = SynthesisConfig()
     kw = {"method": _choice(node.get("method", d.method), f"{path}.method", METHODS)}
     kw["n_starts"] = _number(node.get("n_starts", d.n_starts), f"{path}.n_starts", integer=True,
@@ -320,7 +331,87 @@ def parse_synthesis(node, path="synthesis", n_features=3, default_bound=None) ->
         bound = kw.get("gain_bound", default_bound)
         if bound is not None and np.any(np.abs(kw["initial_gain"]) > bound):
             _fail(f"{path}.initial_gain", f"entries exceed gain_bound {bound}")
+    if node.get("ensemble") is not None:
+        if kw["method"] != "lbfgs":
+            _fail(f"{path}.ensemble", f"needs method lbfgs, got {kw['method']!r}")
+        kw["ensemble"] = parse_ensemble(node["ensemble"], f"{path}.ensemble")
+    if node.get("warm_start") is not None:
+        kw["warm_start"] = _warm_start(node["warm_start"], f"{path}.warm_start", features,
+                                       base_dir)
     return SynthesisConfig(**kw)
+
+
+def _warm_start(value, path, features, base_dir) -> np.ndarray:
+    """Return the K of the gains file ``value`` (relative to the scenario), same features."""
+    from .gains import GainsFileError, load_gains  # noqa: PLC0415 - gains imports no scenario
+
+    if not isinstance(value, str) or not value:
+        _fail(path, f"expected the path of a gains file, got {value!r}")
+    try:
+        gains = load_gains(os.path.join(base_dir, os.path.expanduser(value)))
+    except GainsFileError as exc:
+        _fail(path, str(exc))
+    if features is not None and gains.features != features:
+        _fail(path, f"the file is for features {gains.features.kind} "
+                    f"{list(gains.features.observed)}, the scenario uses {features.kind} "
+                    f"{list(features.observed)}")
+    return np.asarray(gains.K, float)
+
+
+def _scale_range(value, path):
+    lo, hi = _vector(value, path, 2, positive=True)
+    if lo > hi:
+        _fail(path, f"expected [low, high] with low <= high, got {value!r}")
+    return float(lo), float(hi)
+
+
+def parse_ensemble(node, path="synthesis.ensemble") -> EnsembleSpec:
+    """Validate a ``synthesis.ensemble`` block (:class:`ensemble.EnsembleSpec`)."""
+    node = _mapping(node, path, ("members", "seed", "include_nominal", "initial_poses",
+                                 "wheel_radius_scale", "wheel_base_scale", "odometry_noise",
+                                 "objective", "alpha", "held_out"))
+    d = EnsembleSpec()
+    kw = {"members": _number(node.get("members", d.members), f"{path}.members", integer=True,
+                             low=1, high=MAX_MEMBERS),
+          "seed": _number(node.get("seed", d.seed), f"{path}.seed", integer=True, low=0,
+                          high=2**32 - 1),
+          "held_out": _number(node.get("held_out", d.held_out), f"{path}.held_out",
+                              integer=True, low=1, high=100_000),
+          "objective": _choice(node.get("objective", d.objective), f"{path}.objective",
+                               OBJECTIVES)}
+    include = node.get("include_nominal", d.include_nominal)
+    if not isinstance(include, bool):
+        _fail(f"{path}.include_nominal", f"expected true or false, got {include!r}")
+    kw["include_nominal"] = include
+    alpha = _number(node.get("alpha", d.alpha), f"{path}.alpha", positive=True)
+    if alpha > 1.0:
+        _fail(f"{path}.alpha", f"must be in (0, 1], got {alpha}")
+    kw["alpha"] = alpha
+    poses = node.get("initial_poses")
+    where = f"{path}.initial_poses"
+    if isinstance(poses, list):
+        if not poses:
+            _fail(where, "an empty list gives no members; give at least one pose or leave it out")
+        kw["initial_poses"] = np.array([_vector(q, f"{where}[{i}]", 3)
+                                        for i, q in enumerate(poses)])
+    elif isinstance(poses, dict):
+        box = _mapping(poses, where, ("low", "high", "count"), ("low", "high", "count"))
+        low = _vector(box["low"], f"{where}.low", 3)
+        high = _vector(box["high"], f"{where}.high", 3)
+        if np.any(low > high):
+            _fail(where, "low must be <= high in every component")
+        kw["initial_pose_box"] = np.array([low, high])
+        kw["initial_pose_count"] = _number(box["count"], f"{where}.count", integer=True, low=1,
+                                           high=MAX_MEMBERS)
+    elif poses is not None:
+        _fail(where, f"expected a list of poses or a mapping with low, high, count, got {poses!r}")
+    for key in ("wheel_radius_scale", "wheel_base_scale"):
+        if node.get(key) is not None:
+            kw[key] = _scale_range(node[key], f"{path}.{key}")
+    if node.get("odometry_noise") is not None:
+        sp, sth = _vector(node["odometry_noise"], f"{path}.odometry_noise", 2, nonnegative=True)
+        kw["odometry_noise"] = (float(sp), float(sth))
+    return EnsembleSpec(**kw)
 
 
 def parse_gain_matrix(value, path, n_features) -> np.ndarray:
@@ -366,7 +457,8 @@ def parse_scenario(doc, source: str | None = None) -> Scenario:
     features, saturation, feedforward = parse_feedback(doc.get("feedback", {}))
     default_bound = DEFAULT_GAIN_BOUND["reference" if features.uses_reference else "pose"]
     synthesis = parse_synthesis(doc.get("synthesis", {}), n_features=features.dim,
-                                default_bound=default_bound)
+                                default_bound=default_bound, features=features,
+                                base_dir=base_dir)
     return Scenario(robot=robot, trajectory=trajectory, initial_pose=q0, duration=duration,
                     control_period=h, P=P, Q=Q, features=features, saturation=saturation,
                     synthesis=synthesis, source=source, document=doc, feedforward=feedforward)
@@ -387,7 +479,8 @@ def loads_scenario(text: str, source: str | None = None) -> Scenario:
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ScenarioError(f"{source or 'scenario'}: invalid YAML: {exc}") from None
+        raise ScenarioError(f"{source or 'scenario'}: invalid YAML: "
+                            f"{yaml_error_summary(exc)}") from None
     # not covered: exotic YAML
     except (ValueError, TypeError, OverflowError, RecursionError) as exc:  # pragma: no cover
         raise ScenarioError(f"{source or 'scenario'}: invalid YAML: {exc}") from None

@@ -87,6 +87,13 @@ class Simulator:
         ``[sigma_position m, sigma_heading rad]`` of the measured pose.
     seed : int
         Seed of the noise (re-applied by :meth:`reset`).
+    wheel_radius_scale : array_like (2,)
+        ``[s_R, s_L]``: the simulated wheels have radii ``s_R r`` and ``s_L r``.
+    wheel_base_scale : float
+        The simulated wheel base is ``b l``. The commands are still turned into wheel
+        speeds with the nominal ``r`` and ``l`` of ``robot`` (a motor driver knows only
+        those); the robot then moves by :func:`model.mismatched_wheel_to_twist`. At the
+        default 1 the plant is exactly the nominal model.
 
     """
 
@@ -96,8 +103,15 @@ class Simulator:
     def __init__(self, robot: model.RobotParams, saturation: str = "clip",
                  initial_pose=(-1.5, 0.0, 0.0), control_period: float = 0.4, rate: float = 50.0,
                  max_time_step: float = 0.1, cmd_timeout: float = 0.5, odom_noise=(0.0, 0.0),
-                 seed: int = 0):
+                 seed: int = 0, wheel_radius_scale=(1.0, 1.0), wheel_base_scale: float = 1.0):
         self.robot = robot
+        self.wheel_radius_scale = tuple(float(v) for v in wheel_radius_scale)
+        self.wheel_base_scale = float(wheel_base_scale)
+        #: wheel-to-twist matrix of the simulated robot; None: the nominal model
+        self.plant = None
+        if self.wheel_radius_scale != (1.0, 1.0) or self.wheel_base_scale != 1.0:
+            self.plant = model.mismatched_wheel_to_twist(robot, self.wheel_radius_scale,
+                                                         self.wheel_base_scale)
         self.saturation = saturation
         self.initial_pose = np.array(initial_pose, dtype=float)  # [m, m, rad]
         self.control_period = float(control_period)  # [s]
@@ -190,7 +204,7 @@ class Simulator:
         """
         u = self.wheels_for(v, omega)
         self.u = np.zeros(2) if u is None else u
-        self.q = model.step(self.q, self.u, self.robot, self.control_period)
+        self.q = model.step(self.q, self.u, self.robot, self.control_period, self.plant)
         self.steps += 1
         return u is not None
 
@@ -212,7 +226,7 @@ class Simulator:
             tick.u = np.zeros(2)
             tick.went_stale = not self.stale
             self.stale = True
-        self.q = model.step(self.q, tick.u, self.robot, dt)
+        self.q = model.step(self.q, tick.u, self.robot, dt, self.plant)
         return tick
 
     # -------------------------------------------------------------- measurement

@@ -18,6 +18,10 @@ Offline synthesis of the constant gain K (the paper's Sec. III), three ways.
     projected L-BFGS over the same box run for all starts at once (every
     function evaluation is one batched rollout of all active starts); optionally
     (``polish=True``) a final polish of the best start by SciPy's L-BFGS-B.
+    With ``synthesis.ensemble`` it minimises the mean, CVaR or max of J over an
+    ensemble of perturbed robots instead (:mod:`ensemble`), every start on every
+    member in one batched rollout; the result is still one K, judged on held-out
+    members.
 
 Every method reports the same discrete J of :func:`rollout.cost`, so their
 results compare on one scale.
@@ -31,6 +35,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .adjoint import value_and_grad
+from .ensemble import EnsembleObjective, held_out_report
 from .costate import costate_gradient
 from .gains import Gains, write_gains
 from .optim import NonFiniteError, batched_projected_lbfgs, check_finite
@@ -80,18 +85,26 @@ class SynthesisResult:
     message: str = ""
     start_costs: list = field(default_factory=list)
     start_initial_costs: list = field(default_factory=list)
+    #: labels of the starts whose J is in ``start_initial_costs`` (``initial_gain`` first)
+    start_labels: list = field(default_factory=list)
+    #: ensemble synthesis only: the objective and the held-out report
+    #: (:func:`ensemble.held_out_report`); J, initial_J, cost_history are then the objective's
+    ensemble: dict | None = None
 
     def summary(self, problem: Problem) -> dict:
         """Return the JSON summary printed by ``ddmr-synthesize --json``."""
         m = metrics(problem, self.K)
-        return {"J": m["J"], "initial_J": self.initial_J, "E": m["E"],
-                "final_position_error": m["final_position_error"],
-                "max_wheel_speed": m["max_wheel_speed"], "K": self.K.tolist(),
-                "features": problem.features.kind, "observed": list(problem.features.observed),
-                "saturation": problem.saturation, "method": self.method,
-                "iterations": self.iterations, "rollouts": self.rollouts, "wall_s": self.wall_s,
-                "converged": self.converged, "message": self.message,
-                "cost_history": [float(c) for c in self.cost_history]}
+        out = {"J": m["J"], "initial_J": self.initial_J, "E": m["E"],
+               "final_position_error": m["final_position_error"],
+               "max_wheel_speed": m["max_wheel_speed"], "K": self.K.tolist(),
+               "features": problem.features.kind, "observed": list(problem.features.observed),
+               "saturation": problem.saturation, "method": self.method,
+               "iterations": self.iterations, "rollouts": self.rollouts, "wall_s": self.wall_s,
+               "converged": self.converged, "message": self.message,
+               "cost_history": [float(c) for c in self.cost_history]}
+        if self.ensemble is not None:
+            out["ensemble"] = self.ensemble
+        return out
 
 
 def _check_finite(J, grad, what):
@@ -196,14 +209,18 @@ def start_matrix(K0, n_starts: int, seed: int, init_scale: float, extra_starts=(
 def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
                     gain_bound: float = 50.0, max_iterations: int = 300,
                     tolerance: float | None = None, init_scale: float = 2.0,
-                    polish: bool = False, progress=None, extra_starts=()) -> SynthesisResult:
+                    polish: bool = False, progress=None, extra_starts=(),
+                    objective=None, prune_after: int = 10,
+                    prune_ratio: float = 2.0) -> SynthesisResult:
     """
     Multi-start L-BFGS on the exact adjoint gradient (method ``lbfgs``).
 
     The starts are those of :func:`start_matrix` (``K0``, ``extra_starts``, perturbations
     of these, uniform random gains), clipped into the box; all share one batched rollout
     per evaluation. With ``polish=True`` the best start is then polished by SciPy's
-    L-BFGS-B in the same box.
+    L-BFGS-B in the same box. ``objective`` (``K (B, 2, m) -> (f (B,), df/dK)``) replaces
+    the nominal J, e.g. :class:`ensemble.EnsembleObjective`. ``prune_after`` and
+    ``prune_ratio`` are those of :func:`optim.batched_projected_lbfgs`.
     """
     t0 = time.perf_counter()
     shape = np.shape(K0)
@@ -213,14 +230,17 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
     n_starts = X0.shape[0]
     gtol = 1e-5 if tolerance is None else tolerance
 
+    evaluate = objective or (lambda K: value_and_grad(problem, K))
+
     def fun(X):
-        J, G = value_and_grad(problem, X.reshape((-1,) + shape))
+        J, G = evaluate(X.reshape((-1,) + shape))
         return J, G.reshape(X.shape[0], n)
 
     J0, _ = fun(X0[:1 + len(extra_starts)])  # K0 and the principled starts, for the record
     try:
         opt = batched_projected_lbfgs(fun, X0, gain_bound, max_iterations=max_iterations,
-                                      gtol=gtol, progress=progress)
+                                      gtol=gtol, progress=progress, prune_after=prune_after,
+                                      prune_ratio=prune_ratio)
     except NonFiniteError as exc:
         raise SynthesisError(str(exc)) from None
     f, converged, history = opt.f, opt.converged, opt.history
@@ -298,24 +318,30 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
     problem = Problem.from_scenario(scenario)
     K0 = scenario.initial_gain()
     max_it = overrides.get("max_iterations") or cfg.max_iterations or DEFAULT_ITERATIONS[method]
+    if method != "lbfgs" and cfg.ensemble is not None:
+        raise SynthesisError(f"synthesis.ensemble needs method lbfgs, not {method}")
     if method == "lbfgs":
+        objective = None if cfg.ensemble is None else EnsembleObjective(problem, cfg.ensemble)
         extra = principled_starts(scenario) if starts is None else list(starts)
         bound = scenario.gain_bound
-        largest = max((float(np.max(np.abs(K))) for _, K in extra), default=0.0)
+        # the default box must hold the Kanayama starts (a tuned Kanayama law at a short
+        # period can exceed it): their J bounds the result. An explicit synthesis.gain_bound
+        # is kept and clips them; the other starts are clipped into the box in any case.
+        largest = max((float(np.max(np.abs(K))) for label, K in extra
+                       if label.startswith("kanayama")), default=0.0)
         clipped = []
         if cfg.gain_bound is None and largest > bound:
-            # the default box must hold the principled starts (a tuned Kanayama law at a short
-            # period can exceed it); an explicit synthesis.gain_bound is kept, and clips them
             bound = 2.0 * largest
-        elif largest > bound:
-            clipped = [label for label, K in extra if np.max(np.abs(K)) > bound]
+        clipped = [label for label, K in extra if np.max(np.abs(K)) > bound]
         result = lbfgs_synthesis(problem, K0, n_starts=overrides.get("n_starts", cfg.n_starts),
                                  seed=overrides.get("seed", cfg.seed),
                                  gain_bound=bound, max_iterations=max_it,
                                  tolerance=cfg.tolerance, init_scale=cfg.init_scale,
-                                 progress=progress, extra_starts=[K for _, K in extra])
+                                 progress=progress, extra_starts=[K for _, K in extra],
+                                 objective=objective)
+        labels = ["initial_gain"] + [label for label, _ in extra]
+        result.start_labels = labels
         if extra:
-            labels = ["initial_gain"] + [label for label, _ in extra]
             result.message += "; principled starts: " + ", ".join(
                 f"{label} J = {J:.6g}" for label, J in zip(labels, result.start_initial_costs))
             if bound != scenario.gain_bound:
@@ -323,7 +349,16 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
             if clipped:
                 result.message += (f"; starts clipped to synthesis.gain_bound = {bound:.6g}: "
                                    + ", ".join(clipped))
-            result.message += _kanayama_comparison(scenario, extra, result.J)
+            if objective is None:  # the ensemble's J is another quantity
+                result.message += _kanayama_comparison(scenario, extra, result.J)
+        if objective is not None:
+            spec = cfg.ensemble
+            result.ensemble = {"objective": spec.objective, "alpha": spec.alpha,
+                               "members": objective.members.count, "seed": spec.seed,
+                               "objective_value": result.J,
+                               "held_out": held_out_report(problem, result.K, spec)}
+            result.message += (f"; ensemble of {objective.members.count} members, "
+                               f"{spec.objective} J = {result.J:.6g}")
     elif method in ("paper_gd", "paper_vectorized"):
         step = overrides.get("step") or cfg.step or default_step(method, problem.robot)
         result = paper_gradient_descent(problem, K0, step=step,
@@ -367,6 +402,12 @@ def run_synthesis(scenario, gains_path: str | None = None, method: str | None = 
     if gains_path:
         header = (f"ddmr_lti_controller gains: method {result.method}, J = {summary['J']:.6g}, "
                   f"E = {summary['E']:.6g} m s\nscenario: {scenario.source or '-'}")
+        if result.ensemble is not None:
+            ens, held = result.ensemble, result.ensemble["held_out"]
+            header += (f"\nensemble: {ens['objective']} J = {ens['objective_value']:.6g} over "
+                       f"{ens['members']} members; held-out {held['members']}: mean "
+                       f"{held['mean_J']:.6g}, p95 {held['p95_J']:.6g}, worst "
+                       f"{held['worst_J']:.6g}, spectral radius {held['spectral_radius']:.3g}")
         write_gains(gains_path, Gains.for_scenario(scenario, result.K), header=header,
                     node_name=node_name)
         summary["gains_file"] = gains_path

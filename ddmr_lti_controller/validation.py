@@ -70,3 +70,19 @@ def number_problem(value, **rules):
     except ValueError as exc:
         return str(exc)
     return None
+
+
+def yaml_error_summary(exc: Exception) -> str:
+    """
+    Describe a YAML parse error by its kind and position, without quoting the text.
+
+    PyYAML's own message shows the offending line of the document; a node that reports
+    errors over a service must not echo a file's contents, so only the problem
+    (``"could not find expected ':'"``) and ``line L, column C`` are kept.
+    """
+    problem = getattr(exc, "problem", None)
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    if problem is None:
+        return type(exc).__name__
+    where = "" if mark is None else f" at line {mark.line + 1}, column {mark.column + 1}"
+    return f"{problem}{where}"

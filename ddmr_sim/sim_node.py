@@ -68,7 +68,8 @@ class EpuckSimNode(Node):
             setattr(self, attribute, p[name])
         self.sim = Simulator(RobotParams(p["wheel_radius"], p["wheel_base"], p["max_wheel_speed"]),
                              p["saturation"], p["initial_pose"], p["control_period"], p["rate"],
-                             p["max_time_step"], p["cmd_timeout"], p["odom_noise"], p["seed"])
+                             p["max_time_step"], p["cmd_timeout"], p["odom_noise"], p["seed"],
+                             p["wheel_radius_scale"], p["wheel_base_scale"])
         self.add_post_set_parameters_callback(self._on_parameters_set)
         # lockstep + use_stamped: answers to older odometry dropped
         self.stale_commands = 0
@@ -95,7 +96,10 @@ class EpuckSimNode(Node):
         self.get_logger().info(
             f"e-puck simulator ready ({mode}); r={p['wheel_radius']} m, l={p['wheel_base']} m, "
             f"u_max={p['max_wheel_speed']} rad/s, saturation={p['saturation']}, "
-            f"initial pose={list(p['initial_pose'])}")
+            f"initial pose={list(p['initial_pose'])}"
+            + ("" if self.sim.plant is None else
+               f"; plant mismatch: wheel radii x{list(p['wheel_radius_scale'])}, wheel base "
+               f"x{p['wheel_base_scale']}"))
 
     def _on_parameters_set(self, params) -> None:
         changes = {p.name: p.value for p in params}

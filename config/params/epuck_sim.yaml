@@ -19,6 +19,8 @@
     cmd_timeout: 0.5               # [s] real time: no command for this long -> wheels stop
     odom_noise: [0.0, 0.0]         # [sigma_position m, sigma_heading rad]
     seed: 0
+    wheel_radius_scale: [1.0, 1.0] # plant mismatch: simulated radii [s_R r, s_L r]
+    wheel_base_scale: 1.0          # plant mismatch: simulated wheel base b l
     use_stamped: false
     odom_frame: "odom"
     base_frame: "base_link"

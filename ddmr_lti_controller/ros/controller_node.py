@@ -51,7 +51,7 @@ from ..controller import ControllerCore, SettingError
 from ..features import Features
 from ..gains import GainsFileError, load_gains, validate_gain_vector
 from ..reference import ScenarioReference
-from ..resources import ResourceError, resolve_path
+from ..resources import ResourceError, resolve_confined
 
 NODE_NAME = "lti_controller"
 #: Period [s] of the odometry watchdog (resolution of ``odom_timeout``).
@@ -121,7 +121,8 @@ class LtiControllerNode(Node):
         from_file = {}
         if path:
             try:
-                from_file = load_gains(resolve_path(path), self.get_name()).parameters()
+                from_file = load_gains(resolve_confined(path, "gains_file"),
+                                       self.get_name()).parameters()
             except (GainsFileError, ResourceError) as exc:
                 raise InvalidParameterValueException("gains_file", path,
                                                      f"gains_file {exc}") from None
@@ -142,7 +143,8 @@ class LtiControllerNode(Node):
         if p["scenario_file"]:
             from ..scenario import ScenarioError, load_scenario
             try:
-                self._scenario = load_scenario(resolve_path(p["scenario_file"]))
+                self._scenario = load_scenario(resolve_confined(p["scenario_file"],
+                                                                "scenario_file"))
             except (ScenarioError, ResourceError) as exc:
                 raise InvalidParameterValueException("scenario_file", p["scenario_file"],
                                                      f"scenario_file {exc}") from None

@@ -5,6 +5,11 @@ The file must be made for the features, observation, feed-forward, robot and con
 period the node runs (:func:`ddmr_lti_controller.gains.load_compatible_gains`); its K,
 saturation and speed limit are then applied as one atomic parameter change, which the
 node's on-set callback validates. Any refusal names the reason, and the K in force stays.
+
+``gains_file`` is read-only, so a reload reads the file the node was started with, and a
+symbolic link put in its place that leads out of its folder is refused
+(:func:`resources.confined_path`). The answer names ``gains_file`` and the kind of
+failure; a YAML error gives its position, never the text around it.
 """
 from __future__ import annotations
 
@@ -12,7 +17,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from ..gains import GainsFileError, load_compatible_gains
-from ..resources import ResourceError, resolve_path
+from ..resources import ResourceError, resolve_confined
 
 #: Parameters a reload may change at runtime (the rest must match the running node).
 RELOADED = ("gain_matrix", "saturation", "max_wheel_speed")
@@ -32,9 +37,12 @@ class GainsReload:
         if not path:
             return False, "gains_file is not set"
         try:
-            gains = load_compatible_gains(resolve_path(path), node.get_name(), *self._running())
-        except (GainsFileError, ResourceError) as exc:
+            gains = load_compatible_gains(resolve_confined(path, "gains_file"), node.get_name(),
+                                          *self._running())
+        except ResourceError as exc:  # already names the parameter
             return False, f"{exc}; the previous K stays in force"
+        except GainsFileError as exc:
+            return False, f"gains_file {exc}; the previous K stays in force"
         result = node.set_parameters_atomically(
             [Parameter(name, value=value) for name, value in gains.parameters().items()
              if name in RELOADED])

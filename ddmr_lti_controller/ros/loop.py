@@ -159,7 +159,8 @@ class _Recorder:
 
 def run_loop(scenario, gains_path: str, *, realtime: bool = False, context=None,
              namespace: str = "", rate: float = REALTIME_RATE,
-             stall_timeout: float = STALL_TIMEOUT) -> LoopRun:
+             stall_timeout: float = STALL_TIMEOUT, simulator_overrides: dict | None = None
+             ) -> LoopRun:
     """
     Run simulator + controller in one executor and record ``scenario.n_steps`` periods.
 
@@ -180,6 +181,9 @@ def run_loop(scenario, gains_path: str, *, realtime: bool = False, context=None,
         Simulator tick rate [Hz] of the real-time mode.
     stall_timeout : float
         The run is aborted when no new odometry arrived for this long [s] (wall time).
+    simulator_overrides : dict, optional
+        More simulator parameters by name, e.g. ``{"wheel_base_scale": 1.095}`` for a
+        robot that differs from the one the gains were made for.
 
     Raises
     ------
@@ -206,7 +210,9 @@ def run_loop(scenario, gains_path: str, *, realtime: bool = False, context=None,
             controller_parameters(gains_path, realtime, scenario.source)))
         nodes.append(controller)
         nodes.append(EpuckSimNode(context=context, namespace=namespace, parameter_overrides=(
-            simulator_parameters(gains, scenario.initial_pose, h, realtime, rate))))
+            simulator_parameters(gains, scenario.initial_pose, h, realtime, rate)
+            + [Parameter(name, value=value)
+               for name, value in (simulator_overrides or {}).items()])))
         for node in nodes:
             executor.add_node(node)
         t_start = time.monotonic()

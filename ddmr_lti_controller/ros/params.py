@@ -273,6 +273,12 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
           range=(0.0, 1e3)),
     Param("seed", 0, "Seed of the odometry noise generator (re-applied on reset).", True,
           range=(0, 2**31 - 1)),
+    Param("wheel_radius_scale", [1.0, 1.0], "Plant mismatch: the simulated right and left "
+          "wheels have radii [s_R r, s_L r]; commands are still converted with the nominal r "
+          "(as a motor driver does). 1: the nominal robot.", True, length=2, range=(0.1, 10.0)),
+    Param("wheel_base_scale", 1.0, "Plant mismatch: the simulated wheel base is this times "
+          "wheel_base (the Webots e-puck needs 1.095 for its odometry).", True,
+          range=(0.1, 10.0)),
     Param("cmd_timeout", 0.5, "Real time: a command older than this [s] stops the wheels.",
           range=(1e-3, 3600.0)),
     Param("use_stamped", False, "Subscribe geometry_msgs/TwistStamped instead of Twist on "
@@ -287,7 +293,8 @@ CONTROLLER = ParamTable("lti_controller", _robot() + [
           "package://<pkg>/<path> and ~/ are resolved). At start its gain_matrix, features, "
           "observed, feedforward, saturation, wheel_radius, wheel_base, max_wheel_speed and "
           "control_period override these parameters; ~/reload_gains re-reads it. Without "
-          "gains_file, gain_matrix must be given.", check=path_value),
+          "gains_file, gain_matrix must be given. Fixed at start; a symbolic link to a file "
+          "outside its folder is refused.", True, check=path_value),
     Param("features", "pose", "Feature map phi: 'pose' (phi = C q), 'pose_affine' "
           "(phi = [C q, 1]), 'tracking_error' ([e_x, e_y, e_theta] in the robot frame) or "
           "'tracking_error_kanayama' (with v_r e_y, v_r sin e_theta, v_r (cos e_theta - 1)); the "
@@ -345,9 +352,12 @@ CONTROLLER = ParamTable("lti_controller", _robot() + [
 
 SYNTHESIS = ParamTable("gain_synthesis", [
     Param("scenario_file", "", "Scenario YAML to synthesize K for (read at every request; "
-          "package://<pkg>/<path> and ~/ are resolved).", check=path_value),
+          "package://<pkg>/<path> and ~/ are resolved). Fixed at start; a symbolic link to a "
+          "file outside its folder is refused.", True, check=path_value),
     Param("gains_file", "", "Gains file to write (atomically) and that the controllers reload "
-          "(package://<pkg>/<path> and ~/ are resolved).", check=path_value),
+          "(package://<pkg>/<path> and ~/ are resolved). Fixed at start; a symbolic link to a "
+          "file outside its folder is refused (never written through).", True,
+          check=path_value),
     Param("method", "lbfgs", "Synthesis method.", choices=METHODS),
     Param("n_starts", 0, "Starting gains of lbfgs (0: the scenario's synthesis.n_starts).",
           range=(0, 4096)),

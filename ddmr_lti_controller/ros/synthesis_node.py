@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 from .params import SYNTHESIS
 from .run import run_node
 from ..gains import GainsFileError
-from ..resources import ResourceError, resolve_path
+from ..resources import ResourceError, resolve_confined, resolve_path
 from ..scenario import ScenarioError, load_scenario
 from ..synthesis import SynthesisError, run_synthesis
 
@@ -129,19 +129,25 @@ class GainSynthesisNode(Node):
             outcome["message"] = "gains_file is not set"
             return
         controllers = [str(c) for c in self._param("controller_nodes")]
+        try:  # both paths fixed at start; a link out of their folder is refused
+            gains_path = resolve_confined(gains_file, "gains_file")
+            scenario_path = resolve_confined(scenario_file, "scenario_file")
+        except ResourceError as exc:
+            outcome["message"] = str(exc)
+            return
         try:
-            scenario = load_scenario(resolve_path(scenario_file))
+            scenario = load_scenario(scenario_path)
             self.get_logger().info(f"synthesizing K for {scenario_file} ({method})...")
-            summary, _, _ = run_synthesis(scenario, resolve_path(gains_file), method, n_starts,
+            summary, _, _ = run_synthesis(scenario, gains_path, method, n_starts,
                                           node_name=controllers[0])
-        except (ScenarioError, ResourceError) as exc:
-            outcome["message"] = f"scenario error: {exc}"
+        except ScenarioError as exc:
+            outcome["message"] = f"scenario_file: scenario error: {exc}"
             return
         except SynthesisError as exc:
             outcome["message"] = f"synthesis failed: {exc}"
             return
         except (OSError, GainsFileError) as exc:
-            outcome["message"] = f"cannot write {gains_file}: {exc}"
+            outcome["message"] = f"gains_file: cannot write {gains_file}: {exc}"
             return
         except Exception as exc:  # noqa: BLE001 - never let the worker die silently
             outcome["message"] = f"synthesis failed: {type(exc).__name__}: {exc}"

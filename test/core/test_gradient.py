@@ -111,5 +111,3 @@ def test_measurement_noise_enters_only_the_feedback():
     np.testing.assert_array_equal(noisy.states[0, 0], problem.q0)
     np.testing.assert_allclose(noisy.raw_inputs[0, 0] - clean.raw_inputs[0, 0], K @ noise[0],
                                atol=1e-12)
-    with pytest.raises(ValueError, match="measurement_noise"):
-        simulate(problem, K, with_jacobians=True, measurement_noise=noise)

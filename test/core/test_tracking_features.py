@@ -266,7 +266,8 @@ def test_synthesis_on_kanayama_features_is_never_worse_than_tuned_kanayama():
     tuned = kan.tune_kanayama(sc, textbook=kan.scenario_textbook_gains(sc, standstill=True))
     res, pb = synthesize(sc)
     assert "kanayama_tuned" in res.message
-    assert res.start_initial_costs[2] == pytest.approx(tuned.J, rel=1e-9)
+    tuned_start = res.start_labels.index("kanayama_tuned")
+    assert res.start_initial_costs[tuned_start] == pytest.approx(tuned.J, rel=1e-9)
     assert res.J <= tuned.J
     assert res.J < 0.99 * tuned.J  # and here it does better
     assert res.J == pytest.approx(float(cost(pb, simulate(pb, res.K).states)[0]), rel=1e-12)

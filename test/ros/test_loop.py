@@ -24,7 +24,8 @@ rclpy = pytest.importorskip("rclpy")
 
 from ddmr_lti_controller.gains import load_gains  # noqa: E402
 from ddmr_lti_controller.ros.loop import run_loop  # noqa: E402
-from ddmr_lti_controller.rollout import Problem, metrics  # noqa: E402
+from ddmr_lti_controller import model  # noqa: E402
+from ddmr_lti_controller.rollout import Plant, Problem, metrics, simulate  # noqa: E402
 from ddmr_lti_controller.scenario import load_scenario  # noqa: E402
 from ddmr_lti_controller.synthesis import run_synthesis  # noqa: E402
 from ddmr_lti_controller.tools import demo  # noqa: E402
@@ -81,6 +82,28 @@ def test_lockstep_with_error_features_reproduces_offline_prediction(ros_context,
     assert deviation.max() < 1e-6, deviation.max()
     np.testing.assert_allclose(run.inputs, offline["inputs"], atol=1e-6)
     assert np.max(np.abs(offline["inputs"])) == gains.robot.max_wheel_speed  # it saturates
+
+
+def test_lockstep_against_a_mismatched_simulator_reproduces_the_member_prediction(
+        ros_context, tmp_path):
+    """
+    ``wheel_radius_scale`` / ``wheel_base_scale`` of the simulator are the ensemble's plant.
+
+    The DDS loop with a mismatched simulated robot follows the offline rollout of the same
+    member (:class:`rollout.Plant`), and not the nominal prediction.
+    """
+    scenario = load_scenario(write_scenario(tmp_path, duration=20.0, n_starts=4))
+    gains_path, gains = synthesized(scenario, tmp_path)
+    scales, base = [1.03, 0.97], 1.095
+    run = run_loop(scenario, gains_path, context=ros_context, namespace="/test_mismatch",
+                   simulator_overrides={"wheel_radius_scale": scales, "wheel_base_scale": base})
+    pb = Problem.from_scenario(scenario)
+    T = model.mismatched_wheel_to_twist(gains.robot, scales, base)
+    member = simulate(pb, gains.K, plant=Plant(wheel_to_twist=T[None])).states[0]
+    nominal = simulate(pb, gains.K).states[0]
+    assert run.steps == scenario.n_steps
+    assert np.max(np.linalg.norm(run.states[:, :2] - member[:, :2], axis=1)) < 1e-6
+    assert np.max(np.linalg.norm(run.states[:, :2] - nominal[:, :2], axis=1)) > 0.01
 
 
 def test_realtime_final_position_within_2cm_of_prediction(ros_context, tmp_path):

@@ -47,8 +47,9 @@ def setup(ros_context, tmp_path):
         h.close()
 
 
-def start_synthesis(h: ControllerHarness, **params) -> GainSynthesisNode:
-    node = GainSynthesisNode(context=h.context,
+def start_synthesis(h: ControllerHarness, node_name: str = "gain_synthesis",
+                    **params) -> GainSynthesisNode:
+    node = GainSynthesisNode(context=h.context, node_name=node_name,
                              parameter_overrides=[Parameter(k, value=v)
                                                   for k, v in params.items()])
     h.add(node)
@@ -124,23 +125,29 @@ def test_failing_synthesis_leaves_file_byte_identical(setup, tmp_path, monkeypat
     synth = start_synthesis(h, scenario_file=str(bad_scenario), gains_file=gains_path)
 
     reply = h.call(Trigger, SERVICE, Trigger.Request(), timeout=SYNTH_WAIT)
-    assert not reply.success and "scenario error" in reply.message and "duration" in reply.message
-    synth.set_parameters([Parameter("scenario_file", value=str(tmp_path / "missing.yaml"))])
-    reply = h.call(Trigger, SERVICE, Trigger.Request(), timeout=SYNTH_WAIT)
+    assert not reply.success and reply.message.startswith("scenario_file: scenario error")
+    assert "duration" in reply.message
+    # scenario_file is read-only: another node for another file
+    missing = start_synthesis(h, "gain_synthesis_missing",
+                              scenario_file=str(tmp_path / "missing.yaml"), gains_file=gains_path)
+    reply = h.call(Trigger, "/gain_synthesis_missing/synthesize", Trigger.Request(),
+                   timeout=SYNTH_WAIT)
     assert not reply.success and "cannot read" in reply.message
 
     def diverging(*args, **kwargs):
         raise SynthesisError("synthesis produced a gain whose cost is not finite")
 
     monkeypatch.setattr(synthesis_node, "run_synthesis", diverging)
-    synth.set_parameters([Parameter("scenario_file", value=scenario)])
-    reply = h.call(Trigger, SERVICE, Trigger.Request(), timeout=SYNTH_WAIT)
+    good = start_synthesis(h, "gain_synthesis_good", scenario_file=scenario, gains_file=gains_path)
+    reply = h.call(Trigger, "/gain_synthesis_good/synthesize", Trigger.Request(),
+                   timeout=SYNTH_WAIT)
     assert not reply.success and "not finite" in reply.message
 
     assert open(gains_path, "rb").read() == before
     np.testing.assert_array_equal(ctrl.K, K_A)
-    assert synth.last_reload is None  # the controller was never asked to reload
-    assert not synth.busy
+    for node in (synth, missing, good):
+        assert node.last_reload is None  # the controller was never asked to reload
+        assert not node.busy
 
 
 @pytest.mark.parametrize("name,value", [("method", "newton"), ("n_starts", -1),

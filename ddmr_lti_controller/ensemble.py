@@ -1,0 +1,279 @@
+r"""
+Ensemble synthesis: one constant K that is good over many imperfect robots.
+
+The paper assumes exact wheel geometry and noise-free full-state feedback. A real robot
+has neither: its wheel radii and wheel base differ from the data sheet, it starts where
+it was put down, and its odometry is noisy. An ensemble is a set of M *members*
+``i = 1..M``, each a simulated plant with
+
+- its initial pose ``q_0^i``;
+- per-wheel radius scales ``[s_R, s_L]`` and a wheel-base scale ``b``
+  (:func:`model.mismatched_wheel_to_twist`);
+- one realisation ``n_k^i ~ N(0, diag(sigma_p^2, sigma_p^2, sigma_theta^2))`` of odometry
+  noise per step.
+
+The controller is the nominal one: it turns ``K phi`` into wheel speeds and its
+feed-forward from the nominal geometry; only the robot that moves is the member. With
+``J_i(K)`` the cost (12) of member i, the synthesis minimises one of
+
+.. math::
+
+    \bar J(K) = \frac1M \sum_i J_i(K) \quad (\texttt{mean}), \qquad
+    \max_i J_i(K) \quad (\texttt{max}), \qquad
+    \mathrm{CVaR}_\alpha(K) = \frac{1}{\alpha M} \sum_{j=1}^{M} c_j J_{(j)}(K)
+    \quad (\texttt{cvar}),
+
+where ``J_(1) >= J_(2) >= ...`` are the members' costs sorted down and
+``c_j = min(1, max(0, alpha M - (j - 1)))`` weighs the worst ``alpha M`` members (the
+empirical conditional value at risk; ``alpha = 1`` is the mean, ``alpha = 1/M`` the max).
+Each objective is a weighted sum ``sum_i c_i J_i`` with weights that are constant where
+the order of the ``J_i`` does not change, so its gradient ``sum_i c_i dJ_i/dK`` is exact
+there; every ``dJ_i/dK`` is the adjoint of :mod:`adjoint` with the member's fixed noise
+realisation (a fixed realisation keeps the loop a smooth map of K). Members times starts
+run in one batched rollout.
+
+The members are drawn from a seeded stream; the held-out members that the result is
+judged on come from another stream of the same seed (:func:`draw_members` with
+``stream = 1``), so a K is never reported on the members it was fitted to.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import model
+from .adjoint import value_and_grad
+from .rollout import Plant, Problem, as_batch, cost, lti_law, metrics, simulate
+
+OBJECTIVES = ("mean", "cvar", "max")
+#: A member whose final position error exceeds this [m] counts as diverged.
+DIVERGENCE_DISTANCE = 0.5
+#: Most members of one ensemble (members times starts run in one batch).
+MAX_MEMBERS = 4096
+
+
+@dataclass(frozen=True)
+class EnsembleSpec:
+    """
+    The ``synthesis.ensemble`` block of a scenario (validated by :mod:`scenario`).
+
+    Attributes
+    ----------
+    members : int
+        M, the members the synthesis optimises over (the nominal robot included when
+        ``include_nominal``).
+    seed : int
+        Seed of the members (training stream 0, held-out stream 1).
+    include_nominal : bool
+        Member 0 is the nominal robot from the scenario's initial pose, without noise.
+    initial_poses : ndarray (P, 3) or None
+        Poses the members start from, in turn (None: the scenario's initial pose).
+    initial_pose_box : ndarray (2, 3) or None
+        ``[low, high]`` of uniformly drawn initial poses (instead of a list).
+    initial_pose_count : int
+        Number of poses drawn from the box (each member takes one in turn).
+    wheel_radius_scale : (float, float) or None
+        Range of the per-wheel radius scales, drawn uniformly and independently per wheel.
+    wheel_base_scale : (float, float) or None
+        Range of the wheel-base scale, drawn uniformly.
+    odometry_noise : (float, float) or None
+        ``[sigma_position m, sigma_heading rad]`` of the odometry noise.
+    objective : {'mean', 'cvar', 'max'}
+    alpha : float
+        Level of ``cvar`` in (0, 1]: the fraction of worst members averaged.
+    held_out : int
+        Members of the held-out report.
+
+    """
+
+    members: int = 32
+    seed: int = 0
+    include_nominal: bool = True
+    initial_poses: np.ndarray | None = None
+    initial_pose_box: np.ndarray | None = None
+    initial_pose_count: int = 8
+    wheel_radius_scale: tuple | None = None
+    wheel_base_scale: tuple | None = None
+    odometry_noise: tuple | None = None
+    objective: str = "mean"
+    alpha: float = 0.2
+    held_out: int = 200
+
+
+@dataclass(frozen=True)
+class Members:
+    """
+    Drawn members: what differs from the nominal scenario, one row per member.
+
+    Attributes
+    ----------
+    q0 : ndarray (M, 3)
+    wheel_radius_scale : ndarray (M, 2)
+        ``[s_R, s_L]``.
+    wheel_base_scale : ndarray (M,)
+    noise : ndarray (M, N, 3) or None
+    wheel_to_twist : ndarray (M, 2, 2)
+        The members' robots (:func:`model.mismatched_wheel_to_twist`).
+
+    """
+
+    q0: np.ndarray
+    wheel_radius_scale: np.ndarray
+    wheel_base_scale: np.ndarray
+    noise: np.ndarray | None
+    wheel_to_twist: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return self.q0.shape[0]
+
+    def plant(self, repeats: int = 1) -> Plant:
+        """Return the members as a :class:`rollout.Plant`, the whole set ``repeats`` times over."""
+        def tile(a):
+            return None if a is None else np.tile(a, (repeats,) + (1,) * (a.ndim - 1))
+        return Plant(q0=tile(self.q0), wheel_to_twist=tile(self.wheel_to_twist),
+                     measurement_noise=tile(self.noise))
+
+
+def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int = 0,
+                 include_nominal: bool | None = None) -> Members:
+    """
+    Draw ``count`` members of ``spec`` for ``problem`` from the seeded ``stream``.
+
+    Stream 0 holds the synthesis members, stream 1 the held-out ones. With
+    ``include_nominal`` (default: the spec's, on stream 0 only) member 0 is the nominal
+    robot from ``problem.q0`` without noise.
+    """
+    if count < 1:
+        raise ValueError(f"an ensemble needs at least one member, got {count}")
+    if include_nominal is None:
+        include_nominal = spec.include_nominal and stream == 0
+    rng = np.random.default_rng(np.random.SeedSequence([int(spec.seed), int(stream)]))
+    N = problem.n_steps
+    if spec.initial_poses is not None:
+        poses = np.asarray(spec.initial_poses, float)
+    elif spec.initial_pose_box is not None:
+        low, high = np.asarray(spec.initial_pose_box, float)
+        poses = rng.uniform(low, high, size=(spec.initial_pose_count, 3))
+    else:
+        poses = np.asarray(problem.q0, float)[None]
+    q0 = poses[np.arange(count) % poses.shape[0]]
+    s = np.ones((count, 2))
+    if spec.wheel_radius_scale is not None:
+        s = rng.uniform(*spec.wheel_radius_scale, size=(count, 2))
+    b = np.ones(count)
+    if spec.wheel_base_scale is not None:
+        b = rng.uniform(*spec.wheel_base_scale, size=count)
+    noise = None
+    if spec.odometry_noise is not None and any(v > 0.0 for v in spec.odometry_noise):
+        sp, sth = spec.odometry_noise
+        noise = rng.standard_normal((count, N, 3)) * np.array([sp, sp, sth])
+    if include_nominal:
+        q0 = np.vstack([np.asarray(problem.q0, float)[None], q0[:-1]])
+        s[0], b[0] = 1.0, 1.0
+        if noise is not None:
+            noise[0] = 0.0
+    T = model.mismatched_wheel_to_twist(problem.robot, s, b)
+    return Members(q0=q0, wheel_radius_scale=s, wheel_base_scale=b, noise=noise,
+                   wheel_to_twist=T)
+
+
+def risk_weights(J: np.ndarray, objective: str, alpha: float = 1.0) -> np.ndarray:
+    r"""
+    Weights ``c`` (S, M) with ``objective = sum_i c_i J_i`` for each row of ``J`` (S, M).
+
+    ``mean``: ``1/M``; ``max``: 1 on the worst member; ``cvar``: the empirical CVaR at
+    level ``alpha`` (module docstring). Ties are broken by the member index.
+    """
+    J = np.asarray(J, float)
+    S, M = J.shape
+    if objective == "mean":
+        return np.full((S, M), 1.0 / M)
+    if objective == "max":
+        alpha = 1.0 / M
+    elif objective != "cvar":
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    if not 0.0 < alpha <= 1.0:
+        raise ValueError(f"alpha must be in (0, 1], got {alpha}")
+    tail = alpha * M  # number of members averaged (may be fractional)
+    order = np.argsort(-J, axis=1, kind="stable")
+    rank_weight = np.clip(tail - np.arange(M), 0.0, 1.0) / tail  # by rank, worst first
+    c = np.empty((S, M))
+    np.put_along_axis(c, order, np.broadcast_to(rank_weight, (S, M)), axis=1)
+    return c
+
+
+class EnsembleObjective:
+    """
+    ``K (S, 2, m) -> (objective (S,), gradient (S, 2, m))`` over the drawn members.
+
+    The callable that :func:`synthesis.lbfgs_synthesis` minimises instead of the nominal
+    J: each of the S gains is rolled out on every member, all S M rollouts in one batch.
+    """
+
+    def __init__(self, problem: Problem, spec: EnsembleSpec, members: Members | None = None):
+        self.problem, self.spec = problem, spec
+        self.members = members or draw_members(spec, problem, spec.members)
+        self._plants: dict = {}
+
+    def _plant(self, S: int) -> Plant:
+        if S not in self._plants:
+            self._plants = {S: self.members.plant(S)}  # keep only the latest batch size
+        return self._plants[S]
+
+    def member_costs(self, K) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``J`` (S, M) and ``dJ/dK`` (S, M, 2, m) of every gain on every member."""
+        K = as_batch(K, self.problem.features)
+        S, M = K.shape[0], self.members.count
+        J, G = value_and_grad(self.problem, np.repeat(K, M, axis=0), plant=self._plant(S))
+        return J.reshape(S, M), G.reshape((S, M) + K.shape[1:])
+
+    def __call__(self, K) -> tuple[np.ndarray, np.ndarray]:
+        J, G = self.member_costs(K)
+        c = risk_weights(J, self.spec.objective, self.spec.alpha)
+        return np.sum(c * J, axis=1), np.einsum("sm,smij->sij", c, G)
+
+
+def evaluate_members(problem: Problem, K, members: Members) -> dict:
+    """
+    Cost J and final position error [m] of one gain on each member (no gradient).
+
+    Returns ``{"J": (M,), "final_position_error": (M,)}``.
+    """
+    K = as_batch(K, problem.features)
+    if K.shape[0] != 1:
+        raise ValueError("evaluate_members() takes a single gain")
+    M = members.count
+    ro = simulate(problem, np.repeat(K, M, axis=0), plant=members.plant())
+    final = np.linalg.norm(ro.states[:, -1, :2] - problem.reference[-1, :2], axis=-1)
+    return {"J": cost(problem, ro.states), "final_position_error": final}
+
+
+def distribution(J: np.ndarray, final_error: np.ndarray) -> dict:
+    """Mean, 95th percentile and worst J, and divergences, of member results (plain floats)."""
+    J = np.asarray(J, float)
+    return {"members": int(J.size), "mean_J": float(np.mean(J)),
+            "p95_J": float(np.percentile(J, 95)), "worst_J": float(np.max(J)),
+            "divergences": int(np.sum(~(np.asarray(final_error) <= DIVERGENCE_DISTANCE)))}
+
+
+def held_out_report(problem: Problem, K, spec: EnsembleSpec) -> dict:
+    """
+    Judge one K on ``spec.held_out`` members of the held-out stream.
+
+    Returns the nominal J (no perturbation), the distribution over held-out members
+    (:func:`distribution`), their seed and stream, and the largest spectral radius of the
+    nominal loop linearised along the reference
+    (:func:`lower_bound.largest_linearised_spectral_radius`; above 1, errors grow).
+    """
+    # lower_bound brings scipy.optimize: imported here, so that loading a scenario (which
+    # parses EnsembleSpec) stays light for the controller node
+    from .lower_bound import largest_linearised_spectral_radius
+
+    members = draw_members(spec, problem, spec.held_out, stream=1)
+    ev = evaluate_members(problem, K, members)
+    report = {"nominal_J": metrics(problem, K)["J"], "seed": spec.seed, "stream": 1}
+    report.update(distribution(ev["J"], ev["final_position_error"]))
+    report["spectral_radius"] = largest_linearised_spectral_radius(problem, lti_law(problem, K))
+    return report
