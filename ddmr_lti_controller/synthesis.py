@@ -54,6 +54,13 @@ DEFAULT_ITERATIONS = {"lbfgs": 300, "paper_gd": 5000, "paper_vectorized": 5000}
 PAPER_GD_STEP = 2e-8
 
 
+#: Pruning of the multi-start L-BFGS (:func:`optim.batched_projected_lbfgs`): a start still
+#: above PRUNE_RATIO times the best after PRUNE_AFTER iterations stops. Pruning earlier
+#: (10 iterations, 2x) saved 25 % of the paper scenario's time but lost the best basin on
+#: 6 of 50 random scenarios (bench/bench_global.py); a good basin often starts high.
+PRUNE_AFTER, PRUNE_RATIO = 60, 5.0
+
+
 def default_step(method: str, robot) -> float:
     """Return the default ``epsilon`` of the paper methods (see :data:`PAPER_GD_STEP`)."""
     return PAPER_GD_STEP if method == "paper_gd" else PAPER_GD_STEP * 2.0 / robot.wheel_radius
@@ -189,8 +196,10 @@ def start_matrix(K0, n_starts: int, seed: int, init_scale: float, extra_starts=(
     Row 0 is ``K0``; then every gain of ``extra_starts``; the remaining rows (up to
     ``n_starts`` in all) alternate, when there are extra starts, between one of them times
     independent log-normal factors ``exp(N(0, spread^2))`` per entry, and uniform random
-    gains in ``[-init_scale, init_scale]`` (seeded). Without extra starts this is exactly
-    the paper-setting start set: ``K0`` and uniform random gains.
+    gains in ``[-s, s]`` (seeded). Without extra starts, ``s = init_scale`` (the
+    paper-setting start set: ``K0`` and uniform random gains); with them, the random
+    rows spread over scales, ``s = init_scale 10^U(-1, 1)``: on the error maps good gains
+    are tens to hundreds, on the pose maps a few units (``bench/bench_global.py``).
     """
     n = int(np.size(K0))
     rng = np.random.default_rng(seed)
@@ -199,10 +208,13 @@ def start_matrix(K0, n_starts: int, seed: int, init_scale: float, extra_starts=(
     extras = [np.ravel(K) for K in extra_starts]
     for i, K in enumerate(extras, start=1):
         X0[i] = K
+    scales = rng.uniform(-1.0, 1.0, size=X0.shape[0])  # drawn for every row: reproducible
     for i in range(1 + len(extras), X0.shape[0]):
         if extras and (i - len(extras)) % 2:
             base = extras[(i // 2) % len(extras)]
             X0[i] = base * np.exp(rng.normal(0.0, spread, size=n))
+        elif extras:
+            X0[i] *= 10.0 ** scales[i]
     return X0
 
 
@@ -210,8 +222,8 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
                     gain_bound: float = 50.0, max_iterations: int = 300,
                     tolerance: float | None = None, init_scale: float = 2.0,
                     polish: bool = False, progress=None, extra_starts=(),
-                    objective=None, prune_after: int = 10,
-                    prune_ratio: float = 2.0) -> SynthesisResult:
+                    objective=None, prune_after: int = PRUNE_AFTER,
+                    prune_ratio: float = PRUNE_RATIO) -> SynthesisResult:
     """
     Multi-start L-BFGS on the exact adjoint gradient (method ``lbfgs``).
 

@@ -310,10 +310,16 @@ def test_two_namespaced_robot_pairs_track_without_cross_talk(ros_context, tmp_pa
                                                                  for s in seen.values()),
                           START_WAIT + 120.0)
         assert done, {ns: max(s) for ns, s in seen.items()}
-        for ns in robots:  # one simulator and one controller on each robot's topics
-            assert probe.count_publishers(f"{ns}/odom") == 1
-            assert probe.count_publishers(f"{ns}/cmd_vel") == 1
-            assert probe.count_subscribers(f"{ns}/cmd_vel") == 1
+
+        def counts():
+            return {ns: (probe.count_publishers(f"{ns}/odom"),
+                         probe.count_publishers(f"{ns}/cmd_vel"),
+                         probe.count_subscribers(f"{ns}/cmd_vel")) for ns in robots}
+
+        # one simulator and one controller on each robot's topics; the probe's own view of
+        # the graph may lag the data that already flows between the others, so wait for it
+        spin_until(executor, lambda: all(c == (1, 1, 1) for c in counts().values()), START_WAIT)
+        assert all(c == (1, 1, 1) for c in counts().values()), counts()
     finally:
         executor.remove_node(probe)
         probe.destroy_node()
