@@ -84,9 +84,28 @@ def _two_loop(S, Y, rho, g, free):
     return -q * free
 
 
+def _merged(x, f, idx, stopped, tol: float) -> np.ndarray:
+    """
+    Return the starts of ``idx`` that sit on another start's point, no better there.
+
+    Start i is merged into start j (i stops) when ``max|x_i - x_j| <= tol (1 + max|x_j|)``
+    and ``f_i >= f_j``: both are in the same basin at the same point, and only one needs
+    to finish. ``stopped`` starts count as j too (a converged one is where i is heading).
+    """
+    if idx.size == 0 or tol <= 0.0:
+        return idx[:0]
+    xi = x[idx]
+    dist = np.max(np.abs(xi[:, None, :] - x[None, :, :]), axis=2)  # (a, B)
+    close = dist <= tol * (1.0 + np.max(np.abs(x), axis=1))[None, :]
+    close[np.arange(idx.size), idx] = False
+    worse = f[idx][:, None] > f[None, :]
+    tie = (f[idx][:, None] == f[None, :]) & (idx[:, None] > np.arange(x.shape[0])[None, :])
+    return idx[np.any(close & (worse | tie), axis=1)]
+
+
 def batched_projected_lbfgs(fun, x0, bound: float, max_iterations: int = 300, memory: int = 10,
                             gtol: float = 1e-5, ftol: float = 1e-9, prune_after: int = 10,
-                            prune_ratio: float = 2.0, progress=None):
+                            prune_ratio: float = 2.0, progress=None, merge_tol: float = 0.0):
     """
     Minimise B independent box-constrained problems with one batched function.
 
@@ -124,6 +143,9 @@ def batched_projected_lbfgs(fun, x0, bound: float, max_iterations: int = 300, me
         Iterations after which a start may be pruned.
     prune_ratio : float
         A start is pruned when its cost is above this times the best start's.
+    merge_tol : float
+        A start that reaches another one's point (within ``merge_tol`` relative, and no
+        better there) stops; 0 (default) never merges.
     progress : callable or None
         ``progress(iteration, best_f, evaluations)`` after each batched call.
 
@@ -217,6 +239,7 @@ def batched_projected_lbfgs(fun, x0, bound: float, max_iterations: int = 300, me
             best = np.min(f)
             prune = accd[(iters[accd] >= prune_after) & (f[accd] > prune_ratio * best)]
             stopped[prune] = True
+            stopped[_merged(x, f, accd[~stopped[accd]], stopped, merge_tol)] = True
             cont = accd[~stopped[accd]]
             if cont.size:
                 D[cont], alpha[cont] = new_directions(cont)

@@ -59,6 +59,9 @@ PAPER_GD_STEP = 2e-8
 #: (10 iterations, 2x) saved 25 % of the paper scenario's time but lost the best basin on
 #: 6 of 50 random scenarios (bench/bench_global.py); a good basin often starts high.
 PRUNE_AFTER, PRUNE_RATIO = 60, 5.0
+#: Starts that reach another start's point (relative distance below this, no better
+#: there) stop: several starts of one basin need only one to finish.
+MERGE_TOL = 1e-3
 
 
 def default_step(method: str, robot) -> float:
@@ -223,7 +226,8 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
                     tolerance: float | None = None, init_scale: float = 2.0,
                     polish: bool = False, progress=None, extra_starts=(),
                     objective=None, prune_after: int = PRUNE_AFTER,
-                    prune_ratio: float = PRUNE_RATIO) -> SynthesisResult:
+                    prune_ratio: float = PRUNE_RATIO,
+                    merge_tol: float = MERGE_TOL) -> SynthesisResult:
     """
     Multi-start L-BFGS on the exact adjoint gradient (method ``lbfgs``).
 
@@ -252,7 +256,7 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
     try:
         opt = batched_projected_lbfgs(fun, X0, gain_bound, max_iterations=max_iterations,
                                       gtol=gtol, progress=progress, prune_after=prune_after,
-                                      prune_ratio=prune_ratio)
+                                      prune_ratio=prune_ratio, merge_tol=merge_tol)
     except NonFiniteError as exc:
         raise SynthesisError(str(exc)) from None
     f, converged, history = opt.f, opt.converged, opt.history
