@@ -10,7 +10,11 @@ it was put down, and its odometry is noisy. An ensemble is a set of M *members*
 - per-wheel radius scales ``[s_R, s_L]`` and a wheel-base scale ``b``
   (:func:`model.mismatched_wheel_to_twist`);
 - one realisation ``n_k^i ~ N(0, diag(sigma_p^2, sigma_p^2, sigma_theta^2))`` of odometry
-  noise per step.
+  noise per step;
+- optionally its trajectory: with ``trajectories``, members are dealt in turn to the
+  scenario's own trajectory and the listed ones (same duration, period, weights and
+  features); a member on another trajectory starts from that trajectory's pose at t = 0
+  plus the member's offset from the scenario's reference start.
 
 The controller is the nominal one: it turns ``K phi`` into wheel speeds and its
 feed-forward from the nominal geometry; only the robot that moves is the member. With
@@ -84,6 +88,8 @@ class EnsembleSpec:
         Level of ``cvar`` in (0, 1]: the fraction of worst members averaged.
     held_out : int
         Members of the held-out report.
+    trajectories : tuple of Trajectory or None
+        More trajectories the members are dealt to (after the scenario's own).
 
     """
 
@@ -99,6 +105,7 @@ class EnsembleSpec:
     objective: str = "mean"
     alpha: float = 0.2
     held_out: int = 200
+    trajectories: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -115,6 +122,8 @@ class Members:
     noise : ndarray (M, N, 3) or None
     wheel_to_twist : ndarray (M, 2, 2)
         The members' robots (:func:`model.mismatched_wheel_to_twist`).
+    trajectory : ndarray (M,) of int
+        Index of each member's problem (0: the scenario's own trajectory).
 
     """
 
@@ -123,10 +132,24 @@ class Members:
     wheel_base_scale: np.ndarray
     noise: np.ndarray | None
     wheel_to_twist: np.ndarray
+    trajectory: np.ndarray | None = None
 
     @property
     def count(self) -> int:
         return self.q0.shape[0]
+
+    def groups(self) -> list:
+        """``[(problem index, member indices), ...]`` for every trajectory with members."""
+        t = np.zeros(self.count, int) if self.trajectory is None else self.trajectory
+        return [(int(g), np.flatnonzero(t == g)) for g in np.unique(t)]
+
+    def subset(self, idx) -> "Members":
+        """Return the members ``idx`` (an index array), in that order."""
+        return Members(q0=self.q0[idx], wheel_radius_scale=self.wheel_radius_scale[idx],
+                       wheel_base_scale=self.wheel_base_scale[idx],
+                       noise=None if self.noise is None else self.noise[idx],
+                       wheel_to_twist=self.wheel_to_twist[idx],
+                       trajectory=None if self.trajectory is None else self.trajectory[idx])
 
     def plant(self, repeats: int = 1) -> Plant:
         """Return the members as a :class:`rollout.Plant`, the whole set ``repeats`` times over."""
@@ -137,13 +160,14 @@ class Members:
 
 
 def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int = 0,
-                 include_nominal: bool | None = None) -> Members:
+                 include_nominal: bool | None = None, problems=None) -> Members:
     """
     Draw ``count`` members of ``spec`` for ``problem`` from the seeded ``stream``.
 
     Stream 0 holds the synthesis members, stream 1 the held-out ones. With
     ``include_nominal`` (default: the spec's, on stream 0 only) member 0 is the nominal
-    robot from ``problem.q0`` without noise.
+    robot from ``problem.q0`` without noise. ``problems`` (from :func:`member_problems`)
+    are the trajectories the members are dealt to; member i goes to ``i mod T``.
     """
     if count < 1:
         raise ValueError(f"an ensemble needs at least one member, got {count}")
@@ -175,8 +199,24 @@ def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int =
         if noise is not None:
             noise[0] = 0.0
     T = model.mismatched_wheel_to_twist(problem.robot, s, b)
+    trajectory = None
+    if problems is not None and len(problems) > 1:
+        trajectory = np.arange(count) % len(problems)
+        start = problem.reference[0]
+        for g in range(1, len(problems)):  # the same offset from that trajectory's start
+            on = trajectory == g
+            q0[on] = q0[on] - start + problems[g].reference[0]
     return Members(q0=q0, wheel_radius_scale=s, wheel_base_scale=b, noise=noise,
-                   wheel_to_twist=T)
+                   wheel_to_twist=T, trajectory=trajectory)
+
+
+def member_problems(scenario, problem: Problem | None = None) -> list:
+    """Return the compiled problems of the scenario's and ``ensemble.trajectories``' paths."""
+    problem = problem or Problem.from_scenario(scenario)
+    spec = scenario.synthesis.ensemble
+    extra = () if spec is None or not spec.trajectories else spec.trajectories
+    return [problem] + [Problem.from_scenario(scenario.with_changes(trajectory=t))
+                        for t in extra]
 
 
 def risk_weights(J: np.ndarray, objective: str, alpha: float = 1.0) -> np.ndarray:
@@ -212,22 +252,36 @@ class EnsembleObjective:
     J: each of the S gains is rolled out on every member, all S M rollouts in one batch.
     """
 
-    def __init__(self, problem: Problem, spec: EnsembleSpec, members: Members | None = None):
+    def __init__(self, problem: Problem, spec: EnsembleSpec, members: Members | None = None,
+                 problems=None):
         self.problem, self.spec = problem, spec
-        self.members = members or draw_members(spec, problem, spec.members)
+        self.problems = list(problems) if problems is not None else [problem]
+        self.members = members or draw_members(spec, problem, spec.members,
+                                               problems=self.problems)
+        self._groups = [(self.problems[g], idx, self.members.subset(idx))
+                        for g, idx in self.members.groups()]
         self._plants: dict = {}
 
-    def _plant(self, S: int) -> Plant:
-        if S not in self._plants:
-            self._plants = {S: self.members.plant(S)}  # keep only the latest batch size
+    def _plant(self, S: int) -> list:
+        if S not in self._plants:  # keep only the latest batch size
+            self._plants = {S: [m.plant(S) for _, _, m in self._groups]}
         return self._plants[S]
 
     def member_costs(self, K) -> tuple[np.ndarray, np.ndarray]:
-        """Return ``J`` (S, M) and ``dJ/dK`` (S, M, 2, m) of every gain on every member."""
+        """
+        Return ``J`` (S, M) and ``dJ/dK`` (S, M, 2, m) of every gain on every member.
+
+        One batched rollout per trajectory: all S gains on all of its members.
+        """
         K = as_batch(K, self.problem.features)
         S, M = K.shape[0], self.members.count
-        J, G = value_and_grad(self.problem, np.repeat(K, M, axis=0), plant=self._plant(S))
-        return J.reshape(S, M), G.reshape((S, M) + K.shape[1:])
+        J = np.empty((S, M))
+        G = np.empty((S, M) + K.shape[1:])
+        for (problem, idx, _), plant in zip(self._groups, self._plant(S)):
+            Jg, Gg = value_and_grad(problem, np.repeat(K, idx.size, axis=0), plant=plant)
+            J[:, idx] = Jg.reshape(S, idx.size)
+            G[:, idx] = Gg.reshape((S, idx.size) + K.shape[1:])
+        return J, G
 
     def __call__(self, K) -> tuple[np.ndarray, np.ndarray]:
         J, G = self.member_costs(K)
@@ -235,19 +289,24 @@ class EnsembleObjective:
         return np.sum(c * J, axis=1), np.einsum("sm,smij->sij", c, G)
 
 
-def evaluate_members(problem: Problem, K, members: Members) -> dict:
+def evaluate_members(problem: Problem, K, members: Members, problems=None) -> dict:
     """
     Cost J and final position error [m] of one gain on each member (no gradient).
 
+    ``problems``: the members' trajectories (:func:`member_problems`; default: ``problem``).
     Returns ``{"J": (M,), "final_position_error": (M,)}``.
     """
     K = as_batch(K, problem.features)
     if K.shape[0] != 1:
         raise ValueError("evaluate_members() takes a single gain")
-    M = members.count
-    ro = simulate(problem, np.repeat(K, M, axis=0), plant=members.plant())
-    final = np.linalg.norm(ro.states[:, -1, :2] - problem.reference[-1, :2], axis=-1)
-    return {"J": cost(problem, ro.states), "final_position_error": final}
+    problems = list(problems) if problems is not None else [problem]
+    J, final = np.empty(members.count), np.empty(members.count)
+    for g, idx in members.groups():
+        pb, sub = problems[g], members.subset(idx)
+        ro = simulate(pb, np.repeat(K, idx.size, axis=0), plant=sub.plant())
+        J[idx] = cost(pb, ro.states)
+        final[idx] = np.linalg.norm(ro.states[:, -1, :2] - pb.reference[-1, :2], axis=-1)
+    return {"J": J, "final_position_error": final}
 
 
 def distribution(J: np.ndarray, final_error: np.ndarray) -> dict:
@@ -258,7 +317,7 @@ def distribution(J: np.ndarray, final_error: np.ndarray) -> dict:
             "divergences": int(np.sum(~(np.asarray(final_error) <= DIVERGENCE_DISTANCE)))}
 
 
-def held_out_report(problem: Problem, K, spec: EnsembleSpec) -> dict:
+def held_out_report(problem: Problem, K, spec: EnsembleSpec, problems=None) -> dict:
     """
     Judge one K on ``spec.held_out`` members of the held-out stream.
 
@@ -271,9 +330,13 @@ def held_out_report(problem: Problem, K, spec: EnsembleSpec) -> dict:
     # parses EnsembleSpec) stays light for the controller node
     from .lower_bound import largest_linearised_spectral_radius
 
-    members = draw_members(spec, problem, spec.held_out, stream=1)
-    ev = evaluate_members(problem, K, members)
+    problems = list(problems) if problems is not None else [problem]
+    members = draw_members(spec, problem, spec.held_out, stream=1, problems=problems)
+    ev = evaluate_members(problem, K, members, problems)
     report = {"nominal_J": metrics(problem, K)["J"], "seed": spec.seed, "stream": 1}
     report.update(distribution(ev["J"], ev["final_position_error"]))
-    report["spectral_radius"] = largest_linearised_spectral_radius(problem, lti_law(problem, K))
+    report["spectral_radius"] = max(largest_linearised_spectral_radius(pb, lti_law(pb, K))
+                                    for pb in problems)
+    if len(problems) > 1:
+        report["trajectories"] = len(problems)
     return report

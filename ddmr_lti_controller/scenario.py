@@ -334,7 +334,7 @@ def parse_synthesis(node, path="synthesis", n_features=3, default_bound=None,
     if node.get("ensemble") is not None:
         if kw["method"] != "lbfgs":
             _fail(f"{path}.ensemble", f"needs method lbfgs, got {kw['method']!r}")
-        kw["ensemble"] = parse_ensemble(node["ensemble"], f"{path}.ensemble")
+        kw["ensemble"] = parse_ensemble(node["ensemble"], f"{path}.ensemble", base_dir)
     if node.get("warm_start") is not None:
         kw["warm_start"] = _warm_start(node["warm_start"], f"{path}.warm_start", features,
                                        base_dir)
@@ -365,11 +365,11 @@ def _scale_range(value, path):
     return float(lo), float(hi)
 
 
-def parse_ensemble(node, path="synthesis.ensemble") -> EnsembleSpec:
+def parse_ensemble(node, path="synthesis.ensemble", base_dir=".") -> EnsembleSpec:
     """Validate a ``synthesis.ensemble`` block (:class:`ensemble.EnsembleSpec`)."""
     node = _mapping(node, path, ("members", "seed", "include_nominal", "initial_poses",
                                  "wheel_radius_scale", "wheel_base_scale", "odometry_noise",
-                                 "objective", "alpha", "held_out"))
+                                 "objective", "alpha", "held_out", "trajectories"))
     d = EnsembleSpec()
     kw = {"members": _number(node.get("members", d.members), f"{path}.members", integer=True,
                              low=1, high=MAX_MEMBERS),
@@ -411,6 +411,13 @@ def parse_ensemble(node, path="synthesis.ensemble") -> EnsembleSpec:
     if node.get("odometry_noise") is not None:
         sp, sth = _vector(node["odometry_noise"], f"{path}.odometry_noise", 2, nonnegative=True)
         kw["odometry_noise"] = (float(sp), float(sth))
+    if node.get("trajectories") is not None:
+        items = node["trajectories"]
+        if not isinstance(items, list) or not items:
+            _fail(f"{path}.trajectories", f"expected a non-empty list of trajectories, got "
+                                          f"{items!r}")
+        kw["trajectories"] = tuple(parse_trajectory(t, f"{path}.trajectories[{i}]", base_dir)
+                                   for i, t in enumerate(items))
     return EnsembleSpec(**kw)
 
 

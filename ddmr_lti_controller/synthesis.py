@@ -35,7 +35,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .adjoint import value_and_grad
-from .ensemble import EnsembleObjective, held_out_report
+from .ensemble import EnsembleObjective, held_out_report, member_problems
 from .costate import costate_gradient
 from .gains import Gains, write_gains
 from .optim import NonFiniteError, batched_projected_lbfgs, check_finite
@@ -337,7 +337,9 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
     if method != "lbfgs" and cfg.ensemble is not None:
         raise SynthesisError(f"synthesis.ensemble needs method lbfgs, not {method}")
     if method == "lbfgs":
-        objective = None if cfg.ensemble is None else EnsembleObjective(problem, cfg.ensemble)
+        problems = None if cfg.ensemble is None else member_problems(scenario, problem)
+        objective = (None if cfg.ensemble is None
+                     else EnsembleObjective(problem, cfg.ensemble, problems=problems))
         extra = principled_starts(scenario) if starts is None else list(starts)
         bound = scenario.gain_bound
         # the default box must hold the Kanayama starts (a tuned Kanayama law at a short
@@ -372,7 +374,7 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
             result.ensemble = {"objective": spec.objective, "alpha": spec.alpha,
                                "members": objective.members.count, "seed": spec.seed,
                                "objective_value": result.J,
-                               "held_out": held_out_report(problem, result.K, spec)}
+                               "held_out": held_out_report(problem, result.K, spec, problems)}
             result.message += (f"; ensemble of {objective.members.count} members, "
                                f"{spec.objective} J = {result.J:.6g}")
     elif method in ("paper_gd", "paper_vectorized"):

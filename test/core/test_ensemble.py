@@ -14,7 +14,7 @@ import yaml
 from ddmr_lti_controller import model
 from ddmr_lti_controller.adjoint import value_and_grad
 from ddmr_lti_controller.ensemble import (EnsembleObjective, draw_members, evaluate_members,
-                                          held_out_report, risk_weights)
+                                          held_out_report, member_problems, risk_weights)
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.rollout import Plant, Problem, cost, simulate
 from ddmr_lti_controller.scenario import (ScenarioError, load_scenario, loads_scenario,
@@ -297,3 +297,69 @@ def test_cli_writes_one_k_and_prints_the_held_out_report(tmp_path, capsys):
     gains = yaml.safe_load(out.read_text())
     params = next(iter(gains.values()))["ros__parameters"]
     assert len(params["gain_matrix"]) == 6  # one K, as for a nominal synthesis
+
+
+# ------------------------------------------------------------------ several trajectories
+
+TWO_LINES = dict(SPEC, members=6, trajectories=[
+    {"type": "line", "start": [-1.0, 0.2], "velocity": [0.04, 0.0]}])
+
+
+def two_line_objective(objective="mean"):
+    sc = short_paper()
+    doc_spec = parse_ensemble(dict(TWO_LINES, objective=objective, alpha=0.5))
+    sc = sc.with_changes(synthesis={"ensemble": doc_spec})
+    pb = Problem.from_scenario(sc)
+    problems = member_problems(sc, pb)
+    return pb, problems, EnsembleObjective(pb, doc_spec, problems=problems)
+
+
+def test_members_are_dealt_to_the_trajectories_with_their_offset():
+    pb, problems, f = two_line_objective()
+    m = f.members
+    assert len(problems) == 2
+    np.testing.assert_array_equal(m.trajectory, [0, 1, 0, 1, 0, 1])
+    # member 1 (first listed pose) is on the second line, with its offset from the start
+    np.testing.assert_allclose(m.q0[1] - problems[1].reference[0],
+                               np.asarray(SPEC["initial_poses"][0]) - pb.reference[0])
+    np.testing.assert_array_equal(m.q0[0], pb.q0)  # the nominal member stays put
+
+
+@pytest.mark.parametrize("objective", ["mean", "cvar"])
+def test_gradient_over_two_trajectories_matches_finite_differences(objective):
+    _, _, f = two_line_objective(objective)
+    J, _ = f.member_costs(K_PAPER[None])
+    assert len(set(np.round(J[0], 6))) == J.shape[1]
+    _, G = f(K_PAPER[None])
+    fd = central_differences(f, K_PAPER)
+    assert np.max(np.abs(G[0] - fd)) / np.max(np.abs(fd)) < 1e-6
+
+
+def test_a_member_on_the_second_trajectory_is_that_trajectorys_rollout():
+    pb, problems, f = two_line_objective()
+    J, _ = f.member_costs(K_PAPER[None])
+    one = f.members.subset(np.array([1]))
+    alone = cost(problems[1], simulate(problems[1], K_PAPER, plant=one.plant()).states)[0]
+    assert J[0, 1] == pytest.approx(alone, rel=1e-12)
+
+
+def test_trajectories_must_be_a_list_of_valid_trajectories():
+    doc = yaml.safe_load(open(PAPER, encoding="utf-8"))
+    for bad, key in (([], "synthesis.ensemble.trajectories"),
+                     ([{"type": "circle", "center": [0, 0], "radius": -1.0, "angular_rate": 0.1}],
+                      "synthesis.ensemble.trajectories[0].radius")):
+        doc["synthesis"] = {"method": "lbfgs", "ensemble": {"trajectories": bad}}
+        with pytest.raises(ScenarioError) as err:
+            loads_scenario(yaml.safe_dump(doc))
+        assert str(err.value).startswith(key), str(err.value)
+
+
+def test_synthesis_over_two_trajectories_reports_them(tmp_path):
+    doc = yaml.safe_load(open(PAPER, encoding="utf-8"))
+    doc.update(duration=12.0)
+    doc["synthesis"] = {"method": "lbfgs", "n_starts": 4, "max_iterations": 30,
+                        "ensemble": {"members": 4, "held_out": 6, "trajectories": [
+                            {"type": "line", "start": [-1.0, 0.2], "velocity": [0.04, 0.0]}]}}
+    res, _ = synthesize(loads_scenario(yaml.safe_dump(doc)))
+    assert res.ensemble["held_out"]["trajectories"] == 2
+    assert res.ensemble["held_out"]["members"] == 6
