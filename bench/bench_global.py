@@ -116,18 +116,14 @@ def wide_search(doc):
     from ddmr_lti_controller.rollout import Problem
     from ddmr_lti_controller.scenario import loads_scenario
     from ddmr_lti_controller.starts import principled_starts
-    from ddmr_lti_controller.synthesis import lbfgs_synthesis
+    from ddmr_lti_controller.synthesis import lbfgs_synthesis, start_box
 
     sc = loads_scenario(yaml.safe_dump(doc))
     pb = Problem.from_scenario(sc)
     rng = np.random.default_rng(int(doc_key(doc), 16) % 2**32)
-    bound = sc.gain_bound
     labelled = principled_starts(sc)
     starts = [K for _, K in labelled]
-    largest = max((float(np.max(np.abs(K))) for label, K in labelled
-                   if label.startswith("kanayama")), default=0.0)
-    if largest > bound:
-        bound = 2.0 * largest  # the box of the default synthesis (it must hold these starts)
+    bound, _ = start_box(sc, labelled)  # the box of the default synthesis
     m = 2 * sc.features.dim
     extra = []
     each = max(1, (WIDE_STARTS // 4) // max(1, 2 * len(starts)))  # a quarter of the starts

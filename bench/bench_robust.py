@@ -36,7 +36,7 @@ from ddmr_lti_controller import kanayama as kan
 from ddmr_lti_controller.ensemble import distribution, draw_members, evaluate_members
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.lower_bound import largest_linearised_spectral_radius
-from ddmr_lti_controller.rollout import Problem, cost, lti_law, metrics
+from ddmr_lti_controller.rollout import Problem, cost, final_position_error, lti_law, metrics
 from ddmr_lti_controller.scenario import load_scenario, parse_ensemble
 from ddmr_lti_controller.starts import principled_starts
 from ddmr_lti_controller.synthesis import synthesize
@@ -70,8 +70,7 @@ def kanayama_on_members(pb, v_ref, w_ref, gains, members):
     ro = kan.simulate_kanayama(pb, v_ref, w_ref, np.tile(np.asarray(gains, float),
                                                          (members.count, 1)),
                                plant=members.plant())
-    final = np.linalg.norm(ro.states[:, -1, :2] - pb.reference[-1, :2], axis=-1)
-    return {"J": cost(pb, ro.states), "final_position_error": final}
+    return {"J": cost(pb, ro.states), "final_position_error": final_position_error(pb, ro.states)}
 
 
 def run_case(case):

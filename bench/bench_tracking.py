@@ -36,8 +36,8 @@ import yaml
 from ddmr_lti_controller import kanayama as kan
 from ddmr_lti_controller import lower_bound as lb
 from ddmr_lti_controller.features import Features
-from ddmr_lti_controller.rollout import (Problem, cost, lti_law, position_error_integral,
-                                         simulate)
+from ddmr_lti_controller.rollout import (Problem, cost, final_position_error, lti_law,
+                                         position_error_integral, simulate)
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.starts import principled_starts
 from ddmr_lti_controller.synthesis import synthesize
@@ -93,7 +93,7 @@ def at_period(sc, h: float):
 
 def summarise(problem, ro):
     """Return per-rollout J, E, final position error, peak |u| (arrays of shape (B,))."""
-    final = np.linalg.norm(ro.states[:, -1, :2] - problem.reference[-1, :2], axis=1)
+    final = final_position_error(problem, ro.states)
     return {"J": cost(problem, ro.states), "E": position_error_integral(problem, ro.states),
             "final_position_error": final,
             "max_wheel_speed": np.max(np.abs(ro.inputs), axis=(1, 2))}

@@ -48,7 +48,8 @@ import numpy as np
 
 from . import model
 from .adjoint import value_and_grad
-from .rollout import Plant, Problem, as_batch, cost, lti_law, metrics, simulate
+from .rollout import (Plant, Problem, as_batch, cost, final_position_error, lti_law, metrics,
+                      simulate)
 
 OBJECTIVES = ("mean", "cvar", "max")
 #: A member whose final position error exceeds this [m] counts as diverged.
@@ -305,7 +306,7 @@ def evaluate_members(problem: Problem, K, members: Members, problems=None) -> di
         pb, sub = problems[g], members.subset(idx)
         ro = simulate(pb, np.repeat(K, idx.size, axis=0), plant=sub.plant())
         J[idx] = cost(pb, ro.states)
-        final[idx] = np.linalg.norm(ro.states[:, -1, :2] - pb.reference[-1, :2], axis=-1)
+        final[idx] = final_position_error(pb, ro.states)
     return {"J": J, "final_position_error": final}
 
 

@@ -56,8 +56,8 @@ from . import model
 from .adjoint import backward_pass
 from .features import tracking_errors
 from .optim import batched_projected_lbfgs
-from .rollout import (Problem, Rollout, closed_loop, cost, position_error_integral, step_jacobians,
-                      tracking_error)
+from .rollout import (Problem, Rollout, closed_loop, cost, final_position_error,
+                      position_error_integral, step_jacobians, tracking_error)
 
 GAIN_NAMES = ("k_x", "k_y", "k_theta")
 GAIN_UNITS = ("1/s", "1/m^2", "1/m")
@@ -561,7 +561,7 @@ def tune_kanayama(scenario, n_starts: int = 8, seed: int = 0, gain_upper=None,
     Js = cost(problem, ro.states)
     count[0] += 2
     E = position_error_integral(problem, ro.states[:1])[0]
-    final = np.linalg.norm(ro.states[0, -1, :2] - problem.reference[-1, :2])
+    final = final_position_error(problem, ro.states)[0]
     return KanayamaTuning(gains=gains, J=float(Js[0]), rollouts=count[0],
                           wall_s=time.perf_counter() - t0, textbook_J=float(Js[1]),
                           textbook_gains=tb, gain_upper=upper, gradient=gradient,

@@ -84,13 +84,14 @@ def _two_loop(S, Y, rho, g, free):
     return -q * free
 
 
-def _merged(x, f, idx, stopped, tol: float) -> np.ndarray:
+def _merged(x, f, idx, tol: float) -> np.ndarray:
     """
     Return the starts of ``idx`` that sit on another start's point, no better there.
 
     Start i is merged into start j (i stops) when ``max|x_i - x_j| <= tol (1 + max|x_j|)``
     and ``f_i >= f_j``: both are in the same basin at the same point, and only one needs
-    to finish. ``stopped`` starts count as j too (a converged one is where i is heading).
+    to finish. Every start counts as j, stopped ones too (a converged one is where i is
+    heading).
     """
     if idx.size == 0 or tol <= 0.0:
         return idx[:0]
@@ -239,7 +240,7 @@ def batched_projected_lbfgs(fun, x0, bound: float, max_iterations: int = 300, me
             best = np.min(f)
             prune = accd[(iters[accd] >= prune_after) & (f[accd] > prune_ratio * best)]
             stopped[prune] = True
-            stopped[_merged(x, f, accd[~stopped[accd]], stopped, merge_tol)] = True
+            stopped[_merged(x, f, accd[~stopped[accd]], merge_tol)] = True
             cont = accd[~stopped[accd]]
             if cont.size:
                 D[cont], alpha[cont] = new_directions(cont)

@@ -430,13 +430,18 @@ def position_error_integral(problem: Problem, states: np.ndarray) -> np.ndarray:
     return np.einsum("k,bk->b", problem.weights, np.linalg.norm(e, axis=-1))
 
 
+def final_position_error(problem: Problem, states: np.ndarray) -> np.ndarray:
+    """Distance [m] of each rollout's last position from the reference's, shape (B,)."""
+    return np.linalg.norm(states[:, -1, :2] - problem.reference[-1, :2], axis=-1)
+
+
 def metrics(problem: Problem, K) -> dict:
     """J, E, final position error and peak wheel speed of one gain (plain floats)."""
     K = as_batch(K, problem.features)
     if K.shape[0] != 1:
         raise ValueError("metrics() takes a single gain")
     ro = simulate(problem, K)
-    final = np.linalg.norm(ro.states[0, -1, :2] - problem.reference[-1, :2])
+    final = final_position_error(problem, ro.states)[0]
     return {"J": float(cost(problem, ro.states)[0]),
             "E": float(position_error_integral(problem, ro.states)[0]),
             "final_position_error": float(final),

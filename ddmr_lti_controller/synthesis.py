@@ -320,6 +320,23 @@ def _kanayama_comparison(scenario, starts, J: float) -> str:
     return text
 
 
+def start_box(scenario, starts) -> tuple[float, list]:
+    """
+    Return the box ``|K_ij| <= bound`` of ``lbfgs`` and the labels of the starts it clips.
+
+    The default box must hold the Kanayama starts (a tuned Kanayama law at a short period
+    can exceed it), since their J bounds the result: it is raised to twice their largest
+    entry. An explicit ``synthesis.gain_bound`` is kept and clips them; the other starts
+    are clipped into the box in any case.
+    """
+    bound = scenario.gain_bound
+    largest = max((float(np.max(np.abs(K))) for label, K in starts
+                   if label.startswith("kanayama")), default=0.0)
+    if scenario.synthesis.gain_bound is None and largest > bound:
+        bound = 2.0 * largest
+    return bound, [label for label, K in starts if np.max(np.abs(K)) > bound]
+
+
 def synthesize(scenario, method: str | None = None, progress=None, starts=None,
                **overrides) -> tuple[SynthesisResult, Problem]:
     """
@@ -341,16 +358,7 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
         objective = (None if cfg.ensemble is None
                      else EnsembleObjective(problem, cfg.ensemble, problems=problems))
         extra = principled_starts(scenario) if starts is None else list(starts)
-        bound = scenario.gain_bound
-        # the default box must hold the Kanayama starts (a tuned Kanayama law at a short
-        # period can exceed it): their J bounds the result. An explicit synthesis.gain_bound
-        # is kept and clips them; the other starts are clipped into the box in any case.
-        largest = max((float(np.max(np.abs(K))) for label, K in extra
-                       if label.startswith("kanayama")), default=0.0)
-        clipped = []
-        if cfg.gain_bound is None and largest > bound:
-            bound = 2.0 * largest
-        clipped = [label for label, K in extra if np.max(np.abs(K)) > bound]
+        bound, clipped = start_box(scenario, extra)
         result = lbfgs_synthesis(problem, K0, n_starts=overrides.get("n_starts", cfg.n_starts),
                                  seed=overrides.get("seed", cfg.seed),
                                  gain_bound=bound, max_iterations=max_it,

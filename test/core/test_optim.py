@@ -29,16 +29,19 @@ def test_batched_lbfgs_solves_box_constrained_quadratics():
     assert res.history[-1] == pytest.approx(np.min(res.f)) and res.history[0] >= res.history[-1]
 
 
+def rosenbrock(X):
+    """Rosenbrock's curved valley, batched: value (B,) and gradient (B, 2); optimum (1, 1)."""
+    x, y = X[:, 0], X[:, 1]
+    f = (1 - x) ** 2 + 100 * (y - x * x) ** 2
+    g = np.column_stack([-2 * (1 - x) - 400 * x * (y - x * x), 200 * (y - x * x)])
+    return f, g
+
+
 def test_batched_lbfgs_rosenbrock_with_a_box():
     """A non-convex curved valley; the box [-1.5, 1.5]^2 contains the optimum (1, 1)."""
-    def fun(X):
-        x, y = X[:, 0], X[:, 1]
-        f = (1 - x) ** 2 + 100 * (y - x * x) ** 2
-        g = np.column_stack([-2 * (1 - x) - 400 * x * (y - x * x), 200 * (y - x * x)])
-        return f, g
     x0 = np.array([[-1.2, 1.0], [0.5, -1.0], [1.4, 1.4]])
-    res = batched_projected_lbfgs(fun, x0, bound=1.5, gtol=1e-10, ftol=0.0, prune_ratio=np.inf,
-                                  max_iterations=500)
+    res = batched_projected_lbfgs(rosenbrock, x0, bound=1.5, gtol=1e-10, ftol=0.0,
+                                  prune_ratio=np.inf, max_iterations=500)
     np.testing.assert_allclose(res.x, 1.0, atol=1e-6)
 
 
@@ -58,16 +61,10 @@ def test_non_finite_cost_raises():
 
 def test_starts_that_meet_are_merged_and_the_best_finishes():
     """Starts on one path through a curved valley stop once they meet; one finishes."""
-    def fun(X):
-        x, y = X[:, 0], X[:, 1]
-        f = (1 - x) ** 2 + 100 * (y - x * x) ** 2
-        g = np.column_stack([-2 * (1 - x) - 400 * x * (y - x * x), 200 * (y - x * x)])
-        return f, g
-
     x0 = np.array([[-1.2, 1.0], [-1.2001, 1.0001], [-1.1999, 0.9999], [0.5, -1.0]])
     kw = dict(bound=1.5, gtol=1e-10, ftol=0.0, prune_ratio=np.inf, max_iterations=500)
-    plain = batched_projected_lbfgs(fun, x0, **kw)
-    merged = batched_projected_lbfgs(fun, x0, merge_tol=1e-3, **kw)
+    plain = batched_projected_lbfgs(rosenbrock, x0, **kw)
+    merged = batched_projected_lbfgs(rosenbrock, x0, merge_tol=1e-3, **kw)
     assert plain.converged.all()
     assert merged.evaluations < plain.evaluations
     np.testing.assert_allclose(merged.x[np.argmin(merged.f)], 1.0, atol=1e-6)
