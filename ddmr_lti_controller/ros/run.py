@@ -7,6 +7,10 @@ executors' guard conditions while the main thread, woken by the same signal, is 
 destroying them in ``executor.shutdown()`` (a race that segfaulted ``epuck_sim`` in about
 3 % of immediate Ctrl-Cs on this machine, rclpy 7.1.6). Without that thread, the executor
 is spun in slices of :data:`SPIN_SLICE` seconds so that the signal is seen between them.
+The handlers only set a flag: an exception raised from a handler lands wherever the main
+thread happens to be, and inside rclpy's ``take_message`` pybind11 turned it into
+"RuntimeError: Unable to convert call argument" (exit code 1 in 1 of 14 runs of a
+loaded two-robot test here).
 
 A process that starts with SIGINT *ignored* keeps ignoring it (Python installs no
 handler then): that is what a non-interactive shell does to its background jobs (``cmd
@@ -36,9 +40,14 @@ def default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _terminate(signum, frame):
-    """SIGTERM: end like Ctrl-C (``kill`` and launch's shutdown then clean up too)."""
-    raise KeyboardInterrupt(f"signal {signum}")
+class _StopRequest:
+    """Set by SIGINT / SIGTERM; the spin loop ends at its next slice."""
+
+    def __init__(self):
+        self.requested = False
+
+    def __call__(self, signum, frame):
+        self.requested = True
 
 
 def run_node(name: str, make_node: Callable, args=None,
@@ -55,14 +64,19 @@ def run_node(name: str, make_node: Callable, args=None,
     which names the parameter, goes to stderr).
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    previous_term = signal.signal(signal.SIGTERM, _terminate)
+    stop = _StopRequest()
+    previous_term = signal.signal(signal.SIGTERM, stop)
+    # an ignored SIGINT stays ignored (module docstring); otherwise Ctrl-C requests a stop
+    previous_int = signal.getsignal(signal.SIGINT)
+    if previous_int is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, stop)
     node = executor = None
     code = 0
     try:
         executor = (make_executor or SingleThreadedExecutor)()
         node = make_node()
         executor.add_node(node)
-        while rclpy.ok():
+        while rclpy.ok() and not stop.requested:
             executor.spin_once(timeout_sec=SPIN_SLICE)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -76,4 +90,6 @@ def run_node(name: str, make_node: Callable, args=None,
             node.destroy_node()
         rclpy.try_shutdown()
         signal.signal(signal.SIGTERM, previous_term)
+        if previous_int is not signal.SIG_IGN:
+            signal.signal(signal.SIGINT, previous_int)
     return code

@@ -306,10 +306,11 @@ def test_two_namespaced_robot_pairs_track_without_cross_talk(ros_context, tmp_pa
                   os.path.join(PARAMS, "lti_controller.yaml"), "-r", f"__ns:={ns}",
                   "-p", "trigger:=odom", "-p", "use_stamped:=true", "-p", f"gains_file:={gains}",
                   env=env)
-        done = spin_until(executor, lambda: alive(procs) and all(max(s) >= N
-                                                                 for s in seen.values()),
-                          START_WAIT + 120.0)
-        assert done, {ns: max(s) for ns, s in seen.items()}
+        # until each robot passed step N and the probe saw more than half of N steps (a
+        # loaded probe misses some; the loops go on to the horizon, so it can catch up)
+        done = spin_until(executor, lambda: alive(procs) and all(
+            max(s) >= N and len(s) > N // 2 for s in seen.values()), START_WAIT + 120.0)
+        assert done, {ns: (max(s), len(s)) for ns, s in seen.items()}
 
         def counts():
             return {ns: (probe.count_publishers(f"{ns}/odom"),
