@@ -16,10 +16,12 @@ N = 150, 1,500 and 15,000 steps:
   an iteration cap; whether it converged is recorded.
 
 - the memory layout of the rollout and the adjoint against the baseline commit
-  (:data:`BASELINE`, before the step-major / component-major rework), side by side in
-  this run: the same probe (``_eval_probe.py``) times one batched J + gradient with each
-  package in its own subprocess, alternating, for B = 1 ... 256 gains at N = 150 and for
-  N = 150 ... 15,000 at B = 4, with the relative difference of the two J (round-off).
+  (:data:`BASELINE`, before the step-major / component-major rework) and the previous
+  layout (:data:`PREVIOUS`, whole-run component-major Jacobians, before the blocked ones),
+  side by side in this run: the same probe (``_eval_probe.py``) times one batched
+  J + gradient with each package in its own subprocess, alternating, for B = 1 ... 1024
+  gains at N = 150 and for N = 150 ... 15,000 at B = 4, with the relative difference of
+  the J (round-off).
 
 Writes bench/results/scale.json.
 """
@@ -47,6 +49,8 @@ SYNTH_MAX_ITERATIONS = 100          # same cap for every N
 JSTAR_MAX_ITERATIONS = {150: 5000, 1500: 1500, 15000: 400}   # L-BFGS-B cap per N (coarse-to-fine)
 #: The commit before the layout rework (the figures issue 11 quotes as "today").
 BASELINE = "f4a158f"
+#: The commit before the blocked Jacobians (whole-run (N, B) blocks per entry).
+PREVIOUS = "960820e"
 #: (scenario, features, control period [s], batch, repeats) of the layout comparison
 LAYOUT_CASES = [("epuck_line.yaml", "pose", 0.4, b, 15) for b in (1, 4, 16, 64, 256, 1024)] + [
     ("epuck_line.yaml", "pose", 0.04, 4, 5), ("epuck_line.yaml", "pose", 0.004, 4, 3),
@@ -54,14 +58,15 @@ LAYOUT_CASES = [("epuck_line.yaml", "pose", 0.4, b, 15) for b in (1, 4, 16, 64, 
 LAYOUT_GOAL_S = 0.010  # one evaluation of 256 gains at N = 150
 
 
-def _baseline_package(workdir: str) -> str | None:
-    """Extract the package at :data:`BASELINE` into ``workdir``; None without git history."""
-    archive = os.path.join(workdir, "baseline.tar")
+def _package_at(commit: str, workdir: str) -> str | None:
+    """Extract the package at ``commit`` into ``workdir``; None without git history."""
+    os.makedirs(workdir, exist_ok=True)
+    archive = os.path.join(workdir, "package.tar")
     try:
-        subprocess.run(["git", "-C", _common.ROOT, "archive", "-o", archive, BASELINE,
+        subprocess.run(["git", "-C", _common.ROOT, "archive", "-o", archive, commit,
                         "ddmr_lti_controller"], check=True, capture_output=True)
     except (OSError, subprocess.CalledProcessError) as exc:
-        print(f"layout comparison skipped: cannot read commit {BASELINE} ({exc})")
+        print(f"layout comparison skipped: cannot read commit {commit} ({exc})")
         return None
     with tarfile.open(archive) as tar:
         tar.extractall(workdir, filter="data")
@@ -79,31 +84,38 @@ def _probe(pythonpath: str, case) -> dict:
 
 
 def layout_comparison() -> dict | None:
-    """Baseline vs current evaluation cost, case by case, alternating (module docstring)."""
+    """Baseline, previous and current evaluation cost, case by case, alternating."""
     with tempfile.TemporaryDirectory() as tmp:
-        base = _baseline_package(tmp)
-        if base is None:
+        base = _package_at(BASELINE, os.path.join(tmp, "baseline"))
+        prev = _package_at(PREVIOUS, os.path.join(tmp, "previous"))
+        if base is None or prev is None:
             return None
         rows = []
         for case in LAYOUT_CASES:
             old = _probe(base, case)
+            mid = _probe(prev, case)
             new = _probe(_common.ROOT, case)
             rel = abs(old["J_sum"] - new["J_sum"]) / abs(old["J_sum"])
             rows.append({"scenario": case[0], "features": case[1], "N": new["N"],
                          "batch": case[3], "baseline_s": old["median_s"],
-                         "current_s": new["median_s"],
+                         "previous_s": mid["median_s"], "current_s": new["median_s"],
+                         "baseline_min_s": old["min_s"], "previous_min_s": mid["min_s"],
+                         "current_min_s": new["min_s"],
                          "speedup": old["median_s"] / new["median_s"],
+                         "speedup_over_previous": mid["median_s"] / new["median_s"],
                          "J_relative_difference": rel})
             print(f"{case[1]:>24} N = {new['N']:6d} B = {case[3]:4d}: baseline "
-                  f"{1e3 * old['median_s']:8.2f} ms, current {1e3 * new['median_s']:8.2f} ms "
-                  f"(baseline / current = {old['median_s'] / new['median_s']:.2f}), "
-                  f"J differs by {rel:.1e} (relative)",
-                  flush=True)
+                  f"{1e3 * old['median_s']:8.2f} ms, previous {1e3 * mid['median_s']:8.2f} ms, "
+                  f"current {1e3 * new['median_s']:8.2f} ms (min {1e3 * new['min_s']:.2f}; "
+                  f"baseline / current = {old['median_s'] / new['median_s']:.2f}, previous / "
+                  f"current = {mid['median_s'] / new['median_s']:.2f}), J differs by "
+                  f"{rel:.1e} (relative)", flush=True)
     pose = [r for r in rows if r["features"] == "pose"]
     pose150 = {r["batch"]: r["current_s"] for r in pose if r["N"] == 150}
     b4 = {r["N"]: r["current_s"] for r in pose if r["batch"] == 4}
     summary = {
         "baseline_commit": BASELINE,
+        "previous_commit": PREVIOUS,
         "goal_256_gains_N150_s": LAYOUT_GOAL_S,
         "current_256_gains_N150_s": pose150[256],
         "goal_met": pose150[256] <= LAYOUT_GOAL_S,

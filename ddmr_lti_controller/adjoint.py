@@ -27,42 +27,74 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rollout import (Plant, Problem, as_batch, cost, simulate, small_matmul, sum_over_steps,
-                      tracking_error)
+from .rollout import (Plant, Problem, as_batch, block_steps, cost, jacobian_block, simulate,
+                      small_matmul, sum_of_outer_products, tracking_error)
 
 
-def backward_pass(problem: Problem, jac: dict, e: np.ndarray, K: np.ndarray | None) -> np.ndarray:
+def backward_pass(problem: Problem, jac, e: np.ndarray, K: np.ndarray | None) -> np.ndarray:
     """
     Run the adjoint recursion; return ``g`` (B, N, 2), ``dJ/dz_k`` for each step.
 
-    ``jac`` is :func:`rollout.step_jacobians` (``a``, ``C``) plus ``dphi`` (B, N, m, 3),
-    ``dz/dq`` of the law. The closed-loop part ``E_k = C_k K D_k`` (``D_k = dphi``) is
-    formed for all k at once, component-major (each entry a contiguous (N, B) block), so
-    the sequential part is only
-    ``lambda_k = w_k Q e_k + A_k^T lambda_{k+1} + E_k^T lambda_{k+1}``, a few elementwise
-    operations on (B,) arrays per step. ``K`` is None for an open-loop input sequence
-    (then ``E_k = 0``). Time and memory grow linearly in N and in B.
+    ``jac`` is a :class:`rollout.StepJacobians` or the dict of :func:`rollout.step_jacobians`
+    (``a``, ``C``, and ``dphi`` (B, N, m, 3), ``dz/dq`` of the law). It is read a block
+    of :func:`rollout.block_steps` steps at a time, last block first
+    (:func:`rollout.jacobian_block`). For each block the transition of the costate,
+    ``M_k = A_k + C_k K D_k`` (``D_k = dphi``), is formed for all its steps at once,
+    component-major, so the sequential part is only
+
+    ``lambda_k = w_k Q e_k + M_k^T lambda_{k+1}``,
+
+    six elementwise operations on (3, B) arrays per step. ``K`` is None for an
+    open-loop input sequence (then ``M_k = A_k``). Time grows linearly in N and in B;
+    the memory of the Jacobians is that of one block.
     """
     B, N1, _ = e.shape
     N = N1 - 1
     Q, P, w = problem.Q, problem.P, problem.weights
-    a, C = jac["a"], jac["C"]  # (2, N, B), (3, 2, N, B)
     c = np.moveaxis((w[:, None] * Q[None, :]) * e, (0, 2), (2, 1))  # (N+1, 3, B): dL_k/dq_k
-    E = None
-    if K is not None:
-        E = np.ascontiguousarray(np.moveaxis(small_matmul(C, _gain_times_dphi(K, jac["dphi"])),
-                                             2, 0))  # (N, 3, 3, B): E[k, i, j]
     lam = np.empty((N1, 3, B))
     lam[N] = c[N] + P[:, None] * e[:, N].T
-    for k in range(N - 1, -1, -1):
-        nxt = lam[k + 1]
-        out = lam[k]
-        np.add(c[k], nxt, out=out)
-        out[2] += a[0, k] * nxt[0] + a[1, k] * nxt[1]
-        if E is not None:
-            out += (E[k] * nxt[:, None, :]).sum(axis=0)
-    g = small_matmul(np.swapaxes(C, 0, 1), np.moveaxis(lam[1:], 1, 0)[:, None])  # (2, 1, N, B)
-    return np.moveaxis(g[:, 0], (0, 2), (2, 0))  # (B, N, 2)
+    g = np.empty((2, N, B))
+    tmp = np.empty((3, B))
+    steps = block_steps(B)
+    for stop in range(N, 0, -steps):
+        start = max(0, stop - steps)
+        block = jacobian_block(jac, start, stop)
+        C = block["C"]  # (3, 2, n, B)
+        M = _costate_transition(block["a"], C, K, block.get("dphi"))  # (n, 3, 3, B)
+        for k in range(stop - 1, start - 1, -1):
+            Mk, nxt, out = M[k - start], lam[k + 1], lam[k]
+            np.multiply(Mk[0], nxt[0], out=out)  # out[j] = sum_i M_k[i, j] lambda_{k+1}[i]
+            np.multiply(Mk[1], nxt[1], out=tmp)
+            out += tmp
+            np.multiply(Mk[2], nxt[2], out=tmp)
+            out += tmp
+            out += c[k]
+        after = lam[start + 1:stop + 1]  # lambda_{k+1}, (n, 3, B)
+        for j in range(2):  # g_k = C_k^T lambda_{k+1}
+            gj = np.multiply(C[0, j], after[:, 0], out=g[j, start:stop])
+            gj += C[1, j] * after[:, 1]
+            gj += C[2, j] * after[:, 2]
+    return np.moveaxis(g, (0, 2), (2, 0))  # (B, N, 2)
+
+
+def _costate_transition(a, C, K, dphi) -> np.ndarray:
+    """
+    ``M_k = A_k + C_k K D_k`` for the steps of a block, laid out (n, 3, 3, B).
+
+    ``a`` (2, n, B) holds the two non-identity entries of ``A_k`` (:func:`rollout.step_jacobians`),
+    ``C`` (3, 2, n, B); ``K`` None leaves ``M_k = A_k``.
+    """
+    n, B = C.shape[2], C.shape[3]
+    if K is None:
+        M = np.zeros((3, 3, n, B))
+    else:
+        M = small_matmul(C, _gain_times_dphi(K, dphi))  # (3, 3, n, B)
+    for i in range(3):
+        M[i, i] += 1.0
+    M[0, 2] += a[0]
+    M[1, 2] += a[1]
+    return np.ascontiguousarray(np.moveaxis(M, 2, 0))
 
 
 def _gain_times_dphi(K, dphi) -> np.ndarray:
@@ -110,5 +142,5 @@ def value_and_grad(problem: Problem, K, plant: Plant | None = None):
     e = tracking_error(problem, ro.states)
     J = cost(problem, ro.states, e)
     g = backward_pass(problem, ro.jac, e, K)
-    grad = sum_over_steps(g[:, :, :, None] * ro.jac["phi"][:, :, None, :])  # (B, 2, m)
+    grad = sum_of_outer_products(g, ro.jac.phi)  # (B, 2, m)
     return J, grad

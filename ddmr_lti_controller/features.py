@@ -170,11 +170,14 @@ class TrackingErrorMap(FeatureMap):
 
     def value(self, q, reference, index):
         e_x, e_y, e_th = tracking_errors(q, reference)
-        columns = [e_x, e_y, e_th]
+        phi = np.empty(e_x.shape + (6 if self.kanayama else 3,))
+        phi[..., 0], phi[..., 1], phi[..., 2] = e_x, e_y, e_th
         if self.kanayama:
             v_r = np.asarray(reference, float)[..., 3]
-            columns += [v_r * e_y, v_r * np.sin(e_th), v_r * (np.cos(e_th) - 1.0)]
-        return np.stack(np.broadcast_arrays(*columns), axis=-1)
+            np.multiply(v_r, e_y, out=phi[..., 3])
+            np.multiply(v_r, np.sin(e_th), out=phi[..., 4])
+            np.multiply(v_r, np.cos(e_th) - 1.0, out=phi[..., 5])
+        return phi
 
     def jacobian(self, q, reference, index):
         q = np.asarray(q, dtype=float)

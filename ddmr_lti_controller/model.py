@@ -217,9 +217,6 @@ def _sinc_half(d: np.ndarray, derivative: bool = False):
     ``sigma(d) = sin(d/2) / (d/2)`` (1 at d = 0) and optionally ``d sigma / d d``.
 
     ``sigma`` itself is evaluated without a branch and without cancellation.
-    Its derivative ``(cos x - sigma) / (2 x)`` (``x = d/2``) cancels for small
-    ``x``; there the Taylor series ``-x/3 + x^3/30 - x^5/840 + x^7/45360`` (times
-    1/2) is used, whose truncation error is below 1e-19 for ``|x| < 1e-2``.
     """
     x = 0.5 * d
     sx = np.sin(x)
@@ -227,11 +224,22 @@ def _sinc_half(d: np.ndarray, derivative: bool = False):
     sigma = (sx + zero) / (x + zero)
     if not derivative:
         return sigma, None
+    return sigma, _sinc_half_derivative(x, sigma)
+
+
+def _sinc_half_derivative(x: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """
+    ``d sigma / d d`` at ``x = d/2`` given ``sigma``: ``(cos x - sigma) / (2 x)``.
+
+    The closed form cancels for small ``x``; there the Taylor series
+    ``-x/3 + x^3/30 - x^5/840 + x^7/45360`` (times 1/2) is used, whose truncation
+    error is below 1e-19 for ``|x| < 1e-2``.
+    """
     small = np.abs(x) < _SERIES_THRESHOLD
     x2 = x * x
     series = x * (-1.0 / 3.0 + x2 * (1.0 / 30.0 - x2 * (1.0 / 840.0 - x2 / 45360.0)))
     closed = (np.cos(x) - sigma) / np.where(small, 1.0, x)
-    return sigma, 0.5 * np.where(small, series, closed)
+    return 0.5 * np.where(small, series, closed)
 
 
 def arc_step(q: np.ndarray, v, omega, h: float) -> np.ndarray:
@@ -278,25 +286,34 @@ def arc_step(q: np.ndarray, v, omega, h: float) -> np.ndarray:
 
 
 def arc_step_into(q: np.ndarray, v: np.ndarray, omega: np.ndarray, h: float,
-                  out: np.ndarray) -> np.ndarray:
+                  out: np.ndarray, parts=None) -> np.ndarray:
     """
     :func:`arc_step` for a batch of poses ``q`` (B, 3), written into ``out`` (B, 3).
 
     The same arithmetic as :func:`arc_step` (bit for bit), with no shape handling:
-    the inner step of the rollout loop.
+    the inner step of the rollout loop. ``parts``, three (B,) arrays, receives
+    ``sigma(d)``, ``cos m`` and ``sin m`` (``m`` the chord's heading), which
+    :func:`arc_jacobians` reuses instead of evaluating them again.
     """
     d = omega * h
     x = 0.5 * d
     zero = x == 0.0
-    chord = v * h * ((np.sin(x) + zero) / (x + zero))  # [m]
     mid = q[:, 2] + x  # heading of the chord [rad]
-    out[:, 0] = q[:, 0] + chord * np.cos(mid)
-    out[:, 1] = q[:, 1] + chord * np.sin(mid)
+    if parts is None:
+        sigma, cm, sm = (np.sin(x) + zero) / (x + zero), np.cos(mid), np.sin(mid)
+    else:
+        sigma, cm, sm = parts
+        np.divide(np.sin(x) + zero, x + zero, out=sigma)
+        np.cos(mid, out=cm)
+        np.sin(mid, out=sm)
+    chord = v * h * sigma  # [m]
+    out[:, 0] = q[:, 0] + chord * cm
+    out[:, 1] = q[:, 1] + chord * sm
     out[:, 2] = q[:, 2] + d
     return out
 
 
-def arc_jacobians(theta, v, omega, h: float):
+def arc_jacobians(theta, v, omega, h: float, parts=None):
     """
     Jacobians of :func:`arc_step` at many steps, component-major.
 
@@ -306,6 +323,9 @@ def arc_jacobians(theta, v, omega, h: float):
         Heading [rad] at the step and the twist [m/s], [rad/s] held over it.
     h : float
         Duration [s].
+    parts : tuple of three ndarrays of shape S, optional
+        ``sigma(d)``, ``cos m``, ``sin m`` as :func:`arc_step_into` wrote them during
+        the rollout (then ``theta`` is not used); computed here when None.
 
     Returns
     -------
@@ -317,18 +337,26 @@ def arc_jacobians(theta, v, omega, h: float):
 
     """
     d = omega * h
-    sigma, dsigma = _sinc_half(d, derivative=True)
+    if parts is None:
+        sigma, dsigma = _sinc_half(d, derivative=True)
+        mid = theta + 0.5 * d
+        cm, sm = np.cos(mid), np.sin(mid)
+    else:
+        sigma, cm, sm = parts
+        dsigma = _sinc_half_derivative(0.5 * d, sigma)
     chord = v * h * sigma
-    mid = theta + 0.5 * d
-    cm, sm = np.cos(mid), np.sin(mid)
-    dx, dy = chord * cm, chord * sm
-    a = np.stack([-dy, dx])
-    Btw = np.zeros((3, 2) + np.shape(d))
-    Btw[0, 0] = h * sigma * cm
-    Btw[1, 0] = h * sigma * sm
+    a = np.empty((2,) + np.shape(d))
+    dx = np.multiply(chord, cm, out=a[1])
+    dy = np.multiply(chord, sm)
+    np.negative(dy, out=a[0])
+    Btw = np.empty((3, 2) + np.shape(d))
+    hs = h * sigma
+    np.multiply(hs, cm, out=Btw[0, 0])
+    np.multiply(hs, sm, out=Btw[1, 0])
     dchord = v * h * h * dsigma  # d chord / d omega
-    Btw[0, 1] = dchord * cm - 0.5 * h * dy
-    Btw[1, 1] = dchord * sm + 0.5 * h * dx
+    np.subtract(dchord * cm, (0.5 * h) * dy, out=Btw[0, 1])
+    np.add(dchord * sm, (0.5 * h) * dx, out=Btw[1, 1])
+    Btw[2, 0] = 0.0
     Btw[2, 1] = h
     return a, Btw
 
@@ -391,10 +419,19 @@ def step(q, u, robot: RobotParams, h: float, plant: np.ndarray | None = None) ->
 
 
 def wrap_angle(angle):
-    """Wrap an angle [rad] to the half-open interval (-pi, pi]."""
+    """
+    Wrap an angle [rad] to the half-open interval (-pi, pi].
+
+    An angle already in it is returned unchanged, bit for bit (shifting it by pi and back
+    would round a small angle to a multiple of ulp(pi) ~ 4e-16); only the others are
+    shifted by a multiple of 2 pi.
+    """
     angle = np.asarray(angle, dtype=float)
+    inside = (angle > -np.pi) & (angle <= np.pi)
+    if inside.all():
+        return angle.copy()
     wrapped = np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
-    return np.where(wrapped == -np.pi, np.pi, wrapped)
+    return np.where(inside, angle, np.where(wrapped == -np.pi, np.pi, wrapped))
 
 
 def unwrap_heading(previous: float, measured: float) -> float:

@@ -133,6 +133,9 @@ class Rollout:
     jac : dict or None
         Per-step Jacobians for the adjoint: ``a`` and ``C`` of :func:`step_jacobians`
         (component-major), ``phi`` (B,N,m) and ``dphi`` (B,N,m,3), possibly broadcast.
+    arc_parts : ndarray (3, N, B) or None
+        ``sigma(d_k)``, ``cos m_k``, ``sin m_k`` of every step's arc, as
+        :func:`model.arc_step_into` computed them (reused by :func:`step_jacobians`).
 
     """
 
@@ -140,6 +143,7 @@ class Rollout:
     inputs: np.ndarray
     raw_inputs: np.ndarray
     jac: dict | None = None
+    arc_parts: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -229,6 +233,7 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None,
     states = np.empty((N + 1, B, 3))
     inputs = np.empty((N, B, 2))
     raw = np.empty((N, B, 2))
+    parts = np.empty((3, N, B))
     states[0] = problem.q0 if plant.q0 is None else plant.q0
     noise = _total_noise(measurement_noise, plant, B, N)
     noise = None if noise is None else np.moveaxis(noise, 1, 0)
@@ -245,8 +250,9 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None,
             v, omega = model.wheels_to_twist(u, robot)  # elementwise: the same in any batch
         else:
             v, omega = model.wheels_to_twist_by(u, T)
-        model.arc_step_into(q, v, omega, h, states[k + 1])
-    return Rollout(np.moveaxis(states, 0, 1), np.moveaxis(inputs, 0, 1), np.moveaxis(raw, 0, 1))
+        model.arc_step_into(q, v, omega, h, states[k + 1], (parts[0, k], parts[1, k], parts[2, k]))
+    return Rollout(np.moveaxis(states, 0, 1), np.moveaxis(inputs, 0, 1), np.moveaxis(raw, 0, 1),
+                   arc_parts=parts)
 
 
 def _total_noise(measurement_noise, plant: Plant, B: int, N: int):
@@ -303,22 +309,85 @@ def simulate(problem: Problem, K, with_jacobians: bool = False, measurement_nois
     """
     K = as_batch(K, problem.features)
     B, N = K.shape[0], problem.n_steps
-    feats, rows = problem.features, problem.reference_rows
     ro = closed_loop(problem, lti_law(problem, K), B, measurement_noise, plant)
     if with_jacobians:
-        T = None if plant is None else plant.wheel_to_twist
-        ro.jac = step_jacobians(problem, ro.states, ro.inputs, ro.raw_inputs, wheel_to_twist=T)
         seen = ro.states[:, :-1]
         noise = _total_noise(measurement_noise, plant or Plant(), B, N)
         if noise is not None:
             seen = seen + noise
-        ro.jac["phi"] = feats.value(seen, rows[None, :-1])
-        ro.jac["dphi"] = feats.jacobian(seen, rows[None, :-1])
+        ro.jac = StepJacobians(problem, ro, None if plant is None else plant.wheel_to_twist,
+                               seen)
     return ro
 
 
+#: Size of a block of :class:`StepJacobians`, in step-rollout pairs: a block holds
+#: ``max(1, JACOBIAN_BLOCK_ELEMENTS // B)`` steps, so that its (3, 3, steps, B) arrays stay
+#: in cache. Every entry of a block is computed elementwise, step by step, so the block size
+#: changes no number: a rollout's J and gradient are the same in any batch.
+JACOBIAN_BLOCK_ELEMENTS = 8192
+
+
+def block_steps(batch: int) -> int:
+    """Return the steps per block of :class:`StepJacobians` for ``batch`` rollouts."""
+    return max(1, JACOBIAN_BLOCK_ELEMENTS // max(1, batch))
+
+
+class StepJacobians:
+    """
+    The per-step Jacobians of one batched LTI rollout, formed a block of steps at a time.
+
+    :func:`adjoint.backward_pass` asks for them block by block (:meth:`block`), last
+    block first (:func:`block_steps` steps each), so the ``(3, 2, N, B)`` and
+    ``(3, 3, N, B)`` arrays of all steps never exist at once: their memory is that of
+    :data:`JACOBIAN_BLOCK_ELEMENTS` step-rollout pairs, and each block is computed from
+    arrays that are still in cache. :attr:`phi` (B, N, m), the features
+    the law saw, is kept whole for ``dJ/dK = sum_k g_k phi_k^T``.
+
+    Parameters
+    ----------
+    problem : Problem
+    rollout : Rollout
+        The rollout (with its :attr:`Rollout.arc_parts`).
+    wheel_to_twist : ndarray (B, 2, 2) or None
+        Each rollout's robot (:class:`Plant`; None: nominal).
+    seen : ndarray (B, N, 3)
+        The poses the law saw, ``q_k + n_k``.
+
+    """
+
+    def __init__(self, problem: Problem, rollout: Rollout, wheel_to_twist, seen):
+        self.problem, self.rollout, self.wheel_to_twist = problem, rollout, wheel_to_twist
+        self.seen = seen
+        self.rows = problem.reference_rows[None, :-1]
+        self.phi = problem.features.value(seen, self.rows)
+
+    def block(self, start: int, stop: int) -> dict:
+        """Return ``a``, ``C`` (:func:`step_jacobians`) and ``dphi`` of steps start .. stop-1."""
+        ro, sl = self.rollout, slice(start, stop)
+        jac = step_jacobians(self.problem, ro.states[:, start:stop + 1], ro.inputs[:, sl],
+                             ro.raw_inputs[:, sl], self.wheel_to_twist, ro.arc_parts[:, sl])
+        jac["dphi"] = self.problem.features.jacobian(self.seen[:, sl], self.rows[:, sl])
+        return jac
+
+
+def jacobian_block(jac, start: int, stop: int) -> dict:
+    """
+    Return steps ``start .. stop-1`` of ``jac``, a :class:`StepJacobians` or a dict of arrays.
+
+    The dict form (``a`` (2, N, B), ``C`` (3, 2, N, B), optionally ``dphi`` (B, N, m, 3))
+    is what :func:`step_jacobians` returns for the open-loop and Kanayama rollouts.
+    """
+    if hasattr(jac, "block"):
+        return jac.block(start, stop)
+    sl = slice(start, stop)
+    out = {"a": jac["a"][:, sl], "C": jac["C"][:, :, sl]}
+    if "dphi" in jac:
+        out["dphi"] = jac["dphi"][:, sl]
+    return out
+
+
 def step_jacobians(problem: Problem, states, inputs, raw_inputs=None,
-                   wheel_to_twist=None) -> dict:
+                   wheel_to_twist=None, arc_parts=None) -> dict:
     r"""
     Jacobians of the plant and the saturation at every step, vectorised over (N, B).
 
@@ -333,7 +402,9 @@ def step_jacobians(problem: Problem, states, inputs, raw_inputs=None,
 
     ``raw_inputs`` None means no saturation (``S = I``, an open-loop input sequence).
     ``wheel_to_twist`` (B, 2, 2): each rollout's robot (:class:`Plant`; None: nominal).
-    The law's own Jacobian (``dphi``, ``dz/dq``) is added by the caller that knows the law.
+    ``arc_parts`` (3, N, B): :attr:`Rollout.arc_parts` of the same rollout (None: the
+    trigonometry is evaluated again). The law's own Jacobian (``dphi``, ``dz/dq``) is
+    added by the caller that knows the law.
     """
     robot, h = problem.robot, problem.h
     Q = np.moveaxis(states, 1, 0)[:-1]  # (N, B, 3), a view when states is step-major
@@ -344,14 +415,16 @@ def step_jacobians(problem: Problem, states, inputs, raw_inputs=None,
     else:
         T = np.moveaxis(wheel_to_twist, 0, -1)  # (2, 2, B): broadcasts over (N, B)
         v, omega = model.wheels_to_twist_by(U, wheel_to_twist)
-    a, Btw = model.arc_jacobians(Q[..., 2], v, omega, h)  # (2, N, B), (3, 2, N, B)
+    parts = None if arc_parts is None else tuple(arc_parts)
+    a, Btw = model.arc_jacobians(Q[..., 2], v, omega, h, parts)  # (2, N, B), (3, 2, N, B)
     Bu = _times_constant(Btw, T)  # d q_next / d u = (d q_next / d [v, omega]) T
     if raw_inputs is None:
         C = Bu
     elif problem.saturation == "clip":
         Z = np.moveaxis(raw_inputs, 1, 0)
         inside = np.abs(np.moveaxis(Z, -1, 0)) < robot.max_wheel_speed  # (2, N, B)
-        C = Bu * inside[None]
+        C = Bu
+        C *= inside[None]
     else:
         _, S = model.saturate_with_jacobian(np.moveaxis(raw_inputs, 1, 0),
                                             robot.max_wheel_speed, "scale")
@@ -363,7 +436,8 @@ def _times_constant(X, T):
     """``X @ T`` for X component-major (a, 2, ...) and a 2x2 T (or (2, 2, B) per rollout)."""
     out = np.empty(X.shape)
     for j in range(2):
-        out[:, j] = X[:, 0] * T[0, j] + X[:, 1] * T[1, j]
+        np.multiply(X[:, 0], T[0, j], out=out[:, j])
+        out[:, j] += X[:, 1] * T[1, j]
     return out
 
 
@@ -402,22 +476,33 @@ def cost(problem: Problem, states: np.ndarray, e: np.ndarray | None = None) -> n
     """
     if e is None:
         e = tracking_error(problem, states)
-    # sums along C-contiguous last axes only: each rollout's J is the same in any batch
-    # and any memory layout of the states
-    per_step = np.ascontiguousarray(np.sum(e * e * problem.Q, axis=-1))  # (B, N+1)
-    running = 0.5 * np.sum(per_step * problem.weights, axis=-1)
+    # e^T Q e component by component (Q is diagonal), then a sum along a C-contiguous
+    # last axis: each rollout's J is the same in any batch and any memory layout
+    per_step = np.empty(e.shape[:2])  # (B, N+1)
+    np.multiply(e[..., 0] * e[..., 0], problem.Q[0], out=per_step)
+    for i in (1, 2):
+        per_step += (e[..., i] * e[..., i]) * problem.Q[i]
+    per_step *= problem.weights
+    running = 0.5 * np.sum(per_step, axis=-1)
     terminal = 0.5 * np.sum(e[:, -1] * e[:, -1] * problem.P, axis=-1)
     return running + terminal
 
 
-def sum_over_steps(x: np.ndarray) -> np.ndarray:
+def sum_of_outer_products(g: np.ndarray, phi: np.ndarray) -> np.ndarray:
     """
-    Sum ``x`` (B, N, ...) over its step axis, the same for a rollout in any batch.
+    ``sum_k g_k phi_k^T`` for ``g`` (B, N, a) and ``phi`` (B, N, m): shape (B, a, m).
 
-    The steps are moved to a C-contiguous last axis first, so that NumPy's pairwise
-    summation runs in the same order whatever B and the layout of ``x``.
+    Each entry is one product of two (B, N) arrays summed along its C-contiguous last
+    axis, the steps, so that NumPy's pairwise summation runs in the same order whatever
+    B and the layout of the inputs; the (B, N, a, m) array of all products is never formed.
     """
-    return np.sum(np.ascontiguousarray(np.moveaxis(x, 1, -1)), axis=-1)
+    g_t = np.ascontiguousarray(np.moveaxis(g, -1, 0))  # (a, B, N)
+    phi_t = np.ascontiguousarray(np.moveaxis(phi, -1, 0))  # (m, B, N)
+    out = np.empty((g.shape[0], g.shape[2], phi.shape[2]))
+    for i in range(g_t.shape[0]):
+        for j in range(phi_t.shape[0]):
+            out[:, i, j] = np.sum(g_t[i] * phi_t[j], axis=-1)
+    return out
 
 
 def position_error_integral(problem: Problem, states: np.ndarray) -> np.ndarray:

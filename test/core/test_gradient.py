@@ -111,3 +111,31 @@ def test_measurement_noise_enters_only_the_feedback():
     np.testing.assert_array_equal(noisy.states[0, 0], problem.q0)
     np.testing.assert_allclose(noisy.raw_inputs[0, 0] - clean.raw_inputs[0, 0], K @ noise[0],
                                atol=1e-12)
+
+
+@pytest.mark.parametrize("features", ["pose", "tracking_error_kanayama"])
+def test_block_size_of_the_adjoint_changes_no_number(features, monkeypatch):
+    """
+    The Jacobians are formed block by block, every entry elementwise.
+
+    So J and dJ/dK are bit for bit the same for any block size, down to one step a block.
+    """
+    from ddmr_lti_controller import rollout
+    problem = paper_problem(features=Features(features), control_period=0.8)
+    K = np.random.default_rng(5).uniform(-3, 3, (3, 2, problem.features.dim))
+    results = []
+    for elements in (1, 7, 10**9):
+        monkeypatch.setattr(rollout, "JACOBIAN_BLOCK_ELEMENTS", elements)
+        results.append(value_and_grad(problem, K))
+    assert rollout.block_steps(3) == max(1, 10**9 // 3)
+    for J, G in results[1:]:
+        np.testing.assert_array_equal(J, results[0][0])
+        np.testing.assert_array_equal(G, results[0][1])
+
+
+def test_sum_of_outer_products_matches_einsum():
+    from ddmr_lti_controller.rollout import sum_of_outer_products
+    rng = np.random.default_rng(6)
+    g, phi = rng.normal(size=(4, 37, 2)), rng.normal(size=(4, 37, 6))
+    np.testing.assert_allclose(sum_of_outer_products(g, phi), np.einsum("bki,bkj->bij", g, phi),
+                               rtol=1e-13, atol=1e-13)

@@ -169,3 +169,29 @@ def test_arc_step_broadcasts_every_argument():
     q1, A, B = model.arc_step_with_jacobians(q, v, 0.1, 0.4)
     np.testing.assert_array_equal(q1, out)
     assert A.shape == (4, 3, 3) and B.shape == (4, 3, 2)
+
+
+def test_wrap_angle_keeps_angles_inside_bit_for_bit():
+    inside = np.array([1e-20, -1e-300, 3e-17, np.pi, -np.pi + 1e-15, 2.5, -0.1])
+    np.testing.assert_array_equal(model.wrap_angle(inside), inside)
+    out = model.wrap_angle(np.array([-np.pi, 3 * np.pi, -3 * np.pi, 7.0, -7.0, 2 * np.pi]))
+    np.testing.assert_allclose(out, [np.pi, np.pi, np.pi, 7.0 - 2 * np.pi, 2 * np.pi - 7.0, 0.0],
+                               atol=1e-15)
+    assert np.all((out > -np.pi) & (out <= np.pi))
+    assert model.wrap_angle(-np.pi) == np.pi and model.wrap_angle(1e-20) == 1e-20
+
+
+@pytest.mark.parametrize("w", [0.0, 1e-9, 0.02, -3.0])
+def test_arc_parts_of_the_rollout_step_give_the_same_step_and_jacobians(w):
+    rng = np.random.default_rng(4)
+    q = rng.normal(size=(5, 3))
+    v = rng.uniform(-0.1, 0.1, 5)
+    omega = np.full(5, w) + rng.normal(0.0, 1e-3 if w else 0.0, 5)
+    parts = (np.empty(5), np.empty(5), np.empty(5))
+    out = model.arc_step_into(q, v, omega, 0.4, np.empty((5, 3)), parts)
+    np.testing.assert_array_equal(out, model.arc_step(q, v, omega, 0.4))
+    np.testing.assert_array_equal(out, model.arc_step_into(q, v, omega, 0.4, np.empty((5, 3))))
+    a, Btw = model.arc_jacobians(q[:, 2], v, omega, 0.4)
+    a_p, Btw_p = model.arc_jacobians(q[:, 2], v, omega, 0.4, parts)
+    np.testing.assert_array_equal(a_p, a)
+    np.testing.assert_array_equal(Btw_p, Btw)
