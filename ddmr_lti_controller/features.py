@@ -236,12 +236,20 @@ class Features:
                              f"{list(observed)}")
         # canonical order so that the same set always gives the same K layout
         object.__setattr__(self, "observed", tuple(c for c in POSE_COMPONENTS if c in observed))
-        object.__setattr__(self, "_index",
-                           np.array([POSE_COMPONENTS.index(c) for c in self.observed]))
+        positions = [POSE_COMPONENTS.index(c) for c in self.observed]
+        contiguous = positions == list(range(positions[0], positions[-1] + 1))
+        # a slice when it can be one: q[..., index] is then a view, not a copy
+        object.__setattr__(self, "_index", slice(positions[0], positions[-1] + 1) if contiguous
+                           else np.array(positions))
 
     @property
     def map(self) -> FeatureMap:
         return MAPS[self.kind]
+
+    @property
+    def index(self):
+        """Observed pose components as an index of the last axis (a slice when contiguous)."""
+        return self._index
 
     @property
     def uses_reference(self) -> bool:

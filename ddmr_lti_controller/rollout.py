@@ -274,9 +274,10 @@ def lti_law(problem: Problem, K):
     feats, rows = problem.features, problem.reference_rows
     u_ff = problem.u_ff if problem.feedforward != "none" else None
     columns = [np.ascontiguousarray(K[:, :, m]) for m in range(K.shape[2])]  # (B, 2) each
+    value, index = feats.map.value, feats.index  # Features.value without its argument checks
 
     def law(k, q):
-        phi = feats.value(q, rows[k])
+        phi = value(q, rows[k], index)
         # K phi as a sum in a fixed order: a gain's rollout is the same in any batch
         z = columns[0] * phi[:, 0:1]
         for m in range(1, len(columns)):
