@@ -130,9 +130,11 @@ class Rollout:
         Saturated wheel speeds ``u_k`` [rad/s] applied over ``[t_k, t_{k+1})``.
     raw_inputs : ndarray (B, N, 2)
         ``u_ff,k + K phi(q_k, r_k)`` before saturation.
-    jac : dict or None
-        Per-step Jacobians for the adjoint: ``a`` and ``C`` of :func:`step_jacobians`
-        (component-major), ``phi`` (B,N,m) and ``dphi`` (B,N,m,3), possibly broadcast.
+    jac : StepJacobians, dict or None
+        Per-step Jacobians for the adjoint (:func:`jacobian_block` reads either form):
+        the :class:`StepJacobians` of an LTI rollout, or a dict of whole arrays, ``a``
+        and ``C`` of :func:`step_jacobians` (component-major) and ``dphi`` (B,N,m,3),
+        from the open-loop and Kanayama rollouts.
     arc_parts : ndarray (3, N, B) or None
         ``sigma(d_k)``, ``cos m_k``, ``sin m_k`` of every step's arc, as
         :func:`model.arc_step_into` computed them (reused by :func:`step_jacobians`).
