@@ -316,7 +316,8 @@ def simulate_kanayama(problem: Problem, v_ref, w_ref, gains_batch, with_jacobian
     ro = closed_loop(problem, kanayama_law(problem, v_ref, w_ref, G), B, measurement_noise,
                      plant)
     if with_jacobians:
-        ro.jac = step_jacobians(problem, ro.states, ro.inputs, ro.raw_inputs)
+        ro.jac = step_jacobians(problem, ro.states, ro.inputs, ro.raw_inputs,
+                                arc_parts=ro.arc_parts)
         qk = ro.states[:, :-1]
         ro.jac["dphi"], ro.jac["dz_dgains"] = _kanayama_jacobians(
             qk, problem.reference[None, :-1], v_ref[None, :N], G[:, None, :], problem.robot)

@@ -144,7 +144,7 @@ class Rollout:
     states: np.ndarray
     inputs: np.ndarray
     raw_inputs: np.ndarray
-    jac: dict | None = None
+    jac: "StepJacobians | dict | None" = None
     arc_parts: np.ndarray | None = None
 
 
