@@ -41,7 +41,7 @@ setup(
         f"share/{PACKAGE_NAME}/config/scenarios": "config/scenarios/*.yaml",
         f"share/{PACKAGE_NAME}/config/scenarios/suite": "config/scenarios/suite/*.yaml",
     }),
-    install_requires=["numpy", "scipy", "pyyaml"],
+    install_requires=["numpy", "scipy", "pyyaml", "numba"],
     zip_safe=True,
     maintainer=_from_package_xml("maintainer"),
     maintainer_email=_maintainer_email(),

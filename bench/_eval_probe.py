@@ -36,7 +36,9 @@ def probe(path: str, features: str, period: float, batch: int, repeats: int) -> 
     problem = Problem.from_scenario(sc)
     rng = np.random.default_rng(SEED)
     K = rng.uniform(-1.0, 1.0, size=(batch, 2, sc.features.dim))
+    t0 = time.perf_counter()
     J, _ = value_and_grad(problem, K)  # warm-up (and every later call is the same work)
+    first = time.perf_counter() - t0  # a compiled evaluation's load (or compile) counts here
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -44,6 +46,7 @@ def probe(path: str, features: str, period: float, batch: int, repeats: int) -> 
         times.append(time.perf_counter() - t0)
     return {"scenario": path, "features": features, "N": problem.n_steps, "batch": batch,
             "repeats": repeats, "median_s": statistics.median(times), "min_s": min(times),
+            "first_call_s": first,
             "J_sum": float(np.sum(J))}
 
 

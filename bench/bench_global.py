@@ -8,7 +8,8 @@ random trajectory parameters, initial poses, weights ``P`` and ``Q`` and control
 from 0.064 to 0.4 s. For each:
 
 - the default synthesis (:func:`synthesis.synthesize` as ``ddmr-synthesize`` runs it:
-  16 starts, the principled ones of :mod:`starts` included);
+  :func:`synthesis.default_starts` starts, 1024 here, the principled ones of :mod:`starts`
+  included);
 - a wide search with the same box: :data:`WIDE_STARTS` starts in one batched L-BFGS
   (random gains at log-spread scales, the principled starts and perturbations of them),
   pruned late and gently (:data:`WIDE_PRUNE_AFTER`, :data:`WIDE_PRUNE_RATIO`).

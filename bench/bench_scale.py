@@ -15,13 +15,14 @@ N = 150, 1,500 and 15,000 steps:
   K's inputs, each finer N from the optimum of the coarser one held over 10 periods, with
   an iteration cap; whether it converged is recorded.
 
-- the memory layout of the rollout and the adjoint against the baseline commit
-  (:data:`BASELINE`, before the step-major / component-major rework) and the previous
-  layout (:data:`PREVIOUS`, whole-run component-major Jacobians, before the blocked ones),
+- the cost of one evaluation against the baseline commit (:data:`BASELINE`, before the
+  step-major / component-major rework) and the previous stop (:data:`PREVIOUS`, the
+  blocked NumPy adjoint, which the package keeps as ``adjoint.numpy_value_and_grad``),
   side by side in this run: the same probe (``_eval_probe.py``) times one batched
-  J + gradient with each package in its own subprocess, alternating, for B = 1 ... 1024
-  gains at N = 150 and for N = 150 ... 15,000 at B = 4, with the relative difference of
-  the J (round-off).
+  J + gradient (``adjoint.value_and_grad``: here the compiled kernel) with each package
+  in its own subprocess, alternating, for B = 1 ... 1024 gains at N = 150 and for
+  N = 150 ... 15,000 at B = 4, with the relative difference of the J (round-off) and the
+  first call of each process (the kernel's load from its cache, or its compilation).
 
 Writes bench/results/scale.json.
 """
@@ -49,8 +50,8 @@ SYNTH_MAX_ITERATIONS = 100          # same cap for every N
 JSTAR_MAX_ITERATIONS = {150: 5000, 1500: 1500, 15000: 400}   # L-BFGS-B cap per N (coarse-to-fine)
 #: The commit before the layout rework (the figures issue 11 quotes as "today").
 BASELINE = "f4a158f"
-#: The commit before the blocked Jacobians (whole-run (N, B) blocks per entry).
-PREVIOUS = "960820e"
+#: The previous stop: the blocked NumPy adjoint, before the compiled kernel.
+PREVIOUS = "ce09ea8"
 #: (scenario, features, control period [s], batch, repeats) of the layout comparison
 LAYOUT_CASES = [("epuck_line.yaml", "pose", 0.4, b, 15) for b in (1, 4, 16, 64, 256, 1024)] + [
     ("epuck_line.yaml", "pose", 0.04, 4, 5), ("epuck_line.yaml", "pose", 0.004, 4, 3),
@@ -101,6 +102,7 @@ def layout_comparison() -> dict | None:
                          "previous_s": mid["median_s"], "current_s": new["median_s"],
                          "baseline_min_s": old["min_s"], "previous_min_s": mid["min_s"],
                          "current_min_s": new["min_s"],
+                         "current_first_call_s": new["first_call_s"],
                          "speedup": old["median_s"] / new["median_s"],
                          "speedup_over_previous": mid["median_s"] / new["median_s"],
                          "J_relative_difference": rel})
@@ -109,7 +111,7 @@ def layout_comparison() -> dict | None:
                   f"current {1e3 * new['median_s']:8.2f} ms (min {1e3 * new['min_s']:.2f}; "
                   f"baseline / current = {old['median_s'] / new['median_s']:.2f}, previous / "
                   f"current = {mid['median_s'] / new['median_s']:.2f}), J differs by "
-                  f"{rel:.1e} (relative)", flush=True)
+                  f"{rel:.1e} (relative); first call {new['first_call_s']:.2f} s", flush=True)
     pose = [r for r in rows if r["features"] == "pose"]
     pose150 = {r["batch"]: r["current_s"] for r in pose if r["N"] == 150}
     b4 = {r["N"]: r["current_s"] for r in pose if r["batch"] == 4}

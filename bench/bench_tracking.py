@@ -40,7 +40,7 @@ from ddmr_lti_controller.rollout import (Problem, cost, final_position_error, lt
                                          position_error_integral, simulate)
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.starts import principled_starts
-from ddmr_lti_controller.synthesis import synthesize
+from ddmr_lti_controller.synthesis import default_starts, synthesize
 
 SUITE = os.path.join(_common.SCENARIOS, "suite", "suite.yaml")
 XYZ = ("x", "y", "theta")
@@ -276,7 +276,8 @@ def markdown(rows, summary, noise, checks, meta):
          f"- J/J* is not given when J* < {JSTAR_ZERO:g} (exact tracking is possible). In the "
          "heading_90 cases at h = 0.4 s, J* ~ 14.8 is almost all the first-sample term "
          "w_0 Q_theta (pi/2)^2 / 2 = 14.80 that no controller can avoid.",
-         "- LTI gains: `lbfgs`, scenario defaults (16 starts, 300 iterations); the error maps' "
+         f"- LTI gains: `lbfgs`, scenario defaults ({default_starts()} starts, 300 iterations); "
+         "the error maps' "
          "starts include Kanayama's textbook and tuned laws as gains of the map "
          "(`starts.principled_starts`). Kanayama: `tune_kanayama` "
          f"({KANAYAMA_TUNING['n_starts']} starts, same J); textbook: zeta = {ZETA}, a = {A} "

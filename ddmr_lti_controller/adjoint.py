@@ -118,7 +118,23 @@ def _gain_times_dphi(K, dphi) -> np.ndarray:
 
 def value_and_grad(problem: Problem, K, plant: Plant | None = None):
     """
-    Cost J and its exact gradient with respect to K, for a batch of gains.
+    Cost J and its exact gradient with respect to K, for a batch of gains (compiled).
+
+    What the synthesis and the ensemble call: :func:`kernel.value_and_grad`, the
+    compiled form of :func:`numpy_value_and_grad`, with the same arguments and results
+    and the same numbers to round-off.
+    """
+    from . import kernel  # noqa: PLC0415 - numba is imported only where it is used
+
+    return kernel.value_and_grad(problem, K, plant)
+
+
+def numpy_value_and_grad(problem: Problem, K, plant: Plant | None = None):
+    """
+    Cost J and its exact gradient with respect to K, for a batch of gains (NumPy).
+
+    The vectorised reference of :func:`value_and_grad`: one rollout loop over k for all
+    gains (:func:`rollout.simulate`), then :func:`backward_pass`.
 
     Parameters
     ----------

@@ -29,7 +29,9 @@ A map is one small class (:class:`FeatureMap`): its value, its Jacobian ``dphi/d
 (for the adjoint) and its labels; :data:`MAPS` registers it under its name, and the
 rollout, the adjoint, the controller and the gains file use only :attr:`Features.dim`,
 :meth:`Features.value` and :meth:`Features.jacobian`, so none of them assumes a number
-of columns and a new map is a local change.
+of columns. The one other place a map is written is its branch of the compiled
+evaluation (:func:`kernel._features`), which a test holds to :meth:`FeatureMap.value`
+and :meth:`FeatureMap.jacobian` for every map in :data:`MAPS`.
 """
 from __future__ import annotations
 
@@ -196,7 +198,8 @@ class TrackingErrorMap(FeatureMap):
         return jac
 
 
-#: Every feature map, by name. A new map: a :class:`FeatureMap` subclass and an entry here.
+#: Every feature map, by name. A new map: a :class:`FeatureMap` subclass, an entry here, and
+#: its branch in :func:`kernel._features` (the compiled evaluation the synthesis runs on).
 MAPS = {m.name: m for m in (PoseMap(False), PoseMap(True), TrackingErrorMap(False),
                             TrackingErrorMap(True))}
 FEATURE_KINDS = tuple(MAPS)

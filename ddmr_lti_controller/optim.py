@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 class NonFiniteError(RuntimeError):
@@ -84,24 +85,47 @@ def _two_loop(S, Y, rho, g, free):
     return -q * free
 
 
-def _merged(x, f, idx, tol: float) -> np.ndarray:
+def _merged(x, f, idx, tol: float, into=None) -> np.ndarray:
     """
     Return the starts of ``idx`` that sit on another start's point, no better there.
 
     Start i is merged into start j (i stops) when ``max|x_i - x_j| <= tol (1 + max|x_j|)``
     and ``f_i >= f_j``: both are in the same basin at the same point, and only one needs
-    to finish. Every start counts as j, stopped ones too (a converged one is where i is
-    heading).
+    to finish. ``into`` (indices) are the starts j may be (None: every start); the L-BFGS
+    passes the running ones, since a start that stopped on the small-decrease test may
+    have stopped short of where i is heading.
+
+    The candidate pairs come from k-d trees in the max-norm (:class:`scipy.spatial.cKDTree`),
+    one query per octave of the tolerances, and each pair is then checked with its own, so
+    the cost grows with the pairs that are close, not with ``len(idx) * B`` (at a thousand
+    starts of 12 entries the array of that product was 100 MB an iteration).
     """
     if idx.size == 0 or tol <= 0.0:
         return idx[:0]
-    xi = x[idx]
-    dist = np.max(np.abs(xi[:, None, :] - x[None, :, :]), axis=2)  # (a, B)
-    close = dist <= tol * (1.0 + np.max(np.abs(x), axis=1))[None, :]
-    close[np.arange(idx.size), idx] = False
-    worse = f[idx][:, None] > f[None, :]
-    tie = (f[idx][:, None] == f[None, :]) & (idx[:, None] > np.arange(x.shape[0])[None, :])
-    return idx[np.any(close & (worse | tie), axis=1)]
+    scale = tol * (1.0 + np.max(np.abs(x), axis=1))  # (B,): the tolerance of each j
+    # candidates: the (i in idx, j) pairs within 2^e of each other for the j whose
+    # tolerance is in (2^(e-1), 2^e] (inflated by a relative 1e-9 so that a pair exactly on
+    # it is one whatever the tree's rounding), then the exact test. The pairs among stopped
+    # starts, which cluster, are never formed, and one start far out (a large tolerance)
+    # does not make every pair a candidate.
+    into = np.arange(x.shape[0]) if into is None else np.asarray(into)
+    octave = np.ceil(np.log2(scale[into])).astype(int)
+    active = cKDTree(x[idx])
+    i, j = [], []
+    for e in np.unique(octave):
+        js = into[octave == e]
+        pairs = active.sparse_distance_matrix(cKDTree(x[js]), 2.0 ** e * (1.0 + 1e-9),
+                                              p=np.inf, output_type="ndarray")
+        i.append(idx[pairs["i"]])
+        j.append(js[pairs["j"]])
+    i, j = np.concatenate(i), np.concatenate(j)
+    keep = i != j
+    i, j = i[keep], j[keep]
+    if i.size == 0:
+        return idx[:0]
+    close = np.max(np.abs(x[i] - x[j]), axis=1) <= scale[j]
+    no_better = (f[i] > f[j]) | ((f[i] == f[j]) & (i > j))
+    return np.intersect1d(idx, i[close & no_better])
 
 
 def batched_projected_lbfgs(fun, x0, bound: float, max_iterations: int = 300, memory: int = 10,
@@ -173,7 +197,8 @@ def batched_projected_lbfgs(fun, x0, bound: float, max_iterations: int = 300, me
         """Direction and first trial step for the starts ``idx`` at their accepted point."""
         xi, gi = x[idx], g[idx]
         free = ~(((xi <= -bound) & (gi > 0)) | ((xi >= bound) & (gi < 0)))
-        d = _two_loop(S[idx], Y[idx], rho[idx], gi, free)
+        with np.errstate(over="ignore", invalid="ignore"):  # a non-finite d is caught below
+            d = _two_loop(S[idx], Y[idx], rho[idx], gi, free)
         bad = ~(np.einsum("bn,bn->b", d, gi) < 0)
         if np.any(bad):  # not a descent direction: forget the memory, steepest descent
             rho[idx[bad]] = 0.0
@@ -222,8 +247,9 @@ def batched_projected_lbfgs(fun, x0, bound: float, max_iterations: int = 300, me
         if accd.size:
             s_new, y_new = xt[ok] - x[accd], gt[ok] - g[accd]
             sy = np.einsum("bn,bn->b", s_new, y_new)
-            good = sy > (1e-12 * np.linalg.norm(s_new, axis=1) * np.linalg.norm(y_new, axis=1)
-                         + 1e-300)
+            with np.errstate(over="ignore"):  # a diverging start's huge y: inf, not good
+                good = sy > (1e-12 * np.linalg.norm(s_new, axis=1)
+                             * np.linalg.norm(y_new, axis=1) + 1e-300)
             gi = accd[good]
             S[gi] = np.roll(S[gi], -1, axis=1)
             Y[gi] = np.roll(Y[gi], -1, axis=1)
@@ -240,7 +266,8 @@ def batched_projected_lbfgs(fun, x0, bound: float, max_iterations: int = 300, me
             best = np.min(f)
             prune = accd[(iters[accd] >= prune_after) & (f[accd] > prune_ratio * best)]
             stopped[prune] = True
-            stopped[_merged(x, f, accd[~stopped[accd]], merge_tol)] = True
+            stopped[_merged(x, f, accd[~stopped[accd]], merge_tol,
+                            np.flatnonzero(~stopped))] = True
             cont = accd[~stopped[accd]]
             if cont.size:
                 D[cont], alpha[cont] = new_directions(cont)

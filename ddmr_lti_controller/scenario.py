@@ -51,8 +51,10 @@ class SynthesisConfig:
     Attributes
     ----------
     method : {'lbfgs', 'paper_gd', 'paper_vectorized'}
-    n_starts : int
-        Number of starting gains for ``lbfgs`` (the first is ``initial_gain``).
+    n_starts : int or None
+        Number of starting gains for ``lbfgs`` (the first is ``initial_gain``); None:
+        :func:`synthesis.default_starts`, about :data:`synthesis.START_BUDGET` rollouts per
+        evaluation (1024 starts on the nominal robot, fewer over an ensemble).
     seed : int
         Seed of the random starts.
     gain_bound : float or None
@@ -82,7 +84,7 @@ class SynthesisConfig:
     """
 
     method: str = "lbfgs"
-    n_starts: int = 16
+    n_starts: int | None = None
     seed: int = 0
     gain_bound: float | None = None
     max_iterations: int | None = None
@@ -309,8 +311,9 @@ def parse_synthesis(node, path="synthesis", n_features=3, default_bound=None,
                                  "ensemble", "warm_start"))
     d = SynthesisConfig()
     kw = {"method": _choice(node.get("method", d.method), f"{path}.method", METHODS)}
-    kw["n_starts"] = _number(node.get("n_starts", d.n_starts), f"{path}.n_starts", integer=True,
-                             low=1, high=4096)
+    if node.get("n_starts") is not None:
+        kw["n_starts"] = _number(node["n_starts"], f"{path}.n_starts", integer=True, low=1,
+                                 high=4096)
     kw["seed"] = _number(node.get("seed", d.seed), f"{path}.seed", integer=True, low=0,
                          high=2**32 - 1)
     if node.get("gain_bound") is not None:

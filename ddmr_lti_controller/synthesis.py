@@ -39,7 +39,7 @@ from .ensemble import EnsembleObjective, held_out_report, member_problems
 from .costate import costate_gradient
 from .gains import Gains, write_gains
 from .optim import NonFiniteError, batched_projected_lbfgs, check_finite
-from .rollout import Problem, metrics
+from .rollout import Problem, cost, metrics, simulate
 from .starts import principled_starts
 
 DEFAULT_ITERATIONS = {"lbfgs": 300, "paper_gd": 5000, "paper_vectorized": 5000}
@@ -62,6 +62,26 @@ PRUNE_AFTER, PRUNE_RATIO = 60, 5.0
 #: Starts that reach another start's point (relative distance below this, no better
 #: there) stop: several starts of one basin need only one to finish.
 MERGE_TOL = 1e-3
+#: Rollouts per batched evaluation of the default multi-start search: the starts of
+#: :func:`default_starts`. J is not convex in K, and on 50 random scenarios
+#: (bench/bench_global.py) the best K found against a stored 512-start search was within
+#: 1 % on 68 % of them with 16 starts, 80 % with 64, 88 % with 256, 94 % with 512 and
+#: 96 % with 1024 (worst 1.20, 1.20, 1.18, 1.03, 1.03 times the best); the compiled
+#: evaluation (:mod:`kernel`) makes 1024 starts cost a few seconds.
+START_BUDGET = 1024
+#: Fewest starts of the default search, however large the ensemble.
+MIN_STARTS = 16
+
+
+def default_starts(members: int = 1) -> int:
+    """
+    Return the default number of ``lbfgs`` starts: ``max(MIN_STARTS, START_BUDGET // members)``.
+
+    Each start of an ensemble synthesis costs one rollout per member, so the default
+    keeps about :data:`START_BUDGET` rollouts per evaluation: 1024 starts on the nominal
+    robot, 32 over 32 members, 16 over 64 or more.
+    """
+    return max(MIN_STARTS, START_BUDGET // max(1, int(members)))
 
 
 def default_step(method: str, robot) -> float:
@@ -283,12 +303,19 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
         history.append(J)
     if not np.isfinite(J):
         raise SynthesisError("lbfgs: non-finite cost")
-    if J >= float(J0[0]) and np.array_equal(np.ravel(K), X0[0]):
+    J_initial = float(J0[0])
+    if objective is None:
+        # J of the returned K and of K0 as rollout.metrics computes them (NumPy), which the
+        # gains file, the controller and the DDS loop reproduce; the compiled evaluation
+        # the search ran on agrees with them to round-off
+        pair = np.stack([np.reshape(K, shape), np.reshape(X0[0], shape)])
+        J, J_initial = (float(v) for v in cost(problem, simulate(problem, pair).states))
+    if J >= J_initial and np.array_equal(np.ravel(K), X0[0]):
         # a stationary point that is no solution: e.g. every observed feature is zero at the
         # start pose, so u = K phi = 0 for every K and the robot never moves
         message += ("; WARNING: no start improved on K0 (zero gradient everywhere tried: does the "
                     "law give u = 0 along the whole run?)")
-    return SynthesisResult(K=np.asarray(K).reshape(shape), J=J, initial_J=float(J0[0]),
+    return SynthesisResult(K=np.asarray(K).reshape(shape), J=J, initial_J=J_initial,
                            method="lbfgs", iterations=opt.iterations, rollouts=n_eval,
                            wall_s=time.perf_counter() - t0,
                            converged=bool(converged[best]), cost_history=history, message=message,
@@ -359,7 +386,9 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
                      else EnsembleObjective(problem, cfg.ensemble, problems=problems))
         extra = principled_starts(scenario) if starts is None else list(starts)
         bound, clipped = start_box(scenario, extra)
-        result = lbfgs_synthesis(problem, K0, n_starts=overrides.get("n_starts", cfg.n_starts),
+        n_starts = overrides.get("n_starts") or cfg.n_starts or default_starts(
+            1 if objective is None else objective.members.count)
+        result = lbfgs_synthesis(problem, K0, n_starts=n_starts,
                                  seed=overrides.get("seed", cfg.seed),
                                  gain_bound=bound, max_iterations=max_it,
                                  tolerance=cfg.tolerance, init_scale=cfg.init_scale,

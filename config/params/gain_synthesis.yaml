@@ -9,6 +9,6 @@
     scenario_file: "package://ddmr_lti_controller/config/scenarios/epuck_line.yaml"
     gains_file: "~/.ros/ddmr_lti_controller/epuck_line_gains.yaml"   # written atomically
     method: "lbfgs"                     # "lbfgs" | "paper_gd" | "paper_vectorized"
-    n_starts: 0                         # 0: the scenario's synthesis.n_starts
+    n_starts: 0                         # 0: the scenario's synthesis.n_starts (default 1024)
     controller_nodes: ["lti_controller"]   # their ~/reload_gains is called after a synthesis
     reload_timeout: 10.0                # [s]

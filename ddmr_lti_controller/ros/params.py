@@ -359,8 +359,9 @@ SYNTHESIS = ParamTable("gain_synthesis", [
           "file outside its folder is refused (never written through).", True,
           check=path_value),
     Param("method", "lbfgs", "Synthesis method.", choices=METHODS),
-    Param("n_starts", 0, "Starting gains of lbfgs (0: the scenario's synthesis.n_starts).",
-          range=(0, 4096)),
+    Param("n_starts", 0, "Starting gains of lbfgs (0: the scenario's synthesis.n_starts, "
+          "whose default is 1024 on the nominal robot, max(16, 1024 // members) over an "
+          "ensemble).", range=(0, 4096)),
     Param("controller_nodes", ["lti_controller"], "Controllers whose ~/reload_gains is called "
           "after a successful synthesis (relative names resolve in this node's namespace).",
           check=node_names, constraint="non-empty list of node names"),

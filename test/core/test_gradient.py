@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ddmr_lti_controller.adjoint import value_and_grad
+from ddmr_lti_controller.adjoint import numpy_value_and_grad, value_and_grad
 from ddmr_lti_controller.costate import costate_gradient
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.rollout import Problem, cost, simulate
@@ -33,16 +33,22 @@ def _saturated_fraction(problem, K):
     return float(np.mean(np.abs(ro.raw_inputs) > problem.robot.max_wheel_speed))
 
 
+#: the compiled evaluation the synthesis runs on, and its NumPy reference
+IMPLEMENTATIONS = pytest.mark.parametrize("evaluate", [value_and_grad, numpy_value_and_grad],
+                                          ids=["compiled", "numpy"])
+
+
+@IMPLEMENTATIONS
 @pytest.mark.parametrize("saturation", ["clip", "scale"])
 @pytest.mark.parametrize("features", [Features("pose"), Features("pose_affine"),
                                       Features("pose", ("x", "y"))])
-def test_adjoint_matches_finite_differences_random_gains(saturation, features):
+def test_adjoint_matches_finite_differences_random_gains(saturation, features, evaluate):
     problem = paper_problem(saturation=saturation, features=features)
     rng = np.random.default_rng(11)
     seen_saturation = seen_free = False
     for scale in (0.05, 2.0, 6.0):
         K = rng.uniform(-scale, scale, (2, features.dim))
-        J, G = value_and_grad(problem, K)
+        J, G = evaluate(problem, K)
         fd = central_differences(problem, K)
         rel = np.max(np.abs(G[0] - fd)) / np.max(np.abs(fd))
         assert rel < 1e-6, (scale, rel)
@@ -53,23 +59,26 @@ def test_adjoint_matches_finite_differences_random_gains(saturation, features):
     assert seen_saturation and seen_free
 
 
-def test_adjoint_at_paper_start_and_at_optimum():
+@IMPLEMENTATIONS
+def test_adjoint_at_paper_start_and_at_optimum(evaluate):
     problem = paper_problem()
     for K in (np.full((2, 3), 1e-6),
               np.array([[-4.9757, 5.0329, -4.1441], [-4.4723, 4.4451, -3.2941]])):
-        J, G = value_and_grad(problem, K)
+        J, G = evaluate(problem, K)
         fd = central_differences(problem, K)
         assert np.max(np.abs(G[0] - fd)) / np.max(np.abs(fd)) < 1e-6
 
 
-def test_batched_gradient_equals_one_by_one():
+@IMPLEMENTATIONS
+def test_batched_gradient_equals_one_by_one(evaluate):
+    """A gain's J and gradient are the same numbers in any batch (both implementations)."""
     problem = paper_problem()
     K = np.random.default_rng(2).uniform(-3, 3, (5, 2, 3))
-    J, G = value_and_grad(problem, K)
+    J, G = evaluate(problem, K)
     for b in range(5):
-        Jb, Gb = value_and_grad(problem, K[b])
-        assert Jb[0] == pytest.approx(J[b], rel=1e-14)
-        np.testing.assert_allclose(Gb[0], G[b], rtol=1e-12, atol=1e-12)
+        Jb, Gb = evaluate(problem, K[b])
+        np.testing.assert_array_equal(Jb[0], J[b])
+        np.testing.assert_array_equal(Gb[0], G[b])
 
 
 def test_paper_costate_approaches_exact_gradient_as_h_shrinks():
@@ -116,7 +125,7 @@ def test_measurement_noise_enters_only_the_feedback():
 @pytest.mark.parametrize("features", ["pose", "tracking_error_kanayama"])
 def test_block_size_of_the_adjoint_changes_no_number(features, monkeypatch):
     """
-    The Jacobians are formed block by block, every entry elementwise.
+    The NumPy adjoint forms the Jacobians block by block, every entry elementwise.
 
     So J and dJ/dK are bit for bit the same for any block size, down to one step a block.
     """
@@ -126,7 +135,7 @@ def test_block_size_of_the_adjoint_changes_no_number(features, monkeypatch):
     results = []
     for elements in (1, 7, 10**9):
         monkeypatch.setattr(rollout, "JACOBIAN_BLOCK_ELEMENTS", elements)
-        results.append(value_and_grad(problem, K))
+        results.append(numpy_value_and_grad(problem, K))
     assert rollout.block_steps(3) == max(1, 10**9 // 3)
     for J, G in results[1:]:
         np.testing.assert_array_equal(J, results[0][0])

@@ -51,6 +51,7 @@ def test_runtime_nodes_import_no_optimiser(node):
     assert "scipy.optimize" not in loaded
     assert "ddmr_lti_controller.synthesis" not in loaded
     assert "ddmr_lti_controller.lower_bound" not in loaded
+    assert "numba" not in loaded  # no JIT compiler, no compile time at a node's start
 
 
 def test_core_tests_import_no_ros():

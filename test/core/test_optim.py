@@ -69,3 +69,39 @@ def test_starts_that_meet_are_merged_and_the_best_finishes():
     assert merged.evaluations < plain.evaluations
     np.testing.assert_allclose(merged.x[np.argmin(merged.f)], 1.0, atol=1e-6)
     assert merged.converged[3] and merged.converged.sum() < 4  # the twins stopped early
+
+
+def _merged_by_definition(x, f, idx, tol, into=None):
+    """Apply the rule of ``optim._merged`` to every (i, j) pair, one by one."""
+    out = []
+    for i in idx:
+        for j in (range(len(x)) if into is None else into):
+            if j != i and np.max(np.abs(x[i] - x[j])) <= tol * (1.0 + np.max(np.abs(x[j]))) \
+                    and (f[i] > f[j] or (f[i] == f[j] and i > j)):
+                out.append(i)
+                break
+    return np.array(sorted(out), dtype=int)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_merge_rule_of_the_tree_equals_its_definition(seed):
+    """Clusters of near-equal starts, exact duplicates and equal costs among scattered ones."""
+    from ddmr_lti_controller.optim import _merged
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(-30, 30, (6, 5))
+    x = np.concatenate([centres[rng.integers(0, 6, 120)] + rng.normal(0, 0.02, (120, 5)),
+                        rng.uniform(-30, 30, (60, 5))])
+    x[10] = x[11]  # an exact duplicate
+    x[12] = 1e4  # far out: a tolerance of 10, many octaves above the others
+    x[13] = x[12] + 5.0
+    f = np.round(rng.uniform(0, 3, len(x)), 1)  # many ties
+    others = rng.choice(np.arange(14, len(x)), 86, replace=False)
+    idx = np.sort(np.concatenate([[10, 11, 12, 13], others]))
+    into = np.sort(rng.choice(len(x), 120, replace=False))
+    for tol in (1e-3, 1e-2):
+        expected = _merged_by_definition(x, f, idx, tol)
+        assert expected.size > 10  # the case merges
+        np.testing.assert_array_equal(np.sort(_merged(x, f, idx, tol)), expected)
+        np.testing.assert_array_equal(np.sort(_merged(x, f, idx, tol, into)),
+                                      _merged_by_definition(x, f, idx, tol, into))
+    assert _merged(x, f, idx, 0.0).size == 0

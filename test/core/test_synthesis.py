@@ -1,11 +1,15 @@
 """Synthesis methods: optimiser on known problems, the paper's methods, the paper scenario."""
+import inspect
+
 import numpy as np
 import pytest
 
 from ddmr_lti_controller.features import Features
+from ddmr_lti_controller.optim import batched_projected_lbfgs
 from ddmr_lti_controller.rollout import Problem, metrics
 from ddmr_lti_controller.scenario import load_scenario
-from ddmr_lti_controller.synthesis import paper_gradient_descent, synthesize
+from ddmr_lti_controller.synthesis import (START_BUDGET, default_starts,
+                                           paper_gradient_descent, synthesize)
 from ddmr_lti_controller.trajectory import Point
 from helpers import PAPER
 
@@ -35,15 +39,30 @@ def test_lbfgs_on_the_paper_scenario(paper_lbfgs):
     m = metrics(pb, res.K)
     assert m["J"] == res.J  # the reported J is the contract's J of the returned K
     assert m["max_wheel_speed"] <= 7.0
-    assert len(res.start_costs) == 16 and res.J <= min(res.start_costs) + 1e-12
+    assert len(res.start_costs) == default_starts() == 1024  # the default search
+    assert res.J <= min(res.start_costs) + 1e-12
+
+
+def test_default_starts_keep_the_rollouts_per_evaluation():
+    assert default_starts() == START_BUDGET == 1024
+    assert default_starts(32) == 32 and default_starts(64) == 16 and default_starts(500) == 16
+    assert load_scenario(CONFIG).synthesis.n_starts is None  # unset: the default search
 
 
 def test_multistart_is_no_worse_than_single_start(paper_lbfgs):
-    res16, _ = paper_lbfgs
+    """
+    The default search contains the single start's K0, so it is no worse than that start.
+
+    To the optimiser's stopping tolerance: each start stops once an iteration lowers its
+    J by less than ``ftol`` (relative), and a start that meets another's point hands its
+    descent over to it, so K0's own descent may end on its twin's last step instead.
+    """
+    res_many, _ = paper_lbfgs
     res1, _ = synthesize(load_scenario(CONFIG), n_starts=1)
-    assert res16.J <= res1.J + 1e-9
+    ftol = inspect.signature(batched_projected_lbfgs).parameters["ftol"].default
+    assert res_many.J <= res1.J * (1.0 + ftol)
     again, _ = synthesize(load_scenario(CONFIG))
-    np.testing.assert_array_equal(again.K, res16.K)  # seeded: reproducible
+    np.testing.assert_array_equal(again.K, res_many.K)  # seeded: reproducible
 
 
 def test_paper_gd_descends_and_stops_at_delta():
