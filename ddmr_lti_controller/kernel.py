@@ -40,11 +40,11 @@ import math
 import numba
 import numpy as np
 
+# |x| below which d sigma / d d uses its series: the model's own threshold
+from .model import _SERIES_THRESHOLD
+
 #: Feature-map codes of the kernel, by :data:`features.FEATURE_KINDS` name.
 KIND_CODES = {"pose": 0, "pose_affine": 1, "tracking_error": 2, "tracking_error_kanayama": 3}
-
-#: ``|x|`` below which ``d sigma / d d`` uses its series (as :func:`model._sinc_half_derivative`).
-_SERIES_THRESHOLD = 1e-2
 
 
 @numba.njit(cache=True, error_model="numpy")
