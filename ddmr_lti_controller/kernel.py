@@ -251,7 +251,7 @@ def value_and_grad(problem, K, plant=None):
     if problem.saturation not in SATURATION_MODES:
         raise ValueError(f"saturation must be one of {SATURATION_MODES}, got "
                          f"{problem.saturation!r}")
-    K = np.ascontiguousarray(as_batch(K, feats))
+    K = _array(as_batch(K, feats))
     B, N = K.shape[0], problem.n_steps
     plant = plant or Plant()
     if plant.size not in (None, B):
@@ -278,5 +278,10 @@ def value_and_grad(problem, K, plant=None):
 
 
 def _array(a) -> np.ndarray:
-    """Return ``a`` as the C-contiguous float64 array the kernel is compiled for."""
-    return np.ascontiguousarray(a, dtype=np.float64)
+    """
+    Return ``a`` as the C-contiguous, writeable float64 array the kernel is compiled for.
+
+    numba types a read-only array (e.g. a ``np.broadcast_to`` view) apart from a writeable
+    one, and would compile the kernel once more for it; a copy is made only then.
+    """
+    return np.require(a, dtype=np.float64, requirements=["C", "W"])

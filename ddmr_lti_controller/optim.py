@@ -108,7 +108,9 @@ def _merged(x, f, idx, tol: float, into=None) -> np.ndarray:
     # it is one whatever the tree's rounding), then the exact test. The pairs among stopped
     # starts, which cluster, are never formed, and one start far out (a large tolerance)
     # does not make every pair a candidate.
-    into = np.arange(x.shape[0]) if into is None else np.asarray(into)
+    into = np.arange(x.shape[0]) if into is None else np.asarray(into, dtype=int)
+    if into.size == 0:
+        return idx[:0]
     octave = np.ceil(np.log2(scale[into])).astype(int)
     active = cKDTree(x[idx])
     i, j = [], []

@@ -53,6 +53,22 @@ def test_every_feature_map_has_a_kernel_branch():
     assert set(kernel.KIND_CODES) == set(FEATURE_KINDS) == set(MAPS)
 
 
+def assert_gradient_close(G, G_ref, G_ulp, rel=1e-10, ulps=10.0):
+    """
+    Each rollout's gradient within ``rel`` of its size, or of its own round-off.
+
+    ``G_ulp`` is the reference at ``K (1 + 2^-52)``: how much the reference itself moves
+    for a one-ulp change of the gains. Where a saturated loop is ill-conditioned that is far
+    above ``rel`` (neither gradient means anything there, and central differences do not
+    settle), and the kernel may differ by a few times as much.
+    """
+    B = G.shape[0]
+    err = np.max(np.abs(G - G_ref).reshape(B, -1), axis=1)
+    size = np.max(np.abs(G_ref).reshape(B, -1), axis=1)
+    noise = np.max(np.abs(G_ulp - G_ref).reshape(B, -1), axis=1)
+    assert np.all(err <= rel * size + ulps * noise), (err, size, noise)
+
+
 @pytest.mark.parametrize("features", FEATURE_CASES, ids=lambda f: f"{f.kind}{list(f.observed)}")
 @pytest.mark.parametrize("saturation", ["clip", "scale"])
 @pytest.mark.parametrize("perturbed", [False, True], ids=["nominal", "perturbed"])
@@ -68,9 +84,26 @@ def test_kernel_equals_the_numpy_reference(features, saturation, perturbed):
     K = np.concatenate([gains(problem, 8, 1.0), gains(problem, 8, 20.0, seed=1)])
     J, G = value_and_grad(problem, K, plant=plant)
     J_ref, G_ref = numpy_value_and_grad(problem, K, plant=plant)
+    _, G_ulp = numpy_value_and_grad(problem, K * (1.0 + 2.0 ** -52), plant=plant)
     assert_close(J[:, None], J_ref[:, None], 1e-13)
-    assert_close(G, G_ref, 1e-10)
+    assert_gradient_close(G, G_ref, G_ulp)
     assert np.all(np.isfinite(J)) and np.all(np.isfinite(G))
+
+
+def test_one_compiled_signature_for_every_kind_of_call():
+    """Read-only inputs (broadcast views, a read-only K) do not make numba compile again."""
+    problem = problem_for(Features("pose"))
+    K = gains(problem, 3, 1.0)
+    frozen = K.copy()
+    frozen.flags.writeable = False
+    plant = perturbed_plant(problem, 3)
+    calls = [(K[0], None), (K, None), (frozen, None), (K, plant),
+             (K, Plant(q0=np.broadcast_to(problem.q0, (3, 3)))),
+             (K, Plant(measurement_noise=np.broadcast_to(plant.measurement_noise[0],
+                                                         (3, problem.n_steps, 3))))]
+    for gain, p in calls:
+        value_and_grad(problem, gain, plant=p)
+    assert len(kernel._value_and_grad.signatures) == 1
 
 
 @pytest.mark.parametrize("mode", ["none", "arc"])
@@ -79,8 +112,9 @@ def test_kernel_applies_the_feedforward(mode):
     K = gains(problem, 4, 2.0)
     J, G = value_and_grad(problem, K)
     J_ref, G_ref = numpy_value_and_grad(problem, K)
+    _, G_ulp = numpy_value_and_grad(problem, K * (1.0 + 2.0 ** -52))
     assert_close(J[:, None], J_ref[:, None], 1e-13)
-    assert_close(G, G_ref, 1e-10)
+    assert_gradient_close(G, G_ref, G_ulp)
 
 
 def test_kernel_on_the_paper_scenario_is_the_reference_to_round_off():

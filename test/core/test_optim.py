@@ -105,3 +105,4 @@ def test_merge_rule_of_the_tree_equals_its_definition(seed):
         np.testing.assert_array_equal(np.sort(_merged(x, f, idx, tol, into)),
                                       _merged_by_definition(x, f, idx, tol, into))
     assert _merged(x, f, idx, 0.0).size == 0
+    assert _merged(x, f, idx, 1e-2, np.array([], int)).size == 0  # nothing to merge into
