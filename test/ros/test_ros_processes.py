@@ -22,6 +22,7 @@ import glob
 import json
 import os
 import re
+import time
 
 import numpy as np
 import pytest
@@ -40,6 +41,7 @@ from ros_helpers import (BIN, K_A, START_WAIT, NodeProcess, rcl_parameters, ros_
 
 SHIPPED_GAINS = os.path.join(".ros", "ddmr_lti_controller", "epuck_line_gains.yaml")  # under ~
 SYNTH_WAIT = 180.0  # bound [s] of one synthesis of the paper scenario on a loaded machine
+RESEND_S = 5.0  # [s] between requests of an idempotent service call with no answer yet
 
 
 def exe(name: str) -> str:
@@ -179,9 +181,18 @@ def parameters_over_dds(context, node_name: str, names: list) -> dict:
         client = AsyncParameterClient(probe, node_name)
         assert spin_until(executor, client.services_are_ready, START_WAIT), \
             f"{node_name}: parameter services not available"
-        future = client.get_parameters(names)
-        assert spin_until(executor, future.done, START_WAIT), f"{node_name}: no answer"
-        values = future.result().values
+        # a reply can be lost when the server answers before it has matched this client's
+        # reply reader (Fast DDS waits 100 ms for that; a loaded machine can take longer):
+        # the request is idempotent, so ask again every RESEND_S until one is answered
+        deadline = time.monotonic() + START_WAIT
+        futures = []
+        while not any(f.done() for f in futures) and time.monotonic() < deadline:
+            futures.append(client.get_parameters(names))
+            spin_until(executor, lambda: any(f.done() for f in futures),
+                       min(RESEND_S, max(0.0, deadline - time.monotonic())))
+        answered = [f for f in futures if f.done()]
+        assert answered, f"{node_name}: no answer to {len(futures)} requests"
+        values = answered[0].result().values
         return {n: plain(parameter_value_to_python(v)) for n, v in zip(names, values)}
     finally:
         executor.remove_node(probe)
