@@ -253,16 +253,11 @@ def value_and_grad(problem, K, plant=None):
                          f"{problem.saturation!r}")
     K = _array(as_batch(K, feats))
     B, N = K.shape[0], problem.n_steps
-    plant = plant or Plant()
-    if plant.size not in (None, B):
-        raise ValueError(f"plant has {plant.size} rollouts, the batch {B}")
+    plant = Plant.of_batch(plant, B)
     robot = problem.robot
     nominal = plant.wheel_to_twist is None
-    if nominal:  # v = (r/2)(u_R + u_L), omega = (r/l)(u_R - u_L), as model.wheels_to_twist
-        r, base = robot.wheel_radius, robot.wheel_base
-        T = np.broadcast_to(np.array([[0.5 * r, 0.5 * r], [r / base, -(r / base)]]), (B, 2, 2))
-    else:
-        T = plant.wheel_to_twist
+    # nominal: v = (r/2)(u_R + u_L), omega = (r/l)(u_R - u_L), as model.wheels_to_twist
+    T = np.broadcast_to(robot.wheel_to_twist, (B, 2, 2)) if nominal else plant.wheel_to_twist
     noise = _total_noise(None, plant, B, N)
     noisy = noise is not None
     u_ff = problem.u_ff if problem.feedforward != "none" else np.zeros((N, 2))

@@ -182,6 +182,14 @@ class Plant:
             raise ValueError(f"plant fields disagree on the batch size: {sorted(sizes)}")
         return sizes.pop() if sizes else None
 
+    @staticmethod
+    def of_batch(plant: "Plant | None", batch: int) -> "Plant":
+        """Return ``plant`` (None: the nominal one), checked to hold ``batch`` rollouts."""
+        plant = plant or Plant()
+        if plant.size not in (None, batch):
+            raise ValueError(f"plant has {plant.size} rollouts, the batch {batch}")
+        return plant
+
 
 def as_batch(K, features: Features) -> np.ndarray:
     """Validate gains and return them with shape (B, 2, m)."""
@@ -228,9 +236,7 @@ def closed_loop(problem: Problem, law, batch: int, measurement_noise=None,
     B, N = batch, problem.n_steps
     robot, h = problem.robot, problem.h
     umax, clip = robot.max_wheel_speed, problem.saturation == "clip"
-    plant = plant or Plant()
-    if plant.size not in (None, B):
-        raise ValueError(f"plant has {plant.size} rollouts, the batch {B}")
+    plant = Plant.of_batch(plant, B)
     T = plant.wheel_to_twist  # (B, 2, 2) or None
     states = np.empty((N + 1, B, 3))
     inputs = np.empty((N, B, 2))

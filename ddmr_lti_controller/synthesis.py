@@ -386,8 +386,9 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
                      else EnsembleObjective(problem, cfg.ensemble, problems=problems))
         extra = principled_starts(scenario) if starts is None else list(starts)
         bound, clipped = start_box(scenario, extra)
-        n_starts = next((n for n in (overrides.get("n_starts"), cfg.n_starts) if n is not None),
-                        None)
+        n_starts = overrides.get("n_starts")
+        if n_starts is None:
+            n_starts = cfg.n_starts
         if n_starts is None:  # the default search
             n_starts = default_starts(1 if objective is None else objective.members.count)
         result = lbfgs_synthesis(problem, K0, n_starts=n_starts,
