@@ -13,6 +13,15 @@ Measurement guards (:meth:`ControllerCore.measure`)
     * a position jump of more than ``max_pose_jump`` [m] from the last accepted
       position rejects it (:meth:`ControllerCore.clear_jump_reference` forgets that
       position, after an odometry timeout);
+    * a position that moved faster than the robot can: with a speed limit
+      ``v_lim`` [m/s] (the node's ``speed_margin * wheel_radius * max_wheel_speed``)
+      and a noise allowance ``delta`` [m] (``max_position_noise``), a message at stamp
+      ``t`` is accepted only if ``|p - p_j| <= v_lim max(t - t_j, 0) + delta`` both for
+      the last accepted message ``j`` and for an anchor, the first accepted message of
+      the current span of :data:`SPEED_ANCHOR_SPAN` seconds. Forged odometry can then
+      move the believed pose by at most ``v_lim + delta / SPEED_ANCHOR_SPAN`` [m/s];
+    * a stamp more than ``stamp_lead`` [s] ahead of the node's clock rejects it (one
+      message stamped years ahead would otherwise become "now" for the reference);
     * the yaw is unwrapped against the previous heading, so the features see a
       continuous heading; the first accepted yaw is used as it is, in (-pi, pi].
 
@@ -52,6 +61,8 @@ QUATERNION_MIN_NORM = 1e-9
 #: (damping 0.7, natural frequency 1 rad/s) at the paper line's speed v_r = 0.0471 m/s.
 DEFAULT_KANAYAMA_GAINS = (1.4, 450.0, 29.7)
 NS_PER_S = 1_000_000_000
+#: Span [s] of the speed guard's anchor (module docstring).
+SPEED_ANCHOR_SPAN = 1.0
 
 
 @dataclass
@@ -112,24 +123,49 @@ def planar_pose(values) -> tuple[Optional[np.ndarray], Optional[str]]:
     return np.array([values[0], values[1], yaw]), None
 
 
+def _distance(pose, position) -> float:
+    """``|pose[:2] - position|`` [m]; inf where the difference overflows (a jump)."""
+    with np.errstate(over="ignore", invalid="ignore"):  # 1e308 - (-1e308) -> inf
+        return float(np.hypot(*(np.asarray(pose[:2]) - position)))
+
+
 def quaternion_yaw(quat) -> tuple[Optional[float], Optional[str]]:
     """
     Return ``(yaw [rad], None)`` of a quaternion ``(x, y, z, w)``, normalised first.
 
     ``(None, reason)`` for a non-finite one or one of norm below
-    :data:`QUATERNION_MIN_NORM` (no orientation). The one rule for odometry and for the
-    poses of a reference Path. The norm is computed scaled, so that huge or tiny entries
-    neither overflow nor underflow.
+    :data:`QUATERNION_MIN_NORM` (no orientation). The rule of :func:`quaternion_yaws`
+    for one quaternion (odometry).
     """
-    quat = np.asarray(quat, dtype=float).reshape(4)
-    if not np.all(np.isfinite(quat)):
-        return None, f"non-finite orientation quaternion {quat.tolist()}"
-    scale = float(np.max(np.abs(quat)))
-    norm = scale * float(np.sqrt(np.sum((quat / scale) ** 2))) if scale > 0.0 else 0.0
-    if not norm >= QUATERNION_MIN_NORM:
-        return None, f"zero-norm orientation quaternion (norm {norm:.3g})"
-    qx, qy, qz, qw = (quat / scale) / float(np.sqrt(np.sum((quat / scale) ** 2)))
-    return float(model.yaw_from_quaternion(qx, qy, qz, qw)), None
+    yaws, bad, reason = quaternion_yaws(np.asarray(quat, dtype=float).reshape(1, 4))
+    return (None, reason) if bad is not None else (float(yaws[0]), None)
+
+
+def quaternion_yaws(quats) -> tuple[np.ndarray, Optional[int], Optional[str]]:
+    """
+    Return ``(yaws [rad] (n,), None, None)`` of quaternions ``(n, 4)`` ``(x, y, z, w)``.
+
+    The one rule for odometry and for the poses of a reference Path: each quaternion is
+    normalised first, its norm computed scaled by its largest entry, so that huge or tiny
+    entries neither overflow nor underflow. ``(yaws, i, reason)`` names the first
+    quaternion ``i`` that is not finite or has a norm below :data:`QUATERNION_MIN_NORM`.
+    """
+    quats = np.asarray(quats, dtype=float).reshape(-1, 4)
+    finite = np.all(np.isfinite(quats), axis=1)
+    if not np.all(finite):
+        i = int(np.flatnonzero(~finite)[0])
+        return np.zeros(0), i, f"non-finite orientation quaternion {quats[i].tolist()}"
+    scale = np.max(np.abs(quats), axis=1)
+    safe = np.where(scale > 0.0, scale, 1.0)
+    unit = quats / safe[:, None]
+    root = np.sqrt(np.sum(unit ** 2, axis=1))
+    norm = np.where(scale > 0.0, scale * root, 0.0)
+    small = ~(norm >= QUATERNION_MIN_NORM)
+    if np.any(small):
+        i = int(np.flatnonzero(small)[0])
+        return np.zeros(0), i, f"zero-norm orientation quaternion (norm {norm[i]:.3g})"
+    qx, qy, qz, qw = (unit / root[:, None]).T
+    return model.yaw_from_quaternion(qx, qy, qz, qw), None, None
 
 
 class SettingError(ValueError):
@@ -163,6 +199,13 @@ class ControllerCore:
         Feed-forward of the ``lti`` law.
     control_period : float
         ``h`` [s], the period the feed-forward covers (the period K was made for).
+    speed_limit : float or None
+        ``v_lim`` [m/s] of the speed guard (module docstring); None: no speed guard.
+    position_noise : float
+        ``delta`` [m], the odometry position noise the speed guard allows.
+    stamp_lead : float or None
+        Largest lead [s] of an odometry stamp over the clock passed to :meth:`measure`;
+        None: stamps are not compared with a clock.
 
     """
 
@@ -172,7 +215,9 @@ class ControllerCore:
     def __init__(self, K, features: Features, robot: model.RobotParams, saturation: str = "clip",
                  max_pose_jump: float = 0.5, reference: Optional[Reference] = None,
                  mode: str = "lti", kanayama_gains=DEFAULT_KANAYAMA_GAINS,
-                 feedforward: str = "none", control_period: float = 0.4):
+                 feedforward: str = "none", control_period: float = 0.4,
+                 speed_limit: Optional[float] = None, position_noise: float = 0.05,
+                 stamp_lead: Optional[float] = None):
         if mode not in CONTROL_LAWS:
             raise ValueError(f"mode must be one of {', '.join(CONTROL_LAWS)}, got {mode!r}")
         if feedforward not in FEEDFORWARD_MODES:
@@ -192,6 +237,10 @@ class ControllerCore:
         self.last_position: Optional[np.ndarray] = None  # last accepted [x, y] [m]
         self.first_stamp_ns: Optional[int] = None
         self.last_stamp_ns: Optional[int] = None  # of the latest accepted odometry [ns]
+        self.speed_limit = None if speed_limit is None else float(speed_limit)  # [m/s]
+        self.position_noise = float(position_noise)  # [m]
+        self.stamp_lead_ns = None if stamp_lead is None else round(float(stamp_lead) * NS_PER_S)
+        self._anchor: Optional[tuple] = None  # (stamp_ns, [x, y]) of the speed guard
 
     @property
     def needs_reference(self) -> bool:
@@ -238,9 +287,16 @@ class ControllerCore:
             K = np.zeros(2 * features.dim)  # kanayama: K is not used
         robot = model.RobotParams(settings["wheel_radius"], settings["wheel_base"],
                                   settings["max_wheel_speed"])
+        margin = float(settings.get("speed_margin", 0.0))
+        speed_limit = margin * robot.wheel_radius * robot.max_wheel_speed if margin > 0 else None
+        lead = settings.get("max_stamp_lead")
         return cls(K, features, robot, settings["saturation"], settings["max_pose_jump"],
                    reference=reference, mode=mode, kanayama_gains=settings["kanayama_gains"],
-                   feedforward=feedforward, control_period=settings["control_period"])
+                   feedforward=feedforward, control_period=settings["control_period"],
+                   speed_limit=speed_limit,
+                   position_noise=float(settings.get("max_position_noise", 0.05)),
+                   stamp_lead=None if lead is None else float(lead)
+                   + float(settings["control_period"]))
 
     # -------------------------------------------------------------- state changes
 
@@ -294,6 +350,7 @@ class ControllerCore:
     def clear_jump_reference(self) -> None:
         """Forget the last accepted position: the next sane pose is accepted whatever it is."""
         self.last_position = None
+        self._anchor = None
 
     # -------------------------------------------------------------- computation
 
@@ -301,7 +358,7 @@ class ControllerCore:
         """Return a zero command that replaces the law's, with the reason."""
         return Command(np.zeros(2), 0.0, 0.0, None, None, reason)
 
-    def measure(self, values, stamp_ns: int):
+    def measure(self, values, stamp_ns: int, clock_ns: Optional[int] = None):
         """
         Validate odometry numbers and update the state.
 
@@ -311,6 +368,9 @@ class ControllerCore:
             In the order of :data:`ODOMETRY_FIELDS`.
         stamp_ns : int
             Stamp of the message [ns].
+        clock_ns : int or None
+            The node's clock [ns] when the message arrived, for the stamp-lead guard
+            (None: not checked).
 
         Returns
         -------
@@ -323,19 +383,45 @@ class ControllerCore:
         pose, reason = planar_pose(values)
         if pose is None:
             return None, reason
+        stamp_ns = int(stamp_ns)
+        if (clock_ns is not None and self.stamp_lead_ns is not None
+                and stamp_ns > int(clock_ns) + self.stamp_lead_ns):
+            return None, (f"stamp {stamp_ns / NS_PER_S:.3f} s is "
+                          f"{(stamp_ns - int(clock_ns)) / NS_PER_S:.3f} s ahead of the node's "
+                          f"clock (at most {self.stamp_lead_ns / NS_PER_S:g} s)")
         if self.last_position is not None:
-            with np.errstate(over="ignore", invalid="ignore"):  # 1e308 - (-1e308) -> inf: a jump
-                jump = float(np.hypot(*(pose[:2] - self.last_position)))
+            jump = _distance(pose, self.last_position)
             if not jump <= self.max_pose_jump:
                 return None, (f"position jump of {jump:.3g} m exceeds max_pose_jump = "
                               f"{self.max_pose_jump} m")
+            reason = self._speed_problem(pose, stamp_ns, jump)
+            if reason is not None:
+                return None, reason
+        if self._anchor is None or stamp_ns - self._anchor[0] >= SPEED_ANCHOR_SPAN * NS_PER_S:
+            self._anchor = (stamp_ns, pose[:2].copy())
         if self.first_stamp_ns is None:
-            self.first_stamp_ns = int(stamp_ns)
-        self.last_stamp_ns = int(stamp_ns)
+            self.first_stamp_ns = stamp_ns
+        self.last_stamp_ns = stamp_ns
         theta = pose[2] if self.heading is None else model.unwrap_heading(self.heading, pose[2])
         self.heading = float(theta)
         self.last_position = pose[:2].copy()
         return np.array([pose[0], pose[1], theta]), None
+
+    def _speed_problem(self, pose, stamp_ns: int, step: float) -> Optional[str]:
+        """Why ``pose`` at ``stamp_ns`` moved faster than the speed guard allows, or None."""
+        if self.speed_limit is None:
+            return None
+        for distance, since_ns, what in (
+                (step, self.last_stamp_ns, "the last accepted odometry"),
+                (_distance(pose, self._anchor[1]), self._anchor[0], "the odometry accepted at "
+                 f"{self._anchor[0] / NS_PER_S:.3f} s")):
+            dt = max(stamp_ns - since_ns, 0) / NS_PER_S  # [s]
+            allowed = self.speed_limit * dt + self.position_noise  # [m]
+            if not distance <= allowed:
+                return (f"moved {distance:.3g} m in {dt:.3g} s since {what}, more than the robot "
+                        f"can ({self.speed_limit:.3g} m/s x {dt:.3g} s + "
+                        f"{self.position_noise:g} m of noise)")
+        return None
 
     def law(self, pose: np.ndarray, stamp_ns: int = 0) -> Command:
         """
@@ -373,9 +459,9 @@ class ControllerCore:
         v, omega = model.wheels_to_twist(u, self.robot)
         return Command(u, float(v), float(omega), pose, t, None)
 
-    def command(self, values, stamp_ns: int) -> Command:
+    def command(self, values, stamp_ns: int, clock_ns: Optional[int] = None) -> Command:
         """Map odometry numbers to a command: what the node publishes with ``trigger: odom``."""
-        pose, reason = self.measure(values, stamp_ns)
+        pose, reason = self.measure(values, stamp_ns, clock_ns)
         if pose is None:
             return self.zero(reason)
         return self.law(pose, stamp_ns)

@@ -1,10 +1,11 @@
 """
 The gains file: K and everything needed to apply it, as a ROS 2 parameters file.
 
-The file is a standard ``--params-file`` document for the ``lti_controller``
-node, under a wildcard key so that it applies in any namespace::
+The file is a standard ``--params-file`` document for the controller, under the
+wildcard key ``/**``, so that it applies to the node that is given it, whatever its
+name (``-r __node:=...``) and namespace::
 
-    /**/lti_controller:
+    /**:
       ros__parameters:
         gain_matrix: [k11, k12, k13, k21, k22, k23]   # K row-major, 2 x dim
         features: "pose"                              # or "pose_affine"
@@ -23,13 +24,20 @@ same values.
 It is written atomically (temporary file in the same folder, fsync, then
 ``os.replace``), so a reader sees either the old file or the new one, never a
 partial one, even if the writer is killed mid-write. The file gets the mode
-that the umask gives a new file (``0o666 & ~umask``), as ``open()`` would.
+that the umask gives a new file (``0o666 & ~umask``), as ``open()`` would. The
+writer holds an exclusive ``flock`` on its temporary file; a writer killed before the
+rename leaves it behind unlocked, and :func:`remove_stale_temp_files` (run before every
+write and when the ``gain_synthesis`` node starts) removes exactly those.
 """
 from __future__ import annotations
 
+import fcntl
 import math
 import os
+import re
 import secrets
+import stat
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,12 +195,13 @@ def gains_from_parameters(params: dict, where: str = "gains") -> Gains:
     return Gains(K, features, saturation, robot, numbers["control_period"], feedforward)
 
 
-def node_key(node_name: str = NODE_NAME) -> str:
-    """
-    Return the wildcard key ``/**/<node_name>`` under which a gains file is written.
+#: The key a gains file is written under: every node, every namespace (the file is given to
+#: the one controller that runs it).
+GAINS_KEY = "/**"
 
-    ``/**/`` matches every namespace, so ``-r __ns:=/robot_1`` keeps the file in force.
-    """
+
+def node_key(node_name: str = NODE_NAME) -> str:
+    """Return the key ``/**/<node_name>`` of a section written for one node by name."""
     return f"/**/{node_name.rstrip('/').rsplit('/', 1)[-1]}"
 
 
@@ -236,7 +245,8 @@ def load_gains(path: str, node_name: str = NODE_NAME) -> Gains:
                              f"{type(doc).__name__}")
     params = _parameters_section(doc, node_name)
     if params is None:
-        raise GainsFileError(f"{path}: no '{node_key(node_name)}: ros__parameters:' section")
+        raise GainsFileError(f"{path}: no '{GAINS_KEY}:' or '{node_key(node_name)}:' "
+                             "ros__parameters section")
     return gains_from_parameters(params, where=path)
 
 
@@ -269,6 +279,7 @@ def atomic_write_text(path: str, text: str) -> None:
     os.makedirs(folder, exist_ok=True)
     fd, tmp = _create_temp(folder, os.path.basename(path))
     try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # released when this process closes it or dies
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
@@ -288,6 +299,56 @@ def atomic_write_text(path: str, text: str) -> None:
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
+
+
+#: A temporary file younger than this [s] is never removed (its writer may not hold its lock
+#: yet: the lock is taken right after the file is created).
+STALE_TEMP_MIN_AGE = 1.0
+
+
+def _temp_pattern(name: str):
+    """Return the name pattern of :func:`_create_temp`'s files for the file ``name``."""
+    return re.compile(rf"\.{re.escape(name)}\.[0-9a-f]{{12}}\.tmp")
+
+
+def remove_stale_temp_files(path: str) -> list:
+    """
+    Remove the temporary files that killed writers of ``path`` left; return their paths.
+
+    Only regular files named as :func:`_create_temp` names them for ``path``, older than
+    :data:`STALE_TEMP_MIN_AGE` and whose writer no longer holds their ``flock`` (it died
+    before the rename); a symbolic link or a file of a live writer is never touched.
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    pattern = _temp_pattern(os.path.basename(path))
+    try:
+        names = sorted(n for n in os.listdir(folder) if pattern.fullmatch(n))
+    except OSError:
+        return []
+    removed = []
+    for name in names:
+        tmp = os.path.join(folder, name)
+        try:
+            fd = os.open(tmp, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+        except OSError:  # gone, a link (ELOOP) or unreadable: not ours to remove
+            continue
+        try:
+            info = os.fstat(fd)
+            if not stat.S_ISREG(info.st_mode) or time.time() - info.st_mtime < STALE_TEMP_MIN_AGE:
+                continue
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:  # a live writer holds it
+                continue
+            same = os.lstat(tmp)
+            if (same.st_dev, same.st_ino) == (info.st_dev, info.st_ino):
+                os.unlink(tmp)
+                removed.append(tmp)
+        except OSError:
+            continue
+        finally:
+            os.close(fd)
+    return removed
 
 
 def _create_temp(folder: str, name: str, attempts: int = 100):
@@ -353,26 +414,27 @@ def dump_parameters(doc: dict, header: str = "") -> str:
     return "\n".join(lines + [body])
 
 
-def dump_gains(gains: Gains, header: str = "", node_name: str = NODE_NAME) -> str:
+def dump_gains(gains: Gains, header: str = "") -> str:
     """
-    Return the YAML text of a gains file for node ``node_name``.
+    Return the YAML text of a gains file (key :data:`GAINS_KEY`).
 
     The ``header`` lines become comments.
     """
-    return dump_parameters({node_key(node_name): {"ros__parameters": gains.parameters()}}, header)
+    return dump_parameters({GAINS_KEY: {"ros__parameters": gains.parameters()}}, header)
 
 
-def write_gains(path: str, gains: Gains, header: str = "", node_name: str = NODE_NAME) -> None:
+def write_gains(path: str, gains: Gains, header: str = "") -> None:
     """
-    Validate and write a gains file atomically.
+    Validate and write a gains file atomically (stale temporary files removed first).
 
     Non-finite K is refused before anything is written.
     """
     validate_gain_vector(np.ravel(gains.K), gains.features)
-    text = dump_gains(gains, header, node_name)
+    text = dump_gains(gains, header)
     # the text must load back to the same K: never write what the controller would refuse
-    check = gains_from_parameters(yaml.safe_load(text)[node_key(node_name)]["ros__parameters"],
+    check = gains_from_parameters(yaml.safe_load(text)[GAINS_KEY]["ros__parameters"],
                                   where=path)
     if not np.array_equal(check.K, gains.K):
         raise GainsFileError(f"{path}: gains did not survive the YAML round trip")
+    remove_stale_temp_files(path)
     atomic_write_text(path, text)

@@ -444,9 +444,9 @@ def unwrap_heading(previous: float, measured: float) -> float:
     return float(previous + wrap_angle(measured - previous))
 
 
-def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """Yaw [rad] (rotation about +z, REP 103) of a unit quaternion."""
-    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+def yaw_from_quaternion(x, y, z, w):
+    """Yaw [rad] (rotation about +z, REP 103) of a unit quaternion (scalars or arrays)."""
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:

@@ -28,6 +28,7 @@ import numpy as np
 
 from .feedforward import feedforward
 from .trajectory import Samples
+from .validation import MAX_MAGNITUDE
 
 NS_PER_S = 1_000_000_000
 
@@ -122,12 +123,15 @@ class TimedReference(Reference):
     Raises
     ------
     ReferenceError
-        For fewer than 2 poses, stamps that do not increase, or a non-finite number.
+        For fewer than 2 poses, stamps that do not increase, a non-finite number, or a
+        position beyond :data:`~ddmr_lti_controller.validation.MAX_MAGNITUDE` [m].
 
     """
 
     def __init__(self, stamps_ns, poses):
-        stamps = np.asarray([int(s) for s in stamps_ns], dtype=np.int64)
+        stamps = (stamps_ns.astype(np.int64) if isinstance(stamps_ns, np.ndarray)
+                  and stamps_ns.dtype.kind in "iu" else
+                  np.asarray([int(s) for s in stamps_ns], dtype=np.int64))
         poses = np.asarray(poses, dtype=float)
         if stamps.size < 2 or poses.shape != (stamps.size, 3):
             raise ReferenceError(f"a reference needs at least 2 poses, got {stamps.size}")
@@ -139,11 +143,15 @@ class TimedReference(Reference):
         if not np.all(np.isfinite(poses)):
             i = int(np.flatnonzero(~np.all(np.isfinite(poses), axis=1))[0])
             raise ReferenceError(f"pose {i} is not finite: {poses[i].tolist()}")
+        if np.any(np.abs(poses[:, :2]) > MAX_MAGNITUDE):
+            i = int(np.flatnonzero(np.any(np.abs(poses[:, :2]) > MAX_MAGNITUDE, axis=1))[0])
+            raise ReferenceError(f"pose {i} is beyond {MAX_MAGNITUDE:g} m (not a physical "
+                                 f"position here): {poses[i, :2].tolist()}")
         self.start_ns, self.end_ns = int(stamps[0]), int(stamps[-1])
-        self.stamps_ns = [int(s) for s in stamps]
+        self.stamps_ns = stamps  # int64 array [ns]
         t = (stamps - stamps[0]) / NS_PER_S  # [s] from the first stamp, exact offsets
-        self.samples = Samples(tuple(t), tuple(poses[:, 0]), tuple(poses[:, 1]),
-                               tuple(np.unwrap(poses[:, 2])))
+        self.samples = Samples(tuple(t.tolist()), tuple(poses[:, 0].tolist()),
+                               tuple(poses[:, 1].tolist()), tuple(np.unwrap(poses[:, 2]).tolist()))
         self._last = np.array([poses[-1, 0], poses[-1, 1], self.samples.pose(t[-1])[0, 2],
                                0.0, 0.0])
 
@@ -151,7 +159,7 @@ class TimedReference(Reference):
         return (int(stamp_ns) - self.start_ns) / NS_PER_S
 
     def samples_ns(self, first_stamp_ns):
-        return list(self.stamps_ns), self.samples.pose(np.asarray(self.samples.t, float))
+        return self.stamps_ns.copy(), self.samples.pose(self.samples._arrays[0])
 
     def row(self, stamp_ns, first_stamp_ns):
         if int(stamp_ns) < self.start_ns:

@@ -25,13 +25,10 @@ from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .feedforward import FEEDFORWARD_MODES
 from .model import SATURATION_MODES, RobotParams
 from .trajectory import Circle, FigureEight, Line, Point, Samples, Trajectory, load_samples_csv
-from .validation import number, yaml_error_summary
+from .validation import MAX_MAGNITUDE, number, yaml_error_summary
 
 METHODS = ("lbfgs", "paper_gd", "paper_vectorized")
 MAX_STEPS = 200_000  # N above this is refused: the rollout stores N x 3 states per start
-#: Largest magnitude accepted for any number of a scenario: far above any physical value of a
-#: mobile robot's scenario (poses [m], weights, speeds), small enough that J stays finite.
-MAX_MAGNITUDE = 1e10
 #: Default box ``|K_ij| <= gain_bound`` of the synthesis per kind of feature map. On the
 #: absolute pose 50 (the paper's K is within +-5). On the tracking error the entries scale
 #: with the wheel geometry: Kanayama's ``k_y`` alone gives ``l/(2r) k_y = 1.27 k_y`` (the

@@ -175,6 +175,10 @@ class Simulator:
         self.u, self.command_time, self.stale = u, float(now), False
         return True
 
+    def stop(self) -> None:
+        """Stop the wheels now: the command in force becomes zero (a new one replaces it)."""
+        self.u = np.zeros(2)
+
     # -------------------------------------------------------------- lockstep
 
     @property

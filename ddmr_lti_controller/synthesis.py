@@ -432,12 +432,12 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
 
 
 def run_synthesis(scenario, gains_path: str | None = None, method: str | None = None,
-                  n_starts: int | None = None, progress=None, node_name: str = "lti_controller"):
+                  n_starts: int | None = None, progress=None):
     """
     Synthesize K for a loaded scenario and optionally write the gains file.
 
     What ``ddmr-synthesize`` and the ``gain_synthesis`` service both do. The gains
-    file is written for the controller node ``node_name`` (key ``/**/<node_name>``).
+    file applies to whichever controller is given it (key ``/**``).
 
     Returns
     -------
@@ -466,7 +466,6 @@ def run_synthesis(scenario, gains_path: str | None = None, method: str | None = 
                        f"{ens['members']} members; held-out {held['members']}: mean "
                        f"{held['mean_J']:.6g}, p95 {held['p95_J']:.6g}, worst "
                        f"{held['worst_J']:.6g}, spectral radius {held['spectral_radius']:.3g}")
-        write_gains(gains_path, Gains.for_scenario(scenario, result.K), header=header,
-                    node_name=node_name)
+        write_gains(gains_path, Gains.for_scenario(scenario, result.K), header=header)
         summary["gains_file"] = gains_path
     return summary, result, problem

@@ -175,7 +175,9 @@ class Samples(Trajectory):
     speed, signed (negative where the segment runs against the interpolated heading, a
     robot driving backwards), ``omega_r`` the slope of the heading, so that pose and twist
     agree.
-    Outside the sample range the first/last sample is held (zero twist).
+    Outside the sample range the first/last sample is held (zero twist). The samples
+    are kept as arrays too, so that a look-up is a binary search (``O(log n)``) and
+    no conversion of the whole sequence.
     """
 
     t: tuple
@@ -184,8 +186,10 @@ class Samples(Trajectory):
     theta: tuple | None = None
     kind = "samples"
     _vertex_heading: np.ndarray = field(init=False, repr=False, compare=False)
+    _arrays: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        ts, xs, ys = (np.asarray(v, dtype=float) for v in (self.t, self.x, self.y))
         if self.theta is not None:
             heading = np.unwrap(np.asarray(self.theta, float))
         else:
@@ -197,14 +201,15 @@ class Samples(Trajectory):
             seg = np.unwrap(seg)
             heading = np.concatenate([[seg[0]], 0.5 * (seg[:-1] + seg[1:]), [seg[-1]]])
         object.__setattr__(self, "_vertex_heading", heading)
+        seg_w = np.diff(heading) / np.diff(ts)  # [rad/s] slope of the heading per segment
+        object.__setattr__(self, "_arrays", (ts, xs, ys, seg_w))
 
     def _segment(self, t):
-        ts = np.asarray(self.t, float)
+        ts = self._arrays[0]
         return np.clip(np.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2)
 
     def _position_derivatives(self, t):
-        ts = np.asarray(self.t, float)
-        xs, ys = np.asarray(self.x, float), np.asarray(self.y, float)
+        ts, xs, ys, _ = self._arrays
         tc = np.clip(t, ts[0], ts[-1])
         p = np.column_stack([np.interp(tc, ts, xs), np.interp(tc, ts, ys)])
         i = self._segment(tc)
@@ -215,18 +220,17 @@ class Samples(Trajectory):
     def pose(self, t):
         t = np.atleast_1d(np.asarray(t, dtype=float))
         p, _, _ = self._position_derivatives(t)
-        ts = np.asarray(self.t, float)
+        ts = self._arrays[0]
         heading = np.interp(np.clip(t, ts[0], ts[-1]), ts, self._vertex_heading)
         return np.column_stack([p, heading])
 
     def twist(self, t):
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        ts = np.asarray(self.t, float)
+        ts, _, _, seg_w = self._arrays
         _, dp, _ = self._position_derivatives(t)
         heading = self.pose(t)[:, 2]
         along = dp[:, 0] * np.cos(heading) + dp[:, 1] * np.sin(heading)
         v = np.where(along < 0.0, -1.0, 1.0) * np.hypot(dp[:, 0], dp[:, 1])  # [m/s], signed
-        seg_w = np.diff(self._vertex_heading) / np.diff(ts)
         w = seg_w[self._segment(np.clip(t, ts[0], ts[-1]))]
         outside = (t < ts[0]) | (t > ts[-1])
         return np.where(outside, 0.0, v), np.where(outside, 0.0, w)

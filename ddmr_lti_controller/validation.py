@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import math
 
+#: Largest magnitude of a number from outside [in its unit: m, s, rad, ...]: beyond it
+#: no value is physical here, and J and the controller's arithmetic stay finite.
+MAX_MAGNITUDE = 1e10
+
 
 def number(value, *, positive: bool = False, nonnegative: bool = False, integer: bool = False,
            low=None, high=None, max_magnitude=None):

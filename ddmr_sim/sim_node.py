@@ -8,9 +8,12 @@ twist, the noise's covariance). Service ``~/reset`` (std_srvs/Trigger). Paramete
 :data:`ddmr_lti_controller.ros.params.SIMULATOR`.
 
 real time (``lockstep: false``)
-    A steady-clock timer at ``rate`` Hz: each tick integrates the elapsed time (at most
-    ``max_time_step``; late ticks are reported) and publishes one odometry message
-    stamped with the node clock. No command for ``cmd_timeout`` s stops the wheels.
+    A tick thread of the node's own at ``rate`` Hz (steady clock): each tick integrates
+    the elapsed time (at most ``max_time_step``; late ticks are reported) and publishes
+    one odometry message stamped with the node clock, both clocks read at one instant.
+    No command for ``cmd_timeout`` s stops the wheels. The ticks do not share a thread
+    with the executor, and ``cmd_vel`` keeps only the newest command (keep-last 1, as a
+    motor driver does), so a flood of commands cannot delay the odometry.
 lockstep (``lockstep: true``)
     Each command advances exactly one ``control_period`` and publishes one odometry
     message stamped ``k h`` (simulated time, also on ``/clock``). With ``use_stamped`` a
@@ -23,12 +26,12 @@ lockstep (``lockstep: true``)
 from __future__ import annotations
 
 import sys
+import threading
 import time
 
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
@@ -36,7 +39,7 @@ from ddmr_lti_controller.model import RobotParams, wheels_to_twist
 from ddmr_lti_controller.ros import conversions as cv
 from ddmr_lti_controller.ros.params import SIMULATOR
 from ddmr_lti_controller.ros.qos import reliable_qos
-from ddmr_lti_controller.ros.run import run_node
+from ddmr_lti_controller.ros.run import GuardedNode, run_node, survive_fault
 from ddmr_lti_controller.simulator import Simulator
 
 NODE_NAME = "epuck_sim"
@@ -51,18 +54,23 @@ LATE_WARN_THROTTLE = 5.0
 NODE_RUNTIME = {"odom_frame": "_odom_frame", "base_frame": "_base_frame"}
 
 
-class EpuckSimNode(Node):
+class EpuckSimNode(GuardedNode):
     """The node of the module docstring; ``node_kwargs`` go to :class:`rclpy.node.Node`."""
 
     def __init__(self, **node_kwargs):
         super().__init__(node_kwargs.pop("node_name", NODE_NAME), **node_kwargs)
-        self.add_on_set_parameters_callback(lambda params: SIMULATOR.validate(params))
+        self._start_limits: dict = {}  # values at start of the limits that may only be lowered
+        self._lock = threading.RLock()  # the simulator: the tick thread and the callbacks
+        self._stop_ticks, self._ticker = threading.Event(), None
+        self.add_on_set_parameters_callback(
+            lambda params: SIMULATOR.validate(params, start=self._start_limits))
         try:
             SIMULATOR.declare(self)
         except Exception:
             self.destroy_node()
             raise
         p = SIMULATOR.values(self)
+        self._start_limits = {"max_wheel_speed": p["max_wheel_speed"]}
         self._lockstep, self._use_stamped = bool(p["lockstep"]), bool(p["use_stamped"])
         for name, attribute in NODE_RUNTIME.items():
             setattr(self, attribute, p[name])
@@ -79,8 +87,10 @@ class EpuckSimNode(Node):
         self._odom_pub = self.create_publisher(Odometry, "odom", reliable_qos())
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", reliable_qos()) \
             if self._lockstep else None
+        # lockstep: every command is a step; real time: only the newest command counts
         self._cmd_sub = self.create_subscription(TwistStamped if self._use_stamped else Twist,
-                                                 "cmd_vel", self._on_cmd_vel, reliable_qos())
+                                                 "cmd_vel", self._on_cmd_vel,
+                                                 reliable_qos(10 if self._lockstep else 1))
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         wall = Clock(clock_type=ClockType.STEADY_TIME)  # never our own /clock
         if self._lockstep:
@@ -90,7 +100,9 @@ class EpuckSimNode(Node):
             self._publish_step()
         else:
             self._republish_timer = None
-            self._step_timer = self.create_timer(self.sim.period, self._on_tick, clock=wall)
+            self._ticker = threading.Thread(target=self._tick_loop, name="epuck_sim_ticks",
+                                            daemon=True)
+            self._ticker.start()
         mode = (f"lockstep, h={self.sim.control_period} s" if self._lockstep
                 else f"real time, {p['rate']} Hz")
         self.get_logger().info(
@@ -102,11 +114,26 @@ class EpuckSimNode(Node):
                f"x{p['wheel_base_scale']}"))
 
     def _on_parameters_set(self, params) -> None:
+        with self._lock:
+            self._apply_parameters(params)
+
+    def _apply_parameters(self, params) -> None:
         changes = {p.name: p.value for p in params}
         self.sim.update(**{k: v for k, v in changes.items() if k in Simulator.RUNTIME})
         for name, attribute in NODE_RUNTIME.items():
             if name in changes:
                 setattr(self, attribute, changes[name])
+
+    def fail_safe(self, reason: str) -> None:
+        """After a fault in a callback: the wheels stop until the next valid command."""
+        with self._lock:
+            self.sim.stop()
+
+    def destroy_node(self):
+        self._stop_ticks.set()
+        if self._ticker is not None:
+            self._ticker.join(timeout=5.0)
+        return super().destroy_node()
 
     @property
     def pose(self):
@@ -121,6 +148,10 @@ class EpuckSimNode(Node):
     # ------------------------------------------------------------------ callbacks
 
     def _on_cmd_vel(self, msg) -> None:
+        with self._lock:
+            self._take_command(msg)
+
+    def _take_command(self, msg) -> None:
         if self._lockstep and self._use_stamped:
             stamp = cv.stamp_to_ns(msg.header.stamp)
             if not self.sim.answers_current_step(stamp):
@@ -149,8 +180,25 @@ class EpuckSimNode(Node):
         self.get_logger().warning(f"ignoring non-finite cmd_vel (v={v}, omega={omega}); "
                                   f"{consequence}", throttle_duration_sec=WARN_THROTTLE)
 
+    def _tick_loop(self) -> None:
+        """Real time: tick every period until the node is destroyed (never bursts to catch up)."""
+        due = time.monotonic()
+        while True:
+            due += self.sim.period
+            delay = due - time.monotonic()
+            if delay < 0.0:  # late: the next tick integrates the elapsed time
+                due, delay = time.monotonic(), 0.0
+            if self._stop_ticks.wait(delay) or not self.context.ok():
+                return
+            try:
+                with self._lock:
+                    self._on_tick()
+            except Exception as exc:  # noqa: BLE001 - a fault never stops the ticks
+                survive_fault(self, exc)
+
     def _on_tick(self) -> None:
-        tick = self.sim.realtime_tick(time.monotonic())
+        now, stamp_ns = time.monotonic(), self.get_clock().now().nanoseconds  # one instant
+        tick = self.sim.realtime_tick(now)
         if tick.late:
             self.get_logger().warning(
                 f"real-time tick {tick.elapsed * 1e3:.1f} ms after the previous one (period "
@@ -164,10 +212,14 @@ class EpuckSimNode(Node):
             self.get_logger().warning(f"no cmd_vel for more than "
                                       f"cmd_timeout={self.sim.cmd_timeout} "
                                       "s: commands are stale, the robot stopped")
-        self._publish_odom(self.get_clock().now().nanoseconds, tick.u)
+        self._publish_odom(stamp_ns, tick.u)
 
     def _republish(self) -> None:
         """Lockstep: re-publish the current step before the first command, or after a stall."""
+        with self._lock:
+            self._republish_step()
+
+    def _republish_step(self) -> None:
         if self._last_step is None:
             return
         stalled = (self._use_stamped
@@ -179,6 +231,10 @@ class EpuckSimNode(Node):
             self._published_at = time.monotonic()
 
     def _on_reset(self, request, response):
+        with self._lock:
+            return self._reset(response)
+
+    def _reset(self, response):
         self.sim.reset()
         if self._lockstep:
             self._waiting_for_command = True

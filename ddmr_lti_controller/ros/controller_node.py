@@ -20,7 +20,11 @@ Gains
     features, wheels or period is refused and the last good K stays.
 Safety
     No valid odometry for ``odom_timeout`` [s]: one zero command, then hold (nothing
-    published) until odometry returns. A rejected odometry message gets a zero command.
+    published) until odometry returns. A rejected odometry message gets a zero command
+    (the guards of :class:`~ddmr_lti_controller.controller.ControllerCore`: numbers, pose
+    jump, speed, stamp lead). A fault in any callback gives a zero command and a log
+    line, and the node goes on (:func:`.run.survive_fault`). The limits that protect the
+    robot are read-only, or may only be lowered (``max_wheel_speed``).
 Reference (the tracking-error features, a feed-forward, ``controller_mode: kanayama``)
     ``scenario_file`` (``t = 0`` at the first accepted odometry) or, with
     ``reference_topic``, ``~/reference`` (:mod:`ddmr_lti_controller.ros.reference_topic`);
@@ -30,6 +34,7 @@ Reference (the tracking-error features, a feed-forward, ``controller_mode: kanay
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from typing import Optional
 
@@ -37,7 +42,6 @@ import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.node import Node
 
 from . import conversions as cv
 from .command_output import CommandOutput
@@ -45,7 +49,7 @@ from .gains_reload import GainsReload
 from .params import CONTROLLER
 from .qos import reliable_qos
 from .reference_topic import ReferenceTopic
-from .run import run_node
+from .run import GuardedNode, run_node
 from .tracking import TrackingOutput
 from ..controller import ControllerCore, SettingError
 from ..features import Features
@@ -63,19 +67,23 @@ NODE_RUNTIME = {"odom_timeout": "_odom_timeout", "odom_frame": "_odom_frame",
                 "base_frame": "_base_frame"}
 
 
-class LtiControllerNode(Node):
+class LtiControllerNode(GuardedNode):
     """The node of the module docstring; ``node_kwargs`` go to :class:`rclpy.node.Node`."""
 
     def __init__(self, **node_kwargs):
         super().__init__(node_kwargs.pop("node_name", NODE_NAME), **node_kwargs)
         self._features: Optional[Features] = None
         self._core: Optional[ControllerCore] = None
+        self._start_limits: dict = {}  # values at start of the limits that may only be lowered
+        # held by every callback that uses the core, and by the ~/reference worker's swap
+        self._lock = threading.RLock()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         try:
             self._configure()
         except Exception:
             self.destroy_node()
             raise
+        self._start_limits = {"max_wheel_speed": self._core.robot.max_wheel_speed}
         self.add_post_set_parameters_callback(self._on_parameters_set)
         # time.monotonic() of the last valid odometry
         self._last_valid_wall: Optional[float] = None
@@ -93,8 +101,10 @@ class LtiControllerNode(Node):
             self._features, self._core.robot, self._period, self._core.feedforward))
         self._tracking = (TrackingOutput(self) if self._scenario or self._reference_topic
                           else None)
-        self._reference_input = (ReferenceTopic(self, self._core, lambda: self._odom_frame)
-                                 if self._reference_topic else None)
+        self._reference_input = (
+            ReferenceTopic(self, self._core, lambda: self._odom_frame, self._lock,
+                           int(self.get_parameter("max_reference_poses").value))
+            if self._reference_topic else None)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=wall)
         self._control_timer = self._keepalive_timer = None
@@ -156,7 +166,8 @@ class LtiControllerNode(Node):
             raise InvalidParameterValueException(exc.name, p[exc.name], str(exc)) from None
 
     def _on_set_parameters(self, params):
-        return CONTROLLER.validate(params, special=self._check_gain_matrix)
+        return CONTROLLER.validate(params, special=self._check_gain_matrix,
+                                   start=self._start_limits)
 
     def _check_gain_matrix(self, param) -> Optional[str]:
         """gain_matrix is checked against the features (its length depends on them)."""
@@ -172,7 +183,9 @@ class LtiControllerNode(Node):
 
     def _on_parameters_set(self, params) -> None:
         changes = {p.name: p.value for p in params}
-        self._core.update(**{k: v for k, v in changes.items() if k in ControllerCore.RUNTIME})
+        with self._lock:
+            self._core.update(**{k: v for k, v in changes.items()
+                                 if k in ControllerCore.RUNTIME})
         for name, attribute in NODE_RUNTIME.items():
             if name in changes:
                 setattr(self, attribute, changes[name])
@@ -202,9 +215,25 @@ class LtiControllerNode(Node):
 
     # ------------------------------------------------------------------ control loop
 
+    def fail_safe(self, reason: str) -> None:
+        """After a fault in a callback: publish a zero command (and forget the latest pose)."""
+        with self._lock:
+            self._latest = None
+            self._publish(self._core.zero(f"fault: {reason}"))
+
+    def destroy_node(self):
+        if getattr(self, "_reference_input", None) is not None:
+            self._reference_input.close()
+        return super().destroy_node()
+
     def _on_odom(self, msg: Odometry) -> None:
+        with self._lock:
+            self._take_odom(msg)
+
+    def _take_odom(self, msg: Odometry) -> None:
         stamp_ns = cv.stamp_to_ns(msg.header.stamp)
-        pose, reason = self._core.measure(cv.odometry_values(msg), stamp_ns)
+        pose, reason = self._core.measure(cv.odometry_values(msg), stamp_ns,
+                                          self.get_clock().now().nanoseconds)
         if pose is None:
             self.get_logger().warning(f"ignoring odometry: {reason}; commanding zero",
                                       throttle_duration_sec=WARN_THROTTLE)
@@ -221,14 +250,16 @@ class LtiControllerNode(Node):
             self._latest = (pose, stamp_ns)
 
     def _on_control_tick(self) -> None:
-        if self._latest is not None and not self._holding:
-            self._command_from(*self._latest)
+        with self._lock:
+            if self._latest is not None and not self._holding:
+                self._command_from(*self._latest)
 
     def _on_keepalive(self) -> None:
         """Re-publish the command in force (trigger timer), unless holding after a timeout."""
-        last = self.output.last_command
-        if not self._holding and last is not None and self._latest is not None:
-            self._publish(last, keepalive=True)
+        with self._lock:
+            last = self.output.last_command
+            if not self._holding and last is not None and self._latest is not None:
+                self._publish(last, keepalive=True)
 
     def _command_from(self, pose: np.ndarray, stamp_ns: int) -> None:
         cmd = self._core.law(pose, stamp_ns)
@@ -246,7 +277,11 @@ class LtiControllerNode(Node):
                                    self._core.reference, self._odom_frame)
 
     def _on_watchdog(self) -> None:
+        with self._lock:
+            self._check_odom_timeout()
         self.watchdog_ticks += 1
+
+    def _check_odom_timeout(self) -> None:
         if self._last_valid_wall is None or self._holding:
             return
         if time.monotonic() - self._last_valid_wall > self._odom_timeout:

@@ -12,8 +12,12 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 
+from rclpy.serialization import serialize_message
+
+from .params import MAX_NAME_LENGTH
+from .path_message import PathMessageError, parse_path
 from .. import model
-from ..controller import quaternion_yaw
+from ..controller import quaternion_yaws
 from ..reference import ReferenceError, TimedReference
 
 NS_PER_S = 1_000_000_000
@@ -126,36 +130,44 @@ def pose_stamped(pose, stamp, frame_id: str) -> PoseStamped:
     return ps
 
 
-def path_reference(msg, frame_id: str) -> TimedReference:
+def path_reference(msg, frame_id: str, max_poses: int = 10_000_000) -> TimedReference:
     """
     Return the :class:`~ddmr_lti_controller.reference.TimedReference` of a nav_msgs/Path.
 
-    One PoseStamped per sample, each with its absolute stamp, all in ``frame_id``.
+    ``msg`` is the serialised Path (the bytes of a raw subscription) or a Path message
+    (serialised first). One PoseStamped per sample, each with its absolute stamp, all in
+    ``frame_id``; at most ``max_poses`` of them. The bytes are read into arrays by
+    :func:`path_message.parse_path`, without a Python object per pose.
 
     Raises
     ------
     ReferenceError
-        For a frame other than ``frame_id`` (the Path's or a pose's), a non-finite
-        position or quaternion, a zero-norm quaternion, or what :class:`TimedReference`
-        refuses (fewer than 2 poses, stamps that do not increase). A quaternion is
+        For malformed bytes or more than ``max_poses`` poses, a frame other than
+        ``frame_id`` (the Path's or a pose's), a non-finite position or quaternion, a
+        zero-norm quaternion, or what :class:`TimedReference` refuses (fewer than 2
+        poses, stamps that do not increase, a position beyond 1e10 m). A quaternion is
         normalised before its yaw is taken, as for odometry.
 
     """
-    if msg.header.frame_id != frame_id:
-        raise ReferenceError(f"frame {msg.header.frame_id!r} is not {frame_id!r}")
-    stamps, poses = [], []
-    for i, ps in enumerate(msg.poses):
-        if ps.header.frame_id not in ("", frame_id):
-            raise ReferenceError(f"pose {i} is in frame {ps.header.frame_id!r}, not {frame_id!r}")
-        o, p = ps.pose.orientation, ps.pose.position
-        if not (np.isfinite(p.x) and np.isfinite(p.y)):
-            raise ReferenceError(f"pose {i} has a non-finite position ({p.x}, {p.y})")
-        yaw, reason = quaternion_yaw((o.x, o.y, o.z, o.w))
-        if yaw is None:
-            raise ReferenceError(f"pose {i}: {reason}")
-        stamps.append(stamp_to_ns(ps.header.stamp))
-        poses.append((p.x, p.y, yaw))
-    return TimedReference(stamps, np.array(poses, dtype=float).reshape(-1, 3))
+    data = msg if isinstance(msg, (bytes, bytearray, memoryview)) else serialize_message(msg)
+    try:
+        path = parse_path(bytes(data), max_poses, MAX_NAME_LENGTH)
+    except PathMessageError as exc:
+        raise ReferenceError(f"not a valid nav_msgs/Path: {exc}") from None
+    if path.frame_id != frame_id:
+        raise ReferenceError(f"frame {path.frame_id[:40]!r} is not {frame_id!r}")
+    others = [f for f in path.pose_frames if f not in ("", frame_id)]
+    if others:
+        raise ReferenceError(f"a pose is in frame {others[0][:40]!r}, not {frame_id!r}")
+    xy = path.positions[:, :2]
+    finite = np.all(np.isfinite(xy), axis=1)
+    if not np.all(finite):
+        i = int(np.flatnonzero(~finite)[0])
+        raise ReferenceError(f"pose {i} has a non-finite position ({xy[i, 0]}, {xy[i, 1]})")
+    yaws, bad, reason = quaternion_yaws(path.quaternions)
+    if bad is not None:
+        raise ReferenceError(f"pose {bad}: {reason}")
+    return TimedReference(path.stamps_ns, np.column_stack([xy, yaws]))
 
 
 def reference_path(stamps_ns, poses, frame_id: str = "odom"):

@@ -17,6 +17,7 @@ that one definition come
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from dataclasses import dataclass
 from typing import Callable, Optional
@@ -36,11 +37,31 @@ from ..validation import number_problem
 BEGIN, END = "<!-- parameters:{node} -->", "<!-- /parameters -->"
 
 
-def frame_name(value) -> Optional[str]:
-    """Frame ids and node names: non-empty, no white space."""
-    if not str(value).strip() or any(c.isspace() for c in str(value)):
-        return f"must be a non-empty name without whitespace, got {value!r}"
+#: Longest frame id or node name [characters].
+MAX_NAME_LENGTH = 128
+#: The characters of a frame id (tf2 and REP 105 names: letters, digits, ``_ / . -``).
+_FRAME_RE = re.compile(r"[A-Za-z0-9_./-]+")
+#: The characters of a node name as ``controller_nodes`` takes it (ROS names, ``~``).
+_NODE_RE = re.compile(r"[A-Za-z0-9_/~]+")
+
+
+def _name_problem(value, pattern, what: str) -> Optional[str]:
+    text = str(value)
+    if len(text) > MAX_NAME_LENGTH:
+        return f"must be at most {MAX_NAME_LENGTH} characters, got {len(text)}"
+    if not pattern.fullmatch(text):
+        return f"must be a non-empty {what}, got {text[:40]!r}"
     return None
+
+
+def frame_name(value) -> Optional[str]:
+    """Frame ids: 1 to :data:`MAX_NAME_LENGTH` characters of ``A-Z a-z 0-9 _ / . -``."""
+    return _name_problem(value, _FRAME_RE, "frame id of letters, digits and _ / . -")
+
+
+def node_name(value) -> Optional[str]:
+    """Node names: 1 to :data:`MAX_NAME_LENGTH` characters of ``A-Z a-z 0-9 _ / ~``."""
+    return _name_problem(value, _NODE_RE, "node name of letters, digits and _ / ~")
 
 
 def path_value(value) -> Optional[str]:
@@ -59,13 +80,19 @@ def observed_components(value) -> Optional[str]:
     return None
 
 
+#: Most controllers one synthesis node notifies.
+MAX_CONTROLLER_NODES = 64
+
+
 def node_names(value) -> Optional[str]:
     """Return a non-empty list of node names."""
     names = list(value)
     if not names:
         return "must name at least one node"
+    if len(names) > MAX_CONTROLLER_NODES:
+        return f"must name at most {MAX_CONTROLLER_NODES} nodes, got {len(names)}"
     for name in names:
-        reason = frame_name(name)
+        reason = node_name(name)
         if reason is not None:
             return f"entry {name!r} {reason}"
     return None
@@ -95,6 +122,9 @@ class Param:
         Extra rule, ``check(value) -> reason or None``.
     constraint : str or None
         Words for a rule the fields above do not express (shown in the descriptor and README).
+    ceiling : bool
+        A limit that protects the robot: at runtime it may be lowered, never raised above
+        the value the node started with.
 
     """
 
@@ -107,6 +137,7 @@ class Param:
     length: Optional[int] = None
     check: Optional[Callable] = None
     constraint: Optional[str] = None
+    ceiling: bool = False
 
     @property
     def is_array(self) -> bool:
@@ -131,6 +162,8 @@ class Param:
             parts.append(f"exactly {self.length} numbers")
         if self.constraint:
             parts.append(self.constraint)
+        if self.ceiling:
+            parts.append("at runtime at most its value at start")
         return "; ".join(parts)
 
     def descriptor(self) -> ParameterDescriptor:
@@ -144,7 +177,7 @@ class Param:
                 desc.floating_point_range = [FloatingPointRange(from_value=float(low),
                                                                 to_value=float(high), step=0.0)]
         text = self.rules()
-        if text and (self.is_array or self.choices or self.constraint):
+        if text and (self.is_array or self.choices or self.constraint or self.ceiling):
             desc.additional_constraints = text
         return desc
 
@@ -204,17 +237,24 @@ class ParamTable:
             node.declare_parameter(name, values.get(name, p.default), p.descriptor(),
                                    ignore_override=name in fixed)
 
-    def validate(self, params, special: Optional[Callable] = None) -> SetParametersResult:
+    def validate(self, params, special: Optional[Callable] = None,
+                 start: Optional[dict] = None) -> SetParametersResult:
         """
         Return the on-set-parameters verdict for ``params`` (rclpy Parameter objects).
 
         ``special(param)`` may judge a parameter itself: a reason rejects it, ``""``
-        accepts it, None leaves it to the table's rules.
+        accepts it, None leaves it to the table's rules. ``start`` holds the values at
+        start of the :attr:`Param.ceiling` limits (empty while the node declares them).
         """
         for param in params:
             verdict = special(param) if special is not None else None
             if verdict is None and param.name in self.params:
-                reason = self.params[param.name].problem(param.value)
+                rule = self.params[param.name]
+                reason = rule.problem(param.value)
+                if reason is None and rule.ceiling and start and param.name in start \
+                        and param.value > start[param.name]:
+                    reason = (f"may be lowered at runtime, not raised above its value at start "
+                              f"({start[param.name]}), got {param.value!r}")
                 verdict = None if reason is None else (
                     reason if reason.startswith(param.name) else f"{param.name} {reason}")
             if verdict:
@@ -249,7 +289,8 @@ def _robot() -> list:
         Param("wheel_base", 0.052, "Distance l between the two wheels [m].", True,
               range=(1e-4, 10.0)),
         Param("max_wheel_speed", 7.0, "Wheel speed limit u_max [rad/s]: abs(u_R), abs(u_L) <= "
-              "u_max.", range=(1e-3, 1e4)),
+              "u_max; the robot's own limit, so a runtime change may only lower it.",
+              range=(1e-3, 1e4), ceiling=True),
         Param("saturation", "clip", "Wheel saturation: 'clip' each wheel, or 'scale' both "
               "(keeps the curvature).", choices=SATURATION_MODES),
     ]
@@ -280,7 +321,7 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
           "wheel_base (the Webots e-puck needs 1.095 for its odometry).", True,
           range=(0.1, 10.0)),
     Param("cmd_timeout", 0.5, "Real time: a command older than this [s] stops the wheels.",
-          range=(1e-3, 3600.0)),
+          True, range=(1e-3, 3600.0)),
     Param("use_stamped", False, "Subscribe geometry_msgs/TwistStamped instead of Twist on "
           "cmd_vel.", True),
     Param("odom_frame", "odom", "header.frame_id of the published odometry.", check=frame_name),
@@ -337,10 +378,25 @@ CONTROLLER = ParamTable("lti_controller", _robot() + [
           "first Path replaces it.", True,
           check=path_value),
     Param("odom_timeout", 0.5, "Without valid odometry for this long [s] a zero command is "
-          "published once and the controller holds until odometry returns.",
+          "published once and the controller holds until odometry returns.", True,
           range=(1e-3, 3600.0)),
     Param("max_pose_jump", 0.5, "Largest accepted position change [m] between consecutive "
-          "odometry messages; larger jumps are ignored (zero command).", range=(1e-6, 1e6)),
+          "odometry messages; larger jumps are ignored (zero command).", True,
+          range=(1e-6, 1e6)),
+    Param("speed_margin", 1.5, "Odometry whose position moved faster than speed_margin x "
+          "wheel_radius x max_wheel_speed (the values at start), plus max_position_noise, since "
+          "the last accepted message or within the last second is ignored (zero command); 0 "
+          "turns this guard off.", True, range=(0.0, 100.0),
+          constraint="0 (off) or >= 1", check=lambda v: None if v == 0.0 or v >= 1.0 else
+          f"must be 0 (off) or >= 1, got {v!r}"),
+    Param("max_position_noise", 0.05, "Position noise [m] of the odometry that the speed guard "
+          "allows on top of the speed (raise it above 7 sigma for a noisy pose source).", True,
+          range=(0.0, 10.0)),
+    Param("max_stamp_lead", 1.0, "Odometry stamped more than max_stamp_lead + control_period "
+          "[s] ahead of the node's clock is ignored (zero command), so that one forged stamp "
+          "cannot become the time base of the reference.", True, range=(0.0, 3600.0)),
+    Param("max_reference_poses", 100_000, "Most poses of a ~/reference Path; a larger Path is "
+          "refused by its size, before it is deserialised.", True, range=(2, 10_000_000)),
     Param("odom_queue_depth", 10, "Depth of the odometry subscription and command publisher "
           "queues (reliable, keep last): how many messages a stall of the controller may leave "
           "waiting without a loss. Raise it for high-rate odometry (500 Hz: 10 messages are "

@@ -3,38 +3,110 @@ The controller's ``~/reference`` input: a timed nav_msgs/Path, taken or refused.
 
 One PoseStamped per sample, each with its absolute stamp, in ``odom_frame``; QoS
 reliable and transient local, so that a Path published before the controller started
-(or restarted) still reaches it. A valid Path replaces the reference in force at once;
-a bad one (see :func:`conversions.path_reference` and
+(or restarted) still reaches it. A valid Path replaces the reference in force as a
+whole; a bad one (see :func:`conversions.path_reference` and
 :meth:`ControllerCore.take_timed_reference`) is refused with a warning that says why,
 and the reference in force stays.
+
+A Path is hostile until checked, and it never holds the control loop:
+
+* the subscription is raw: the executor thread only receives the serialised bytes and
+  compares their size with the largest Path of ``max_reference_poses`` poses
+  (:func:`path_message.serialized_size_bound`); a larger one is refused at once, before
+  anything is deserialised;
+* the bytes are then parsed into arrays (:mod:`.path_message`, no Python object per
+  pose) and checked on a worker thread of this input; the new reference is swapped in
+  whole under the controller's lock, between two control steps. While a Path is being
+  taken, a newer one replaces it in the queue (the newest wins; at most one waits).
 """
 from __future__ import annotations
 
+import threading
 from typing import Callable
 
 from nav_msgs.msg import Path
 
 from . import conversions as cv
+from .params import MAX_NAME_LENGTH
+from .path_message import serialized_size_bound
 from .qos import latched_qos
 from ..reference import ReferenceError
 
 
 class ReferenceTopic:
-    """Subscription of ``node`` to ``~/reference`` feeding ``core``."""
+    """
+    Raw subscription of ``node`` to ``~/reference`` feeding ``core`` (module docstring).
 
-    def __init__(self, node, core, frame: Callable[[], str]):
-        self._node, self._core, self._frame = node, core, frame
+    ``lock`` is the controller's: held while the reference is swapped in. ``frame()``
+    gives the frame the Path must be in.
+    """
+
+    def __init__(self, node, core, frame: Callable[[], str], lock, max_poses: int):
+        self._node, self._core, self._frame, self._lock = node, core, frame, lock
+        self.max_poses = int(max_poses)
+        self.max_bytes = serialized_size_bound(self.max_poses, MAX_NAME_LENGTH)
         self.received = 0  # Paths taken or refused (tests wait on it)
-        self._sub = node.create_subscription(Path, "~/reference", self._on_path, latched_qos())
+        self.refused_by_size = 0
+        self._pending = None  # bytes waiting for the worker (the newest only)
+        self._wake = threading.Condition()
+        self._closed = False
+        self._worker = threading.Thread(target=self._work, name="reference_input", daemon=True)
+        self._worker.start()
+        self._sub = node.create_subscription(Path, "~/reference", self._on_bytes, latched_qos(),
+                                             raw=True)
 
-    def _on_path(self, msg: Path) -> None:
-        self.received += 1
+    def _on_bytes(self, data: bytes) -> None:
+        """Executor thread: refuse by size, or hand the bytes to the worker (O(1))."""
+        if len(data) > self.max_bytes:
+            self.refused_by_size += 1
+            self.received += 1
+            self._node.get_logger().warning(
+                f"~/reference refused, the previous reference stays: {len(data)} bytes, more "
+                f"than a Path of max_reference_poses = {self.max_poses} poses can have "
+                f"({self.max_bytes} bytes)")
+            return
+        with self._wake:
+            superseded = self._pending is not None
+            self._pending = data
+            self._wake.notify()
+        if superseded:
+            self.received += 1
+            self._node.get_logger().warning("~/reference: a newer Path arrived before the "
+                                            "previous one was taken; the newer one is taken")
+
+    def _work(self) -> None:
+        while True:
+            with self._wake:
+                while self._pending is None and not self._closed:
+                    self._wake.wait()
+                if self._closed:
+                    return
+                data, self._pending = self._pending, None
+            try:
+                self._take(data)
+            except Exception as exc:  # noqa: BLE001 - a Path never ends the input
+                self._node.get_logger().error(f"~/reference refused after an internal error, "
+                                              f"the previous reference stays: "
+                                              f"{type(exc).__name__}: {exc}")
+            finally:
+                self.received += 1
+
+    def _take(self, data: bytes) -> None:
         log = self._node.get_logger()
         try:
-            reference = cv.path_reference(msg, self._frame())
-            self._core.take_timed_reference(reference, self._node.get_clock().now().nanoseconds)
+            reference = cv.path_reference(data, self._frame(), self.max_poses)
+            with self._lock:
+                self._core.take_timed_reference(reference,
+                                                self._node.get_clock().now().nanoseconds)
         except ReferenceError as exc:
             log.warning(f"~/reference refused, the previous reference stays: {exc}")
             return
-        log.info(f"~/reference: {len(msg.poses)} poses from {reference.start_ns / 1e9:.3f} s "
-                 f"to {reference.end_ns / 1e9:.3f} s")
+        log.info(f"~/reference: {reference.stamps_ns.size} poses from "
+                 f"{reference.start_ns / 1e9:.3f} s to {reference.end_ns / 1e9:.3f} s")
+
+    def close(self) -> None:
+        """Stop the worker (a Path being taken is finished first, at most 5 s)."""
+        with self._wake:
+            self._closed = True
+            self._wake.notify()
+        self._worker.join(timeout=5.0)

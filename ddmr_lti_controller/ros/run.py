@@ -17,27 +17,79 @@ handler then): that is what a non-interactive shell does to its background jobs 
 &`` in a script), and their children inherit it. SIGTERM still ends such a node cleanly.
 A harness that wants Ctrl-C semantics whatever it runs in passes
 :func:`default_sigint` as ``preexec_fn``.
+
+No callback ends a node. An exception that escapes a callback (a bug, or a malformed
+message that rclpy itself does not survive) is logged with its traceback, the node's
+:meth:`GuardedNode.fail_safe` runs (the controller publishes a zero command), and the
+node spins on. Every node is a :class:`GuardedNode`: its parameter services check each
+request before it is used (:mod:`.parameter_service`).
 """
 from __future__ import annotations
 
 import signal
 import sys
+import traceback
 from typing import Callable, Optional
 
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+
+from .parameter_service import start_parameter_services
 
 #: Exit code of a node whose parameters are invalid (as for a bad command line).
 EXIT_BAD_PARAMETER = 2
 #: Longest wait [s] of one spin: the latency of Ctrl-C / SIGTERM when the node is idle.
 SPIN_SLICE = 0.1
+#: Minimum interval [s] between two logged tracebacks of callback faults.
+FAULT_LOG_THROTTLE = 1.0
 
 
 def default_sigint() -> None:
     """Reset SIGINT to its default in a child before exec (``subprocess.Popen(preexec_fn=)``)."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+class GuardedNode(Node):
+    """
+    Base of the project's nodes: guarded parameter services and a fail-safe hook.
+
+    ``start_parameter_services`` is taken over: the node serves its parameters through
+    :class:`~.parameter_service.GuardedParameterService` unless it is False.
+    """
+
+    def __init__(self, node_name: str, **node_kwargs):
+        services = node_kwargs.pop("start_parameter_services", True)
+        super().__init__(node_name, start_parameter_services=False, **node_kwargs)
+        if services:
+            start_parameter_services(self)
+        #: callback faults survived (:func:`run_node`; tests wait on it)
+        self.faults = 0
+
+    def fail_safe(self, reason: str) -> None:
+        """Put the robot in a safe state after a fault in a callback (override)."""
+
+
+def survive_fault(node, exc: BaseException) -> None:
+    """
+    Log a fault that escaped a callback of ``node`` and run its :meth:`~GuardedNode.fail_safe`.
+
+    The traceback is logged at most once every :data:`FAULT_LOG_THROTTLE` seconds; the
+    count of faults is logged each time.
+    """
+    node.faults = getattr(node, "faults", 0) + 1
+    reason = f"{type(exc).__name__}: {str(exc)[:300]}"
+    log = node.get_logger()
+    log.error(f"a callback failed ({reason}); fault {node.faults} survived, the node goes "
+              "on\n" + "".join(traceback.format_exception(exc))[-4000:],
+              throttle_duration_sec=FAULT_LOG_THROTTLE)
+    try:
+        node.fail_safe(reason)
+    except Exception as inner:  # noqa: BLE001 - the fail-safe must not end the node either
+        log.error(f"fail-safe after the fault failed too: {type(inner).__name__}: {inner}",
+                  throttle_duration_sec=FAULT_LOG_THROTTLE)
 
 
 class _StopRequest:
@@ -61,7 +113,8 @@ def run_node(name: str, make_node: Callable, args=None,
     rclpy.init()`` is newer).
 
     Returns 0, or :data:`EXIT_BAD_PARAMETER` when a parameter is invalid (the message,
-    which names the parameter, goes to stderr).
+    which names the parameter, goes to stderr). A fault in a callback while the node spins
+    does not end it (:func:`survive_fault`).
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopRequest()
@@ -77,7 +130,12 @@ def run_node(name: str, make_node: Callable, args=None,
         node = make_node()
         executor.add_node(node)
         while rclpy.ok() and not stop.requested:
-            executor.spin_once(timeout_sec=SPIN_SLICE)
+            try:
+                executor.spin_once(timeout_sec=SPIN_SLICE)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:  # noqa: BLE001 - no callback ends a node
+                survive_fault(node, exc)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterException as exc:

@@ -5,9 +5,16 @@ Service ``~/synthesize`` (std_srvs/Trigger):
 
 1. loads ``scenario_file`` (at every call, so an edited scenario is picked up);
 2. runs :func:`ddmr_lti_controller.synthesis.run_synthesis` (what ``ddmr-synthesize``
-   runs) with ``method`` and ``n_starts`` in a worker thread; the node keeps answering
-   meanwhile, and a second request while one runs gets ``success: false``, ``busy``;
-3. writes ``gains_file`` atomically (a failed synthesis leaves it byte for byte);
+   runs) with ``method`` and ``n_starts`` in a worker thread at a lower CPU priority
+   (nice + :data:`WORKER_NICENESS`, so that it never starves a control loop on the same
+   machine); the node keeps answering meanwhile, and a request while one runs gets
+   ``success: false``, ``busy`` at once. The request queue holds
+   :data:`REQUEST_QUEUE_DEPTH` requests, and answers leave at most one every
+   :data:`REPLY_SPACING` seconds, so every caller of a burst gets an answer (every
+   client's reply reader receives every reply and keeps only its last 10 by default:
+   50 replies sent at once reached about 25 of 50 default clients here, paced all 50);
+3. writes ``gains_file`` atomically (a failed synthesis leaves it byte for byte); the
+   temporary files a writer killed mid-write left beside it are removed at start;
 4. calls ``<name>/reload_gains`` of every name in ``controller_nodes`` (each answer
    awaited at most ``reload_timeout`` s, the request re-sent every 1 s meanwhile, since
    a reply lost to discovery never comes), so the running controllers use the new K. The
@@ -25,6 +32,7 @@ clients share a ReentrantCallbackGroup.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import threading
 import time
@@ -32,12 +40,12 @@ from typing import Optional
 
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
-from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from .params import SYNTHESIS
-from .run import run_node
-from ..gains import GainsFileError
+from .run import GuardedNode, run_node
+from ..gains import GainsFileError, remove_stale_temp_files
 from ..resources import ResourceError, resolve_confined, resolve_path
 from ..scenario import ScenarioError, load_scenario
 from ..synthesis import SynthesisError, run_synthesis
@@ -48,9 +56,16 @@ BUSY = "busy"
 EXECUTOR_THREADS = 4
 #: Wait [s] for a reload_gains answer before the (idempotent) request is sent again.
 RELOAD_RESEND_PERIOD = 1.0
+#: Requests of ``~/synthesize`` the service keeps while it answers (rclpy's default is 10:
+#: a burst of 50 callers left 39 unanswered).
+REQUEST_QUEUE_DEPTH = 1000
+#: Niceness added to the synthesis worker thread (Linux: per thread).
+WORKER_NICENESS = 10
+#: Shortest interval [s] between two answers of ``~/synthesize`` (module docstring).
+REPLY_SPACING = 0.01
 
 
-class GainSynthesisNode(Node):
+class GainSynthesisNode(GuardedNode):
     """The node of the module docstring; ``node_kwargs`` go to :class:`rclpy.node.Node`."""
 
     def __init__(self, **node_kwargs):
@@ -64,19 +79,38 @@ class GainSynthesisNode(Node):
             raise
         self._group = ReentrantCallbackGroup()
         self._busy = threading.Lock()
+        self._reply_lock = threading.Lock()
+        self._last_reply = 0.0  # time.monotonic() of the last answer
         self._reload_clients: dict = {}  # controller name -> Trigger client
         self._clients_lock = threading.Lock()
         #: ``[(controller, success, message), ...]`` of the last notification
         #: (None: never notified)
         self.last_reload: Optional[list] = None
-        self._service = self.create_service(Trigger, "~/synthesize", self._on_synthesize,
-                                            callback_group=self._group)
+        self._service = self.create_service(
+            Trigger, "~/synthesize", self._on_synthesize, callback_group=self._group,
+            qos_profile=QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=REQUEST_QUEUE_DEPTH,
+                                   reliability=ReliabilityPolicy.RELIABLE,
+                                   durability=DurabilityPolicy.VOLATILE))
+        self._remove_stale_temp_files()
         for name in self._param("controller_nodes"):  # discovery runs while the node waits
             self._reload_client(str(name))
         self.get_logger().info(
             f"gain synthesis ready: scenario_file={self._describe_path('scenario_file')}, "
             f"gains_file={self._describe_path('gains_file')}, method={self._param('method')}, "
             f"controller_nodes={list(self._param('controller_nodes'))}")
+
+    def _remove_stale_temp_files(self) -> None:
+        """Remove the temp files that a writer of ``gains_file`` killed mid-write left."""
+        value = str(self._param("gains_file"))
+        if not value:
+            return
+        try:
+            path = resolve_confined(value, "gains_file")
+        except ResourceError:
+            return  # reported at the first request, as before
+        for tmp in remove_stale_temp_files(path):
+            self.get_logger().warning(f"removed {tmp}, left by a writer of gains_file that was "
+                                      "killed before it finished")
 
     def _describe_path(self, name: str) -> str:
         """``'value'``, plus `` (= resolved)`` when the value is a package:// or ~ path."""
@@ -97,10 +131,19 @@ class GainSynthesisNode(Node):
         """Return True while a synthesis runs."""
         return self._busy.locked()
 
+    def _paced(self, response):
+        """Return ``response`` no sooner than REPLY_SPACING after the previous answer."""
+        with self._reply_lock:
+            wait = self._last_reply + REPLY_SPACING - time.monotonic()
+            if wait > 0.0:
+                time.sleep(wait)
+            self._last_reply = time.monotonic()
+        return response
+
     def _on_synthesize(self, request, response):
         if not self._busy.acquire(blocking=False):
             response.success, response.message = False, BUSY
-            return response
+            return self._paced(response)
         try:
             outcome: dict = {}
             worker = threading.Thread(target=self._work, args=(outcome,),
@@ -113,11 +156,16 @@ class GainSynthesisNode(Node):
             self._busy.release()
         if not response.success:
             self.get_logger().warning(f"synthesis failed: {response.message}")
-        return response
+        return self._paced(response)
 
     def _work(self, outcome: dict) -> None:
         """Worker thread: synthesize, write, notify. Fills ``outcome`` (success, message)."""
         outcome["success"], outcome["message"] = False, "synthesis did not finish"
+        try:  # this thread only (Linux); the executor threads keep their priority
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
+                           os.getpriority(os.PRIO_PROCESS, 0) + WORKER_NICENESS)
+        except (AttributeError, OSError):
+            pass
         scenario_file = str(self._param("scenario_file"))
         gains_file = str(self._param("gains_file"))
         method = str(self._param("method"))
@@ -138,8 +186,7 @@ class GainSynthesisNode(Node):
         try:
             scenario = load_scenario(scenario_path)
             self.get_logger().info(f"synthesizing K for {scenario_file} ({method})...")
-            summary, _, _ = run_synthesis(scenario, gains_path, method, n_starts,
-                                          node_name=controllers[0])
+            summary, _, _ = run_synthesis(scenario, gains_path, method, n_starts)
         except ScenarioError as exc:
             outcome["message"] = f"scenario_file: scenario error: {exc}"
             return

@@ -6,7 +6,9 @@ Published when the controller has a source of reference (``scenario_file`` or
 command and again whenever a new reference replaces the one in force), ``~/driven_path``
 (the poses the commands were computed from) and ``~/tracking_error`` (std_msgs/Float64,
 the position error [m] to the reference in force at the odometry's stamp; not published
-while the reference has not started).
+while the reference has not started). A desired path of more than
+:data:`MAX_DESIRED_POSES` samples is shown decimated (first and last sample kept), so a
+long reference costs the control loop no more than a short one.
 """
 from __future__ import annotations
 
@@ -19,6 +21,15 @@ from .qos import latched_qos, reliable_qos
 
 #: Longest ``~/driven_path`` [poses]; older poses are dropped.
 MAX_PATH_POSES = 10_000
+#: Most poses of ``~/desired_path``; a longer reference is shown decimated.
+MAX_DESIRED_POSES = 1_000
+
+
+def decimated(n: int, most: int = MAX_DESIRED_POSES) -> np.ndarray:
+    """Return the indices of at most ``most`` of ``n`` samples, evenly spread, ends kept."""
+    if n <= most:
+        return np.arange(n)
+    return np.unique(np.round(np.linspace(0, n - 1, most)).astype(np.int64))
 
 
 class TrackingOutput:
@@ -37,7 +48,9 @@ class TrackingOutput:
         if reference is not None and reference is not self._desired_of:
             self._desired_of = reference
             stamps, poses = reference.samples_ns(first_stamp_ns)
-            self._desired_pub.publish(cv.reference_path(stamps, poses, frame))
+            keep = decimated(len(stamps))
+            self._desired_pub.publish(cv.reference_path(np.asarray(stamps)[keep],
+                                                        np.asarray(poses)[keep], frame))
         self._driven.header.frame_id, self._driven.header.stamp = frame, stamp
         self._driven.poses.append(cv.pose_stamped(pose, stamp, frame))
         if len(self._driven.poses) > MAX_PATH_POSES:

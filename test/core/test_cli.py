@@ -29,7 +29,7 @@ def test_synthesize_json_and_evaluate_recompute_J_exactly(tmp_path, capsys):
     evaluated = json.loads(capsys.readouterr().out)
     assert evaluated["J"] == summary["J"]  # bit-identical: same K, same rollout
     assert evaluated["E"] == summary["E"]
-    params = yaml.safe_load(gains.read_text())["/**/lti_controller"]["ros__parameters"]
+    params = yaml.safe_load(gains.read_text())["/**"]["ros__parameters"]
     assert len(params["gain_matrix"]) == 6 and params["features"] == "pose"
 
 

@@ -9,8 +9,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ddmr_lti_controller import model
-from ddmr_lti_controller.controller import (CONTROL_LAWS, ODOMETRY_FIELDS, ControllerCore,
-                                            SettingError, planar_pose)
+from ddmr_lti_controller.controller import (CONTROL_LAWS, ODOMETRY_FIELDS, SPEED_ANCHOR_SPAN,
+                                            ControllerCore, SettingError, planar_pose)
 from ddmr_lti_controller.features import FEATURE_KINDS, Features
 from ddmr_lti_controller.feedforward import FEEDFORWARD_MODES
 from ddmr_lti_controller.kanayama import kanayama_wheels
@@ -87,6 +87,74 @@ def test_position_jumps_are_rejected_until_the_reference_is_cleared():
     assert c.measure(values(0.45, -0.1, 0.4), 0)[1] is None  # 0.18 m: accepted
     c.clear_jump_reference()  # after an odometry timeout
     assert c.measure(values(5.0, 5.0, 0.4), 0)[1] is None
+
+
+NS = 1_000_000_000
+V_LIM = 1.5 * ROBOT.wheel_radius * ROBOT.max_wheel_speed  # [m/s] the node's default guard
+
+
+def test_odometry_faster_than_the_robot_is_refused_step_by_step_and_over_a_span():
+    """
+    Forged odometry 0.49 m apart: each step is under max_pose_jump, none is plausible.
+
+    Twenty such messages in 0.6 s moved the believed pose 9.8 m before the speed guard.
+    """
+    c = core(speed_limit=V_LIM, position_noise=0.05)
+    t0 = 100 * NS
+    assert c.measure(values(0.0, 0.0, 0.0), t0)[1] is None
+    accepted = [0.0]
+    for k in range(1, 21):
+        pose, reason = c.measure(values(0.49 * k, 0.0, 0.0), t0 + k * 30_000_000)
+        if pose is not None:
+            accepted.append(pose[0])
+        elif k == 1:  # 0.49 m in 30 ms: within max_pose_jump, far beyond the robot's speed
+            assert "more than the robot can" in reason and "m/s" in reason, reason
+    assert max(accepted) == 0.0  # not one of them
+    # creeping: every step just within the step bound, but not over the anchor's span
+    c = core(speed_limit=V_LIM, position_noise=0.05)
+    x, t, believed = 0.0, t0, []
+    assert c.measure(values(x, 0.0, 0.0), t)[1] is None
+    for _ in range(200):  # 4 s at 50 Hz, each step V_LIM * 0.02 + 0.049 m (2.2 m/s)
+        x, t = x + V_LIM * 0.02 + 0.049, t + 20_000_000
+        pose, _ = c.measure(values(x, 0.0, 0.0), t)
+        if pose is not None:
+            believed.append(pose[0])
+    # what forged odometry can move the believed pose: v_lim + delta / span per second
+    assert max(believed) <= (V_LIM + 0.05 / SPEED_ANCHOR_SPAN) * 4.0 + 0.05 + 1e-12
+    # a real robot at its top speed, with position noise within delta, is never refused
+    c = core(speed_limit=V_LIM, position_noise=0.05)
+    rng = np.random.default_rng(3)
+    v_top = ROBOT.wheel_radius * ROBOT.max_wheel_speed
+    for k in range(500):
+        noise = rng.uniform(-0.015, 0.015, 2)
+        pose, reason = c.measure(values(v_top * 0.02 * k + noise[0], noise[1], 0.0),
+                                 t0 + k * 20_000_000)
+        assert reason is None, (k, reason)
+
+
+def test_stamps_ahead_of_the_clock_are_refused_and_do_not_become_the_time_base():
+    """One odometry stamped in 2038 no longer makes a valid Path "in the past"."""
+    c = core(stamp_lead=1.4)
+    now = 1_766_000_000 * NS  # the node's clock [ns]
+    assert c.measure(values(0.0, 0.0, 0.0), now - 5_000_000, clock_ns=now)[1] is None
+    pose, reason = c.measure(values(0.0, 0.0, 0.0), 2_147_000_000 * NS, clock_ns=now + NS)
+    assert pose is None and "ahead of the node's clock" in reason and "1.4 s" in reason
+    assert c.last_stamp_ns == now - 5_000_000
+    assert c.measure(values(0.0, 0.0, 0.0), now + NS + 1_300_000_000,
+                     clock_ns=now + NS)[1] is None  # within the lead
+    # lockstep stamps (simulated time, far behind the clock) are not limited by it
+    c = core(stamp_lead=1.4)
+    assert c.measure(values(0.0, 0.0, 0.0), 400_000_000, clock_ns=now)[1] is None
+    # from settings: max_stamp_lead + control_period
+    settings = dict(controller_mode="lti", gain_matrix=np.ravel(K_A), wheel_radius=0.0205,
+                    wheel_base=0.052, max_wheel_speed=7.0, saturation="clip",
+                    max_pose_jump=0.5, kanayama_gains=[1, 1, 1], control_period=0.4,
+                    speed_margin=1.5, max_position_noise=0.05, max_stamp_lead=1.0)
+    c = ControllerCore.from_settings(settings, Features())
+    assert c.stamp_lead_ns == 1_400_000_000
+    assert c.speed_limit == pytest.approx(V_LIM, rel=1e-15)
+    assert ControllerCore.from_settings(dict(settings, speed_margin=0.0),
+                                        Features()).speed_limit is None
 
 
 def test_kanayama_law_uses_the_reference_at_the_odometry_time():

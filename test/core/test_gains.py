@@ -1,4 +1,5 @@
 """Gains file: round trip, every rejection, atomic replacement under SIGKILL."""
+import fcntl
 import os
 import signal
 import subprocess
@@ -7,10 +8,12 @@ import textwrap
 import time
 
 import numpy as np
+import yaml
 import pytest
 
 from ddmr_lti_controller.features import Features
-from ddmr_lti_controller.gains import (Gains, GainsFileError, dump_gains, load_gains,
+from ddmr_lti_controller.gains import (Gains, GainsFileError, dump_parameters,
+                                       load_gains, remove_stale_temp_files,
                                        validate_gain_vector, write_gains)
 from ddmr_lti_controller.model import RobotParams
 
@@ -53,20 +56,52 @@ def test_feedforward_defaults_to_the_features_and_is_validated(tmp_path):
 
 def test_written_for_any_node_name_and_namespace(tmp_path):
     """
-    The section key is /**/<node>.
+    The section key is /**: the file applies to whichever controller is given it.
 
-    A file written for another controller name loads, and with several sections
-    the controller's own is picked.
+    A node's own section (``/**/<node>``), where a hand-written file has several, wins.
     """
     g = make_gains()
     path = tmp_path / "g.yaml"
-    write_gains(str(path), g, node_name="/robot_1/ctrl")
-    assert path.read_text().count("/**/ctrl:") == 1
-    np.testing.assert_array_equal(load_gains(str(path)).K, g.K)
+    write_gains(str(path), g)
+    assert yaml.safe_load(path.read_text()).keys() == {"/**"}
+    for name in ("lti_controller", "ctrl", "/robot_1/robot_controller"):
+        np.testing.assert_array_equal(load_gains(str(path), node_name=name).K, g.K)
     other = make_gains(K=np.ones((2, 3)))
-    path.write_text(path.read_text() + dump_gains(other))
-    np.testing.assert_array_equal(load_gains(str(path), node_name="ctrl").K, g.K)
-    np.testing.assert_array_equal(load_gains(str(path)).K, other.K)  # lti_controller's section
+    path.write_text(path.read_text() + dump_parameters(
+        {"/**/ctrl": {"ros__parameters": other.parameters()}}))
+    np.testing.assert_array_equal(load_gains(str(path), node_name="ctrl").K, other.K)
+    np.testing.assert_array_equal(load_gains(str(path)).K, g.K)  # the /** section
+
+
+def test_stale_temp_files_of_killed_writers_are_removed(tmp_path):
+    """A killed writer's temp file goes at the next write; a live writer's and links stay."""
+    path = tmp_path / "gains.yaml"
+    write_gains(str(path), make_gains())
+    stale = tmp_path / f".gains.yaml.{'ab' * 6}.tmp"
+    stale.write_text("half a fi")
+    live = tmp_path / f".gains.yaml.{'cd' * 6}.tmp"
+    live.write_text("being written")
+    link = tmp_path / f".gains.yaml.{'ef' * 6}.tmp"
+    link.symlink_to(stale)
+    unrelated = tmp_path / ".other.yaml.abababababab.tmp"
+    unrelated.write_text("x")
+    young = tmp_path / f".gains.yaml.{'12' * 6}.tmp"
+    old = time.time() - 10.0
+    for p in (stale, live, unrelated):
+        os.utime(p, (old, old))
+    holder = os.open(live, os.O_RDONLY)
+    try:
+        fcntl.flock(holder, fcntl.LOCK_EX)  # a writer that is still alive holds its lock
+        young.write_text("just created, its writer has not locked it yet")
+        assert remove_stale_temp_files(str(path)) == [str(stale)]
+        write_gains(str(path), make_gains(K=np.ones((2, 3))))
+    finally:
+        os.close(holder)
+    assert not stale.exists() and live.exists() and link.is_symlink() and unrelated.exists()
+    assert young.exists()
+    np.testing.assert_array_equal(load_gains(str(path)).K, np.ones((2, 3)))
+    os.utime(live, (old, old))  # its writer is gone now
+    assert remove_stale_temp_files(str(path)) == [str(live)]
 
 
 def test_file_mode_follows_the_umask(tmp_path):
@@ -96,7 +131,7 @@ def test_validate_gain_vector_reasons():
     ("lti_controller: {ros__parameters: {gain_matrix: [1, 2\n", "malformed YAML"),
     ("- 1\n", "expected a mapping"),
     ("node_a: {ros__parameters: {}}\nnode_b: {ros__parameters: {}}\n",
-     "no '/\\*\\*/lti_controller: ros__parameters:' section"),
+     "no '/\\*\\*:' or '/\\*\\*/lti_controller:' ros__parameters section"),
     ("lti_controller: {ros__parameters: {features: pose}}\n", "missing key"),
     ("lti_controller: {ros__parameters: {features: pose, gain_matrix: [1, 2, 3]}}\n",
      "has 3 values"),
@@ -159,3 +194,9 @@ def test_killed_writer_never_leaves_a_corrupt_file(tmp_path):
         proc.wait(timeout=10)
         g = load_gains(str(path))  # always a complete, valid file
         assert np.all(g.K == g.K[0, 0])
+    left = sorted(tmp_path.glob(".gains.yaml.*.tmp"))  # what the killed writers left
+    old = time.time() - 10.0
+    for tmp in left:
+        os.utime(tmp, (old, old))
+    assert remove_stale_temp_files(str(path)) == [str(t) for t in left]
+    assert not list(tmp_path.glob(".gains.yaml.*.tmp"))

@@ -35,3 +35,20 @@ def harness(ros_context):
         yield h
     finally:
         h.close()
+
+
+@pytest.fixture
+def home(tmp_path):
+    """Yield a home folder of the test's own, with ``~/.ros/ddmr_lti_controller``."""
+    folder = tmp_path / "home"
+    (folder / ".ros" / "ddmr_lti_controller").mkdir(parents=True)
+    return folder
+
+
+@pytest.fixture
+def procs():
+    """Node processes of a test; any still running at teardown is killed."""
+    started = []
+    yield started
+    for p in started:
+        p.kill()

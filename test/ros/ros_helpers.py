@@ -7,6 +7,7 @@ arrives: a test that needs that sends a sentinel message and waits for its answe
 """
 from __future__ import annotations
 
+import array
 import os
 import signal
 import subprocess
@@ -15,6 +16,7 @@ import time
 from typing import Callable, TypeVar
 
 import numpy as np
+import pytest
 import rclpy
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
@@ -24,6 +26,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ddmr_lti_controller import model
 from ddmr_lti_controller.features import Features
+from ddmr_lti_controller.gains import Gains, write_gains
 from ddmr_lti_controller.ros import conversions as cv
 from ddmr_lti_controller.ros.controller_node import LtiControllerNode
 from ddmr_lti_controller.ros.qos import reliable_qos
@@ -96,6 +99,14 @@ class ControllerHarness:
         return node
 
     def start(self, stamped: bool = False, node_name: str = "lti_controller", **params):
+        """
+        Start a controller with ``params`` as overrides.
+
+        The speed guard is off unless a test sets ``speed_margin``: the law's tests send
+        poses that no robot could reach in the time between their stamps; the guard has
+        tests of its own (``test_hostile.py``, ``test/core/test_controller.py``).
+        """
+        params.setdefault("speed_margin", 0.0)
         overrides = [p if isinstance(p, Parameter) else Parameter(k, value=p)
                      for k, p in params.items() if k != "extra"] + list(params.get("extra", []))
         if stamped:
@@ -259,3 +270,88 @@ def yaml_parameters(params_file: str, node_name: str) -> dict:
         if key in doc:
             return dict(doc[key]["ros__parameters"])
     raise KeyError(f"{params_file}: no section for {node_name}")
+
+
+# --------------------------------------------------------------------------- executables
+
+#: where the shipped lti_controller.yaml looks for its gains file (under ``~``)
+SHIPPED_GAINS = os.path.join(".ros", "ddmr_lti_controller", "epuck_line_gains.yaml")
+RESEND_S = 5.0  # [s] between requests of an idempotent service call with no answer yet
+
+
+def exe(name: str) -> str:
+    path = os.path.join(BIN, name)
+    if not os.access(path, os.X_OK):
+        pytest.skip(f"{name} is not installed next to this interpreter")
+    return path
+
+
+def plain(value):
+    """Parameter values as plain Python (rcl gives array.array / tuples for sequences)."""
+    if isinstance(value, (list, tuple, array.array)):
+        return [plain(v) for v in value]
+    return value
+
+
+def start(procs, tmp_path, name, *args, env) -> NodeProcess:
+    p = NodeProcess([exe(name), *args], env, tmp_path / f"{name}_{len(procs)}.log")
+    procs.append(p)
+    return p
+
+
+def alive(procs) -> bool:
+    """
+    Return True while every process runs.
+
+    A process that ended fails the test with its output.
+    """
+    for p in procs:
+        if p.proc.poll() is not None:
+            raise AssertionError(f"{p.argv[0]} ended ({p.proc.returncode}):\n{p.output()[-3000:]}")
+    return True
+
+
+def stop_cleanly(p: NodeProcess) -> None:
+    code = p.stop()
+    out = p.output()
+    assert code == 0, out[-3000:]
+    assert "Traceback" not in out, out[-3000:]
+
+
+def parameters_over_dds(context, node_name: str, names: list) -> dict:
+    """Ask a running node for its parameters through its parameter services."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+
+    probe = rclpy.create_node("param_probe", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    try:
+        client = AsyncParameterClient(probe, node_name)
+        assert spin_until(executor, client.services_are_ready, START_WAIT), \
+            f"{node_name}: parameter services not available"
+        # a reply can be lost when the server answers before it has matched this client's
+        # reply reader (Fast DDS waits 100 ms for that; a loaded machine can take longer):
+        # the request is idempotent, so ask again every RESEND_S until one is answered
+        deadline = time.monotonic() + START_WAIT
+        futures = []
+        while not any(f.done() for f in futures) and time.monotonic() < deadline:
+            futures.append(client.get_parameters(names))
+            spin_until(executor, lambda: any(f.done() for f in futures),
+                       min(RESEND_S, max(0.0, deadline - time.monotonic())))
+        answered = [f for f in futures if f.done()]
+        assert answered, f"{node_name}: no answer to {len(futures)} requests"
+        values = answered[0].result().values
+        return {n: plain(parameter_value_to_python(v)) for n, v in zip(names, values)}
+    finally:
+        executor.remove_node(probe)
+        probe.destroy_node()
+        executor.shutdown()
+
+
+def write_shipped_gains(home, K=K_A) -> str:
+    """Write a gains file where the shipped lti_controller.yaml looks for it (under ``home``)."""
+    path = str(home / SHIPPED_GAINS)
+    write_gains(path, Gains(np.asarray(K, float), Features(), "clip", model.RobotParams(), 0.4))
+    return path

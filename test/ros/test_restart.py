@@ -120,7 +120,10 @@ def law_twist(K, pose, features=None, umax=ROBOT.max_wheel_speed, saturation="cl
 def assert_law_answer(loop: Loop, cmd: TwistStamped, K, **law) -> tuple:
     """``cmd`` answers an odometry message the probe saw, with the law's twist for its pose."""
     stamp = stamp_to_ns(cmd.header.stamp)
-    assert stamp in loop.odom, f"command stamped {stamp} ns answers no odometry"
+    # the probe takes odometry and commands from two topics: the odometry a command answers
+    # may reach it after the command (the simulator publishes from its own tick thread)
+    assert loop.spin_until(lambda: stamp in loop.odom), \
+        f"command stamped {stamp} ns answers no odometry"
     pose, source, _ = loop.odom[stamp]
     v, w = law_twist(K, pose, **law)
     assert cmd.twist.linear.x == pytest.approx(v, abs=TOL) and \

@@ -17,12 +17,10 @@ there), the loopback DDS domain of this run and a namespace per test; every wait
 """
 from __future__ import annotations
 
-import array
 import glob
 import json
 import os
 import re
-import time
 
 import numpy as np
 import pytest
@@ -36,26 +34,11 @@ from ddmr_lti_controller.model import RobotParams  # noqa: E402
 from ddmr_lti_controller.rollout import Problem, metrics  # noqa: E402
 from ddmr_lti_controller.scenario import load_scenario  # noqa: E402
 from helpers import PAPER, PARAMS, REPO  # noqa: E402
-from ros_helpers import (BIN, K_A, START_WAIT, NodeProcess, rcl_parameters, ros_env,  # noqa: E402
-                         run_tool, spin_until, yaml_parameters)
+from ros_helpers import (K_A, SHIPPED_GAINS, START_WAIT, alive, exe,  # noqa: E402
+                         parameters_over_dds, plain, rcl_parameters, ros_env, run_tool,
+                         spin_until, start, stop_cleanly, write_shipped_gains, yaml_parameters)
 
-SHIPPED_GAINS = os.path.join(".ros", "ddmr_lti_controller", "epuck_line_gains.yaml")  # under ~
 SYNTH_WAIT = 180.0  # bound [s] of one synthesis of the paper scenario on a loaded machine
-RESEND_S = 5.0  # [s] between requests of an idempotent service call with no answer yet
-
-
-def exe(name: str) -> str:
-    path = os.path.join(BIN, name)
-    if not os.access(path, os.X_OK):
-        pytest.skip(f"{name} is not installed next to this interpreter")
-    return path
-
-
-def plain(value):
-    """Parameter values as plain Python (rcl gives array.array / tuples for sequences)."""
-    if isinstance(value, (list, tuple, array.array)):
-        return [plain(v) for v in value]
-    return value
 
 
 def shipped_parameter_files() -> list:
@@ -77,47 +60,6 @@ def assert_rcl_reads_as_pyyaml(path: str, node_name: str, namespace: str = "/rob
     for key, value in from_yaml.items():  # the same types, not only equal values (True == 1)
         assert type(from_rcl[key]) is type(value), (path, key, from_rcl[key], value)
     return from_rcl
-
-
-@pytest.fixture
-def home(tmp_path):
-    folder = tmp_path / "home"
-    (folder / ".ros" / "ddmr_lti_controller").mkdir(parents=True)
-    return folder
-
-
-@pytest.fixture
-def procs():
-    """Node processes of a test; any still running at teardown is killed."""
-    started = []
-    yield started
-    for p in started:
-        p.kill()
-
-
-def start(procs, tmp_path, name, *args, env) -> NodeProcess:
-    p = NodeProcess([exe(name), *args], env, tmp_path / f"{name}_{len(procs)}.log")
-    procs.append(p)
-    return p
-
-
-def alive(procs) -> bool:
-    """
-    Return True while every process runs.
-
-    A process that ended fails the test with its output.
-    """
-    for p in procs:
-        if p.proc.poll() is not None:
-            raise AssertionError(f"{p.argv[0]} ended ({p.proc.returncode}):\n{p.output()[-3000:]}")
-    return True
-
-
-def stop_cleanly(p: NodeProcess) -> None:
-    code = p.stop()
-    out = p.output()
-    assert code == 0, out[-3000:]
-    assert "Traceback" not in out, out[-3000:]
 
 
 # ------------------------------------------------------------------------- rcl's parser
@@ -167,45 +109,6 @@ def test_unquoted_yaml_1_1_strings_are_what_rcl_refuses(tmp_path):
 
 
 # ------------------------------------------------------------------------- processes
-
-def parameters_over_dds(context, node_name: str, names: list) -> dict:
-    """Ask a running node for its parameters through its parameter services."""
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import parameter_value_to_python
-    from rclpy.parameter_client import AsyncParameterClient
-
-    probe = rclpy.create_node("param_probe", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(probe)
-    try:
-        client = AsyncParameterClient(probe, node_name)
-        assert spin_until(executor, client.services_are_ready, START_WAIT), \
-            f"{node_name}: parameter services not available"
-        # a reply can be lost when the server answers before it has matched this client's
-        # reply reader (Fast DDS waits 100 ms for that; a loaded machine can take longer):
-        # the request is idempotent, so ask again every RESEND_S until one is answered
-        deadline = time.monotonic() + START_WAIT
-        futures = []
-        while not any(f.done() for f in futures) and time.monotonic() < deadline:
-            futures.append(client.get_parameters(names))
-            spin_until(executor, lambda: any(f.done() for f in futures),
-                       min(RESEND_S, max(0.0, deadline - time.monotonic())))
-        answered = [f for f in futures if f.done()]
-        assert answered, f"{node_name}: no answer to {len(futures)} requests"
-        values = answered[0].result().values
-        return {n: plain(parameter_value_to_python(v)) for n, v in zip(names, values)}
-    finally:
-        executor.remove_node(probe)
-        probe.destroy_node()
-        executor.shutdown()
-
-
-def write_shipped_gains(home, K=K_A) -> str:
-    """Write a gains file where the shipped lti_controller.yaml looks for it (under ``home``)."""
-    path = str(home / SHIPPED_GAINS)
-    write_gains(path, Gains(np.asarray(K, float), Features(), "clip", RobotParams(), 0.4))
-    return path
-
 
 @pytest.mark.parametrize("name,node", [("epuck_sim", "epuck_sim"),
                                        ("lti_controller", "lti_controller"),
