@@ -49,7 +49,7 @@ from ddmr_lti_controller.ros.run import default_sigint
 BIN = os.path.dirname(sys.executable)
 PARAMS = os.path.join(_common.ROOT, "config", "params")
 WAIT = 60.0  # bound [s] of every wait
-FLOODERS = 2
+FLOODERS = 3
 FLOOD_S = 5.0
 NS_PER_S = 1_000_000_000
 LOG_STAMP = re.compile(r"\[(\d+)\.(\d+)\] \[[^\]]+\]: (.*)")
@@ -70,10 +70,11 @@ while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
     time.sleep(0.01)
 print("ready", flush=True)
 sys.stdin.readline()
+raw = pub._Publisher__publisher.publish_raw  # rclpy's own call, without its per-call checks
 sent, end = 0, time.monotonic() + float(sys.argv[2])
 while time.monotonic() < end:
     for _ in range(100):
-        pub.publish(msg)
+        raw(msg)
     sent += 100
 print(sent, flush=True)
 node.destroy_node()
@@ -138,6 +139,61 @@ def max_gap(times, start: float, end: float) -> float:
     return float(np.max(np.diff(np.concatenate([[start], t, [end]]))))
 
 
+class Monitor:
+    """
+    The robot's side of a controller, on a thread of its own (never paused by the attack).
+
+    Publishes odometry at 50 Hz (a fixed pose, stamped with the node clock) and records
+    the receipt times of the controller's ``cmd_vel``.
+    """
+
+    def __init__(self, ctx, ns: str, pose=(0.2, -0.1, 0.3)):
+        import rclpy
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+
+        from ddmr_lti_controller.ros import conversions as cv
+        from ddmr_lti_controller.ros.qos import reliable_qos
+
+        self.node = rclpy.create_node("hostile_monitor", context=ctx)
+        self.executor = SingleThreadedExecutor(context=ctx)
+        self.executor.add_node(self.node)
+        self.cmd_times: list = []
+        self.node.create_subscription(Twist, f"{ns}/cmd_vel",
+                                      lambda m: self.cmd_times.append(time.monotonic()),
+                                      reliable_qos(100))
+        self.odom_pub = self.node.create_publisher(Odometry, f"{ns}/odom", reliable_qos())
+        clock = self.node.get_clock()
+        self.node.create_timer(0.02, lambda: self.odom_pub.publish(
+            cv.odometry_msg(pose, clock.now().nanoseconds)))
+        self._running = threading.Event()
+        self._running.set()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while self._running.is_set():
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def wait_for_commands(self, n: int = 10) -> None:
+        deadline = time.monotonic() + WAIT
+        while len(self.cmd_times) < n:
+            if time.monotonic() > deadline:
+                raise RuntimeError("no commands from the controller")
+            time.sleep(0.01)
+
+    def max_gap(self, start: float, end: float) -> float:
+        return max_gap(list(self.cmd_times), start, end)
+
+    def close(self) -> None:
+        self._running.clear()
+        self._thread.join(timeout=WAIT)
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown()
+
+
 # ------------------------------------------------------------------------- 1. Paths
 
 def tracking_gains(folder: str) -> str:
@@ -183,12 +239,10 @@ def path_bytes(n: int, t0_ns: int, distinct: bool = True) -> bytes:
 
 def bench_paths(ctx, tmp: str, n_taken: int) -> dict:
     import rclpy
-    from geometry_msgs.msg import Twist
-    from nav_msgs.msg import Odometry, Path
+    from nav_msgs.msg import Path
     from rclpy.executors import SingleThreadedExecutor
 
-    from ddmr_lti_controller.ros import conversions as cv
-    from ddmr_lti_controller.ros.qos import latched_qos, reliable_qos
+    from ddmr_lti_controller.ros.qos import latched_qos
 
     ns = f"/bench_hostile_path_{os.getpid()}"
     cases = [("taken", n_taken, True, f"~/reference: {n_taken} poses"),
@@ -199,58 +253,55 @@ def bench_paths(ctx, tmp: str, n_taken: int) -> dict:
     data = {label: path_bytes(n, t0_ns, distinct) for label, n, distinct, _ in cases}
     ctrl = node_process("lti_controller", ns, f"gains_file:={tracking_gains(tmp)}",
                         "reference_topic:=true", f"max_reference_poses:={n_taken}")
+    monitor = Monitor(ctx, ns)
     node = rclpy.create_node("hostile_path_client", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
-    cmd_times: list = []
-    node.create_subscription(Twist, f"{ns}/cmd_vel", lambda m: cmd_times.append(time.monotonic()),
-                             reliable_qos(100))
-    odom_pub = node.create_publisher(Odometry, f"{ns}/odom", reliable_qos())
     path_pub = node.create_publisher(Path, f"{ns}/lti_controller/reference", latched_qos())
+    # the same bytes to a raw reader of this process: how long DDS itself takes to deliver
+    delivered: list = []
+    if os.environ.get("BENCH_HOSTILE_NO_RAW_READER") is None:
+        node.create_subscription(Path, f"{ns}/lti_controller/reference",
+                                 lambda b: delivered.append(time.monotonic()), latched_qos(),
+                                 raw=True)
     clock = node.get_clock()
-    node.create_timer(0.02, lambda: odom_pub.publish(cv.odometry_msg(
-        (0.0, 0.0, 0.0), clock.now().nanoseconds)))
-
-    def spin(seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.005)
-
     deadline = time.monotonic() + WAIT
-    while not (path_pub.get_subscription_count() and odom_pub.get_subscription_count()
-               and len(cmd_times) > 10):
+    while path_pub.get_subscription_count() < 2:
         if time.monotonic() > deadline:
-            raise RuntimeError("no loop:\n" + ctrl.output()[-2000:])
+            raise RuntimeError("no match:\n" + ctrl.output()[-2000:])
         executor.spin_once(timeout_sec=0.01)
+    monitor.wait_for_commands()
+    time.sleep(2.0)
+    baseline = monitor.max_gap(time.monotonic() - 1.5, time.monotonic())
     rows = []
-    spin(2.0)
-    baseline = max_gap(cmd_times, cmd_times[-1] - 1.5, cmd_times[-1])
     for label, n, _, text in cases:
-        spin(1.0)
+        time.sleep(1.0)
+        seen = len(delivered)
         t_pub_mono, t_pub_ns = time.monotonic(), clock.now().nanoseconds
         path_pub.publish(data[label])
         end = time.monotonic() + WAIT
-        stamp_ns = None
-        while stamp_ns is None and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.005)
-            if text in ctrl.output():
-                stamp_ns = ctrl.log_stamp_ns(text)
-        if stamp_ns is None:
-            raise RuntimeError(f"{label}: no {text!r}:\n{ctrl.output()[-2000:]}")
-        spin(1.0)
-        gap = max_gap(cmd_times, t_pub_mono - 0.5, time.monotonic())
-        rows.append({"case": label, "poses": n, "bytes": len(data[label]),
-                     "publish_to_log_s": (stamp_ns - t_pub_ns) / 1e9,
-                     "max_command_gap_s": gap})
-        print(f"paths: {label:28s} {n:>9,} poses {len(data[label]) / 1e6:7.2f} MB: "
-              f"{(stamp_ns - t_pub_ns) / 1e9:.3f} s to the log line, longest cmd_vel gap "
-              f"{gap:.3f} s", flush=True)
+        while len(delivered) == seen and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.002)
+        delivery = delivered[-1] - t_pub_mono if len(delivered) > seen else None
+        stamp_ns = ctrl.log_stamp_ns(text)
+        time.sleep(1.0)
+        gap = monitor.max_gap(t_pub_mono - 0.5, time.monotonic())
+        row = {"case": label, "poses": n, "bytes": len(data[label]),
+               "publish_to_log_s": (stamp_ns - t_pub_ns) / 1e9, "dds_delivery_s": delivery,
+               "max_command_gap_s": gap}
+        rows.append(row)
+        print(f"paths: {label:26s} {n:>9,} poses {len(data[label]) / 1e6:6.2f} MB: "
+              f"{row['publish_to_log_s']:.3f} s to the log line (DDS delivery to a raw reader "
+              f"here {delivery:.3f} s), longest cmd_vel gap {gap:.3f} s", flush=True)
     cpu = process_cpu_s(ctrl.proc.pid)
+    holds = ctrl.output().count("no valid odometry for more than")
+    monitor.close()
     executor.remove_node(node)
     node.destroy_node()
     executor.shutdown()
     ctrl.stop()
-    return {"rows": rows, "baseline_max_command_gap_s": baseline, "controller_cpu_s": cpu}
+    return {"rows": rows, "baseline_max_command_gap_s": baseline, "controller_cpu_s": cpu,
+            "odometry_timeouts": holds}
 
 
 # ------------------------------------------------------------------------- 2. flood
@@ -342,10 +393,17 @@ def bench_synthesize(ctx, tmp: str, callers: int) -> dict:
     scenario = os.path.join(tmp, "scenario.yaml")
     with open(scenario, "w", encoding="utf-8") as fh:
         yaml.safe_dump(doc, fh)
+    from ddmr_lti_controller.features import Features
+    from ddmr_lti_controller.gains import Gains, write_gains
+    from ddmr_lti_controller.model import RobotParams
+
+    gains = os.path.join(tmp, "gains.yaml")  # the controller that the synthesis notifies
+    write_gains(gains, Gains(np.array([[-1.0, 0.5, -0.3], [-0.8, 0.4, 0.6]]), Features(),
+                             "clip", RobotParams(), 0.4))
     ns = f"/bench_hostile_synth_{os.getpid()}"
+    ctrl = node_process("lti_controller", ns, f"gains_file:={gains}")
     synth = node_process("gain_synthesis", ns, f"scenario_file:={scenario}",
-                         f"gains_file:={os.path.join(tmp, 'gains.yaml')}",
-                         "reload_timeout:=0.5")
+                         f"gains_file:={gains}")
     node = rclpy.create_node("hostile_synth_client", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
@@ -376,10 +434,12 @@ def bench_synthesize(ctx, tmp: str, callers: int) -> dict:
     print(f"synthesize: {out['answered']} of {callers} answered ({out['succeeded']} synthesised, "
           f"{out['busy']} busy); last answer after {out['last_answer_s']:.3f} s, last busy after "
           f"{out['last_busy_answer_s']:.3f} s", flush=True)
+    out["reloaded"] = "reloaded" in synth.output()
     executor.remove_node(node)
     node.destroy_node()
     executor.shutdown()
     synth.stop()
+    ctrl.stop()
     return out
 
 
@@ -387,29 +447,19 @@ def bench_synthesize(ctx, tmp: str, callers: int) -> dict:
 
 def bench_parameters(ctx, rate: float, seconds: float) -> dict:
     import rclpy
-    from geometry_msgs.msg import Twist
-    from nav_msgs.msg import Odometry
     from rcl_interfaces.msg import Parameter, ParameterValue
     from rcl_interfaces.srv import GetParameters, SetParameters
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile
 
-    from ddmr_lti_controller.ros import conversions as cv
-    from ddmr_lti_controller.ros.qos import reliable_qos
-
     ns = f"/bench_hostile_params_{os.getpid()}"
     ctrl = node_process("lti_controller", ns, "gains_file:=''",
                         "gain_matrix:=[-1.0, 0.5, -0.3, -0.8, 0.4, 0.6]")
+    monitor = Monitor(ctx, ns)
     node = rclpy.create_node("hostile_param_client", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
-    cmd_times: list = []
-    node.create_subscription(Twist, f"{ns}/cmd_vel", lambda m: cmd_times.append(time.monotonic()),
-                             reliable_qos(100))
-    odom_pub = node.create_publisher(Odometry, f"{ns}/odom", reliable_qos())
-    clock = node.get_clock()
-    node.create_timer(0.02, lambda: odom_pub.publish(cv.odometry_msg(
-        (0.2, -0.1, 0.3), clock.now().nanoseconds)))
+    monitor.wait_for_commands()
     results = {}
     for kind, srv, request in (
             ("set", SetParameters, SetParameters.Request(parameters=[Parameter(
@@ -420,30 +470,35 @@ def bench_parameters(ctx, rate: float, seconds: float) -> dict:
         client = node.create_client(srv, f"{ns}/lti_controller/{kind}_parameters",
                                     qos_profile=QoSProfile(depth=10_000))
         deadline = time.monotonic() + WAIT
-        while not (client.service_is_ready() and len(cmd_times) > 5):
+        while not client.service_is_ready():
             if time.monotonic() > deadline:
-                raise RuntimeError("no service or no loop:\n" + ctrl.output()[-2000:])
+                raise RuntimeError("no service:\n" + ctrl.output()[-2000:])
             executor.spin_once(timeout_sec=0.01)
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.01)
-        futures, n = [], int(rate * seconds)
+        time.sleep(1.0)
+        futures, n, answers = [], int(rate * seconds), []
+        holds0 = ctrl.output().count("no valid odometry for more than")
         t0 = time.monotonic()
-        for i in range(n):  # message i is due at t0 + i / rate
+        for i in range(n):  # request i is due at t0 + i / rate
             while time.monotonic() < t0 + i / rate:
                 executor.spin_once(timeout_sec=0.0)
             futures.append(client.call_async(request))
+            futures[-1].add_done_callback(lambda _: answers.append(time.monotonic()))
         t_sent = time.monotonic()
         deadline = t_sent + 5.0
         while not all(f.done() for f in futures) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.01)
         answered = sum(f.done() for f in futures)
         results[kind] = {"sent": n, "answered": answered, "send_rate_hz": n / (t_sent - t0),
-                         "max_command_gap_s": max_gap(cmd_times, t0, t_sent)}
+                         "answered_while_sending": sum(t <= t_sent for t in answers),
+                         "answer_rate_hz": sum(t <= t_sent for t in answers) / (t_sent - t0),
+                         "max_command_gap_s": monitor.max_gap(t0, t_sent),
+                         "odometry_timeouts": ctrl.output().count(
+                             "no valid odometry for more than") - holds0}
         print(f"parameters: {kind} {answered} of {n} answered, sent at "
               f"{n / (t_sent - t0):.0f}/s; longest cmd_vel gap meanwhile "
               f"{results[kind]['max_command_gap_s']:.3f} s", flush=True)
         node.destroy_client(client)
+    monitor.close()
     executor.remove_node(node)
     node.destroy_node()
     executor.shutdown()
@@ -457,11 +512,12 @@ def markdown(result: dict) -> str:
              f"Machine: {result['machine']}. Every node a process from its shipped parameter "
              "file; the client a separate participant.", "",
              "## Paths into `lti_controller` (real time, h = 0.4 s, keep-alive 0.1 s)", "",
-             "| Path | poses | MB | publish → log line | longest cmd_vel gap |",
-             "|---|---|---|---|---|"]
+             "| Path | poses | MB | publish → log line | DDS delivery alone | "
+             "longest cmd_vel gap |", "|---|---|---|---|---|---|"]
     for r in p["rows"]:
         lines.append(f"| {r['case']} | {r['poses']:,} | {r['bytes'] / 1e6:.2f} | "
-                     f"{r['publish_to_log_s']:.3f} s | {r['max_command_gap_s']:.3f} s |")
+                     f"{r['publish_to_log_s']:.3f} s | {r['dds_delivery_s']:.3f} s | "
+                     f"{r['max_command_gap_s']:.3f} s |")
     lines += ["", "Undisturbed loop: longest cmd_vel gap "
               f"{p['baseline_max_command_gap_s']:.3f} s.",
               "", "## cmd_vel flood into `epuck_sim` (real time, 50 Hz)", "",
@@ -481,11 +537,13 @@ def markdown(result: dict) -> str:
               f"{s['busy']} busy); the last busy answer after {s['last_busy_answer_s']:.3f} s, "
               f"the last answer after {s['last_answer_s']:.3f} s.", "",
               "## Parameter requests into `lti_controller` (one client)", "",
-              "| request | sent | answered | sent at | longest cmd_vel gap |",
-              "|---|---|---|---|---|"]
+              "| request | sent | sent at | answered | answered while sending | "
+              "longest cmd_vel gap |",
+              "|---|---|---|---|---|---|"]
     for kind, r in q.items():
-        lines.append(f"| {kind}_parameters | {r['sent']} | {r['answered']} | "
-                     f"{r['send_rate_hz']:.0f}/s | {r['max_command_gap_s']:.3f} s |")
+        lines.append(f"| {kind}_parameters | {r['sent']} | {r['send_rate_hz']:.0f}/s | "
+                     f"{r['answered']} | {r['answer_rate_hz']:.0f}/s | "
+                     f"{r['max_command_gap_s']:.3f} s |")
     return "\n".join(lines) + "\n"
 
 

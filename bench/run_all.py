@@ -21,6 +21,7 @@ BENCHES = [
     ("dds", "bench_dds.py"),               # lockstep over DDS, latency
     ("load", "bench_load.py"),             # 60 s of odometry at 500 Hz
     ("realtime", "bench_realtime.py"),     # 10 real-time robot pairs: timing margin, keep-alive
+    ("hostile", "bench_hostile.py"),       # Paths, a cmd_vel flood, 50 synthesize calls, params
 ]
 
 

@@ -21,7 +21,10 @@ Measurement guards (:meth:`ControllerCore.measure`)
       the current span of :data:`SPEED_ANCHOR_SPAN` seconds. Forged odometry can then
       move the believed pose by at most ``v_lim + delta / SPEED_ANCHOR_SPAN`` [m/s];
     * a stamp more than ``stamp_lead`` [s] ahead of the node's clock rejects it (one
-      message stamped years ahead would otherwise become "now" for the reference);
+      message stamped years ahead would otherwise become "now" for the reference); a
+      stamp within the lead counts as the clock's "now" for the speed guard and the time
+      base, so that a message stamped just ahead cannot make the real ones that follow
+      look older than it;
     * the yaw is unwrapped against the previous heading, so the features see a
       continuous heading; the first accepted yaw is used as it is, in (-pi, pi].
 
@@ -389,6 +392,8 @@ class ControllerCore:
             return None, (f"stamp {stamp_ns / NS_PER_S:.3f} s is "
                           f"{(stamp_ns - int(clock_ns)) / NS_PER_S:.3f} s ahead of the node's "
                           f"clock (at most {self.stamp_lead_ns / NS_PER_S:g} s)")
+        if clock_ns is not None and self.stamp_lead_ns is not None:
+            stamp_ns = min(stamp_ns, int(clock_ns))  # the guards' time: never after "now"
         if self.last_position is not None:
             jump = _distance(pose, self.last_position)
             if not jump <= self.max_pose_jump:

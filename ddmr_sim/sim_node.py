@@ -13,7 +13,9 @@ real time (``lockstep: false``)
     one odometry message stamped with the node clock, both clocks read at one instant.
     No command for ``cmd_timeout`` s stops the wheels. The ticks do not share a thread
     with the executor, and ``cmd_vel`` keeps only the newest command (keep-last 1, as a
-    motor driver does), so a flood of commands cannot delay the odometry.
+    motor driver does): the subscription is raw, its callback only keeps the newest bytes
+    and their arrival time, and the tick deserialises that one command. A flood of
+    commands costs the executor a take per message and cannot delay the odometry.
 lockstep (``lockstep: true``)
     Each command advances exactly one ``control_period`` and publishes one odometry
     message stamped ``k h`` (simulated time, also on ``/clock``). With ``use_stamped`` a
@@ -28,10 +30,12 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from typing import Optional
 
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
@@ -40,6 +44,7 @@ from ddmr_lti_controller.ros import conversions as cv
 from ddmr_lti_controller.ros.params import SIMULATOR
 from ddmr_lti_controller.ros.qos import reliable_qos
 from ddmr_lti_controller.ros.run import GuardedNode, run_node, survive_fault
+from ddmr_lti_controller.ros.throttle import Throttled
 from ddmr_lti_controller.simulator import Simulator
 
 NODE_NAME = "epuck_sim"
@@ -62,6 +67,8 @@ class EpuckSimNode(GuardedNode):
         self._start_limits: dict = {}  # values at start of the limits that may only be lowered
         self._lock = threading.RLock()  # the simulator: the tick thread and the callbacks
         self._stop_ticks, self._ticker = threading.Event(), None
+        self._warn_command = Throttled(self.get_logger(), WARN_THROTTLE)
+        self._warn_late = Throttled(self.get_logger(), LATE_WARN_THROTTLE)
         self.add_on_set_parameters_callback(
             lambda params: SIMULATOR.validate(params, start=self._start_limits))
         try:
@@ -88,9 +95,16 @@ class EpuckSimNode(GuardedNode):
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", reliable_qos()) \
             if self._lockstep else None
         # lockstep: every command is a step; real time: only the newest command counts
-        self._cmd_sub = self.create_subscription(TwistStamped if self._use_stamped else Twist,
-                                                 "cmd_vel", self._on_cmd_vel,
-                                                 reliable_qos(10 if self._lockstep else 1))
+        self._cmd_type = TwistStamped if self._use_stamped else Twist
+        self._newest = None  # real time: (bytes, time.monotonic()) of the newest command
+        self._newest_lock = threading.Lock()  # the hand-off between the two threads
+        if self._lockstep:
+            self._cmd_sub = self.create_subscription(self._cmd_type, "cmd_vel",
+                                                     self._on_cmd_vel, reliable_qos())
+        else:
+            self._cmd_sub = self.create_subscription(self._cmd_type, "cmd_vel",
+                                                     self._on_raw_command, reliable_qos(1),
+                                                     raw=True)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         wall = Clock(clock_type=ClockType.STEADY_TIME)  # never our own /clock
         if self._lockstep:
@@ -130,7 +144,8 @@ class EpuckSimNode(GuardedNode):
             self.sim.stop()
 
     def destroy_node(self):
-        self._stop_ticks.set()
+        with self._lock:  # a tick in progress ends first; none starts after this
+            self._stop_ticks.set()
         if self._ticker is not None:
             self._ticker.join(timeout=5.0)
         return super().destroy_node()
@@ -151,15 +166,33 @@ class EpuckSimNode(GuardedNode):
         with self._lock:
             self._take_command(msg)
 
-    def _take_command(self, msg) -> None:
+    def _on_raw_command(self, data: bytes) -> None:
+        """Real time, executor thread: keep the newest command's bytes (O(1))."""
+        received = (data, time.monotonic())
+        with self._newest_lock:
+            self._newest = received
+
+    def _take_newest_command(self) -> None:
+        """Real time, tick thread: apply the newest command received since the last tick."""
+        with self._newest_lock:
+            newest, self._newest = self._newest, None
+        if newest is None:
+            return
+        try:
+            msg = deserialize_message(newest[0], self._cmd_type)
+        except Exception as exc:  # noqa: BLE001 - malformed bytes from the domain
+            self._warn_command(f"ignoring a cmd_vel that does not deserialise: {exc}")
+            return
+        self._take_command(msg, newest[1])
+
+    def _take_command(self, msg, received_at: Optional[float] = None) -> None:
         if self._lockstep and self._use_stamped:
             stamp = cv.stamp_to_ns(msg.header.stamp)
             if not self.sim.answers_current_step(stamp):
                 self.stale_commands += 1
-                self.get_logger().warning(
+                self._warn_command(
                     f"lockstep: ignoring cmd_vel stamped {stamp / 1e9:.9f} s; it does not answer "
-                    f"the odometry of the current step ({self.sim.stamp_ns / 1e9:.9f} s)",
-                    throttle_duration_sec=WARN_THROTTLE)
+                    f"the odometry of the current step ({self.sim.stamp_ns / 1e9:.9f} s)")
                 return
         v, omega = cv.twist_values(msg)
         if self._lockstep:
@@ -171,14 +204,14 @@ class EpuckSimNode(GuardedNode):
             self._publish_step()
             return
         was_stale = self.sim.stale
-        if not self.sim.set_command(v, omega, time.monotonic()):
+        if not self.sim.set_command(v, omega, time.monotonic() if received_at is None
+                                    else received_at):
             self._warn_nonfinite(v, omega, "keeping the previous command until cmd_timeout")
         elif was_stale:
             self.get_logger().info("cmd_vel resumed")
 
     def _warn_nonfinite(self, v, omega, consequence: str) -> None:
-        self.get_logger().warning(f"ignoring non-finite cmd_vel (v={v}, omega={omega}); "
-                                  f"{consequence}", throttle_duration_sec=WARN_THROTTLE)
+        self._warn_command(f"ignoring non-finite cmd_vel (v={v}, omega={omega}); {consequence}")
 
     def _tick_loop(self) -> None:
         """Real time: tick every period until the node is destroyed (never bursts to catch up)."""
@@ -192,22 +225,24 @@ class EpuckSimNode(GuardedNode):
                 return
             try:
                 with self._lock:
+                    if self._stop_ticks.is_set():  # the node is being destroyed
+                        return
                     self._on_tick()
             except Exception as exc:  # noqa: BLE001 - a fault never stops the ticks
                 survive_fault(self, exc)
 
     def _on_tick(self) -> None:
+        self._take_newest_command()
         now, stamp_ns = time.monotonic(), self.get_clock().now().nanoseconds  # one instant
         tick = self.sim.realtime_tick(now)
         if tick.late:
-            self.get_logger().warning(
+            self._warn_late(
                 f"real-time tick {tick.elapsed * 1e3:.1f} ms after the previous one (period "
                 f"{self.sim.period * 1e3:.1f} ms): "
                 + (f"integrating max_time_step = {self.sim.max_time_step} s, the simulation falls "
                    f"{tick.lost:.3f} s behind the wall clock" if tick.lost > 0.0
                    else "the elapsed time is integrated")
-                + f"; {self.sim.late_ticks} late tick(s) so far",
-                throttle_duration_sec=LATE_WARN_THROTTLE)
+                + f"; {self.sim.late_ticks} late tick(s) so far")
         if tick.went_stale:
             self.get_logger().warning(f"no cmd_vel for more than "
                                       f"cmd_timeout={self.sim.cmd_timeout} "

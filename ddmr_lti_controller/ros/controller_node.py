@@ -50,6 +50,7 @@ from .params import CONTROLLER
 from .qos import reliable_qos
 from .reference_topic import ReferenceTopic
 from .run import GuardedNode, run_node
+from .throttle import Throttled
 from .tracking import TrackingOutput
 from ..controller import ControllerCore, SettingError
 from ..features import Features
@@ -84,6 +85,8 @@ class LtiControllerNode(GuardedNode):
             self.destroy_node()
             raise
         self._start_limits = {"max_wheel_speed": self._core.robot.max_wheel_speed}
+        self._warn_odometry = Throttled(self.get_logger(), WARN_THROTTLE)
+        self._warn_command = Throttled(self.get_logger(), WARN_THROTTLE)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         # time.monotonic() of the last valid odometry
         self._last_valid_wall: Optional[float] = None
@@ -235,8 +238,7 @@ class LtiControllerNode(GuardedNode):
         pose, reason = self._core.measure(cv.odometry_values(msg), stamp_ns,
                                           self.get_clock().now().nanoseconds)
         if pose is None:
-            self.get_logger().warning(f"ignoring odometry: {reason}; commanding zero",
-                                      throttle_duration_sec=WARN_THROTTLE)
+            self._warn_odometry(f"ignoring odometry: {reason}; commanding zero")
             self._latest = None  # timer trigger: no command from an older pose after a bad one
             self._publish(self._core.zero(reason))
             return
@@ -268,8 +270,7 @@ class LtiControllerNode(GuardedNode):
                 self._waiting_logged = self._core.reference
                 self.get_logger().info(f"{cmd.reason}; commanding zero")
         elif not cmd.valid:
-            self.get_logger().warning(f"{cmd.reason}; commanding zero",
-                                      throttle_duration_sec=WARN_THROTTLE)
+            self._warn_command(f"{cmd.reason}; commanding zero")
         # trigger odom: the command carries the stamp of the odometry it answers (lockstep)
         self._publish(cmd, stamp_ns if self._trigger == "odom" else None)
         if self._tracking is not None:

@@ -51,6 +51,10 @@ class GainsReload:
         return True, f"loaded K = {node.core.K.tolist()} from {path}"
 
     def _on_request(self, request, response):
+        rate = getattr(self._node, "change_rate", None)
+        if rate is not None and not rate.take():  # re-reading and applying the file costs
+            response.success, response.message = False, rate.refusal("reload_gains")
+            return response
         response.success, response.message = self.reload()
         log = self._node.get_logger()
         if response.success:  # (rclpy wants one severity per call site)

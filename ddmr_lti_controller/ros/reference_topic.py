@@ -18,6 +18,8 @@ A Path is hostile until checked, and it never holds the control loop:
   pose) and checked on a worker thread of this input; the new reference is swapped in
   whole under the controller's lock, between two control steps. While a Path is being
   taken, a newer one replaces it in the queue (the newest wins; at most one waits).
+* its log lines are throttled (:class:`.throttle.Throttled`): at most one a second for
+  the refusals on the executor thread, ten a second for each kind on the worker.
 """
 from __future__ import annotations
 
@@ -30,6 +32,7 @@ from . import conversions as cv
 from .params import MAX_NAME_LENGTH
 from .path_message import serialized_size_bound
 from .qos import latched_qos
+from .throttle import Throttled
 from ..reference import ReferenceError
 
 
@@ -50,6 +53,10 @@ class ReferenceTopic:
         self._pending = None  # bytes waiting for the worker (the newest only)
         self._wake = threading.Condition()
         self._closed = False
+        log = node.get_logger()
+        self._warn_size, self._warn_superseded = Throttled(log, 1.0), Throttled(log, 1.0)
+        self._warn_malformed, self._warn_refused = Throttled(log, 0.1), Throttled(log, 0.1)
+        self._info_taken = Throttled(log, 0.1, "info")
         self._worker = threading.Thread(target=self._work, name="reference_input", daemon=True)
         self._worker.start()
         self._sub = node.create_subscription(Path, "~/reference", self._on_bytes, latched_qos(),
@@ -60,7 +67,7 @@ class ReferenceTopic:
         if len(data) > self.max_bytes:
             self.refused_by_size += 1
             self.received += 1
-            self._node.get_logger().warning(
+            self._warn_size(
                 f"~/reference refused, the previous reference stays: {len(data)} bytes, more "
                 f"than a Path of max_reference_poses = {self.max_poses} poses can have "
                 f"({self.max_bytes} bytes)")
@@ -71,8 +78,8 @@ class ReferenceTopic:
             self._wake.notify()
         if superseded:
             self.received += 1
-            self._node.get_logger().warning("~/reference: a newer Path arrived before the "
-                                            "previous one was taken; the newer one is taken")
+            self._warn_superseded("~/reference: a newer Path arrived before the previous one "
+                                  "was taken; the newer one is taken")
 
     def _work(self) -> None:
         while True:
@@ -85,28 +92,38 @@ class ReferenceTopic:
             try:
                 self._take(data)
             except Exception as exc:  # noqa: BLE001 - a Path never ends the input
-                self._node.get_logger().error(f"~/reference refused after an internal error, "
-                                              f"the previous reference stays: "
-                                              f"{type(exc).__name__}: {exc}")
+                self._warn_refused(f"~/reference refused after an internal error, the previous "
+                                   f"reference stays: {type(exc).__name__}: {exc}")
             finally:
                 self.received += 1
 
     def _take(self, data: bytes) -> None:
-        log = self._node.get_logger()
         try:
             reference = cv.path_reference(data, self._frame(), self.max_poses)
-            with self._lock:
+        except ReferenceError as exc:
+            warn = self._warn_malformed if "nav_msgs/Path" in str(exc) else self._warn_refused
+            warn(f"~/reference refused, the previous reference stays: {exc}")
+            return
+        with self._lock:
+            if self._closed:  # the node is going: nothing more to take or to log
+                return
+            try:
                 self._core.take_timed_reference(reference,
                                                 self._node.get_clock().now().nanoseconds)
-        except ReferenceError as exc:
-            log.warning(f"~/reference refused, the previous reference stays: {exc}")
-            return
-        log.info(f"~/reference: {reference.stamps_ns.size} poses from "
-                 f"{reference.start_ns / 1e9:.3f} s to {reference.end_ns / 1e9:.3f} s")
+            except ReferenceError as exc:
+                self._warn_refused(f"~/reference refused, the previous reference stays: {exc}")
+                return
+        self._info_taken(f"~/reference: {reference.stamps_ns.size} poses from "
+                         f"{reference.start_ns / 1e9:.3f} s to {reference.end_ns / 1e9:.3f} s")
 
     def close(self) -> None:
-        """Stop the worker (a Path being taken is finished first, at most 5 s)."""
-        with self._wake:
+        """
+        Stop the worker: it takes nothing more, and is waited for (at most 5 s).
+
+        A parse still running after that is abandoned (the thread is a daemon; it checks
+        ``_closed`` under the controller's lock before it swaps or logs anything).
+        """
+        with self._lock, self._wake:
             self._closed = True
             self._wake.notify()
         self._worker.join(timeout=5.0)

@@ -37,7 +37,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from .parameter_service import start_parameter_services
+from .parameter_service import ChangeRate, start_parameter_services
+from .throttle import Throttled
 
 #: Exit code of a node whose parameters are invalid (as for a bad command line).
 EXIT_BAD_PARAMETER = 2
@@ -63,8 +64,10 @@ class GuardedNode(Node):
     def __init__(self, node_name: str, **node_kwargs):
         services = node_kwargs.pop("start_parameter_services", True)
         super().__init__(node_name, start_parameter_services=False, **node_kwargs)
+        #: requests from outside that change the node (parameters, the controller's reload)
+        self.change_rate = ChangeRate()
         if services:
-            start_parameter_services(self)
+            start_parameter_services(self, self.change_rate)
         #: callback faults survived (:func:`run_node`; tests wait on it)
         self.faults = 0
 
@@ -81,15 +84,14 @@ def survive_fault(node, exc: BaseException) -> None:
     """
     node.faults = getattr(node, "faults", 0) + 1
     reason = f"{type(exc).__name__}: {str(exc)[:300]}"
-    log = node.get_logger()
-    log.error(f"a callback failed ({reason}); fault {node.faults} survived, the node goes "
-              "on\n" + "".join(traceback.format_exception(exc))[-4000:],
-              throttle_duration_sec=FAULT_LOG_THROTTLE)
+    if getattr(node, "_fault_log", None) is None:
+        node._fault_log = Throttled(node.get_logger(), FAULT_LOG_THROTTLE, "error")
+    node._fault_log(lambda: f"a callback failed ({reason}); fault {node.faults} survived, the "
+                    "node goes on\n" + "".join(traceback.format_exception(exc))[-4000:])
     try:
         node.fail_safe(reason)
     except Exception as inner:  # noqa: BLE001 - the fail-safe must not end the node either
-        log.error(f"fail-safe after the fault failed too: {type(inner).__name__}: {inner}",
-                  throttle_duration_sec=FAULT_LOG_THROTTLE)
+        node._fault_log(f"fail-safe after the fault failed too: {type(inner).__name__}: {inner}")
 
 
 class _StopRequest:

@@ -38,6 +38,7 @@ import threading
 import time
 from typing import Optional
 
+import numpy as np
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -92,12 +93,27 @@ class GainSynthesisNode(GuardedNode):
                                    reliability=ReliabilityPolicy.RELIABLE,
                                    durability=DurabilityPolicy.VOLATILE))
         self._remove_stale_temp_files()
+        # load the compiled kernel now, not in the first request (about 1 s in a fresh process)
+        threading.Thread(target=self._warm_up, name="gain_synthesis_warm_up", daemon=True).start()
         for name in self._param("controller_nodes"):  # discovery runs while the node waits
             self._reload_client(str(name))
         self.get_logger().info(
             f"gain synthesis ready: scenario_file={self._describe_path('scenario_file')}, "
             f"gains_file={self._describe_path('gains_file')}, method={self._param('method')}, "
             f"controller_nodes={list(self._param('controller_nodes'))}")
+
+    def _warm_up(self) -> None:
+        """Evaluate J once for the scenario's K0 = 0, so that the kernel is loaded and ready."""
+        try:
+            from ..kernel import value_and_grad
+            from ..rollout import Problem
+
+            scenario = load_scenario(resolve_confined(str(self._param("scenario_file")),
+                                                      "scenario_file"))
+            problem = Problem.from_scenario(scenario)
+            value_and_grad(problem, np.zeros((2, problem.features.dim)))
+        except Exception as exc:  # noqa: BLE001 - a request reports any real problem
+            self.get_logger().debug(f"warm-up skipped: {type(exc).__name__}: {exc}")
 
     def _remove_stale_temp_files(self) -> None:
         """Remove the temp files that a writer of ``gains_file`` killed mid-write left."""

@@ -142,6 +142,17 @@ def test_stamps_ahead_of_the_clock_are_refused_and_do_not_become_the_time_base()
     assert c.last_stamp_ns == now - 5_000_000
     assert c.measure(values(0.0, 0.0, 0.0), now + NS + 1_300_000_000,
                      clock_ns=now + NS)[1] is None  # within the lead
+    # a plausible message stamped just within the lead does not make the real ones "older"
+    c = core(stamp_lead=1.4, speed_limit=V_LIM, position_noise=0.05)
+    v_top = ROBOT.wheel_radius * ROBOT.max_wheel_speed
+    for k in range(150):  # the robot at top speed, 50 Hz, stamps 2 ms behind the clock
+        clock = now + k * 20_000_000
+        if k == 25:  # the forgery: the robot's own position, stamped 1.3 s ahead
+            assert c.measure(values(v_top * 0.02 * k, 0.0, 0.0), clock + 1_300_000_000,
+                             clock_ns=clock)[1] is None
+        pose, reason = c.measure(values(v_top * 0.02 * k, 0.0, 0.0), clock - 2_000_000,
+                                 clock_ns=clock)
+        assert reason is None, (k, reason)
     # lockstep stamps (simulated time, far behind the clock) are not limited by it
     c = core(stamp_lead=1.4)
     assert c.measure(values(0.0, 0.0, 0.0), 400_000_000, clock_ns=now)[1] is None

@@ -37,6 +37,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterValue  # noqa
 from rcl_interfaces.srv import (DescribeParameters, GetParameters, SetParameters,  # noqa: E402
                                 SetParametersAtomically)
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
@@ -191,6 +192,20 @@ def test_malformed_parameter_requests_are_answered_and_the_node_lives(
     reply = client.call(SetParameters, f"{node}/set_parameters", many)
     assert len(reply.results) == 100 and not any(r.successful for r in reply.results)
     assert "more than 64" in reply.results[0].reason
+    # set requests are rate-limited (20 at once, 20/s): 100 sent at once, the excess refused
+    valid = {"lti_controller": "base_link", "epuck_sim": "odom", "gain_synthesis": "lbfgs"}[name]
+    param = "base_frame" if name == "lti_controller" else string_param
+    setter = client.node.create_client(SetParameters, f"{node}/set_parameters",  # keeps all
+                                       qos_profile=QoSProfile(depth=1000))  # 100 replies
+    assert client.spin_until(setter.service_is_ready)
+    futures = [setter.call_async(SetParameters.Request(parameters=[string_msg(param, valid)]))
+               for _ in range(100)]
+    assert client.spin_until(lambda: all(f.done() for f in futures))
+    results = [f.result().results[0] for f in futures]
+    refused = [r.reason for r in results if not r.successful]
+    # (the requests above took some of the 20 tokens, refilled at 20/s meanwhile)
+    assert refused and len(results) - len(refused) >= 10, (len(refused), refused[:2])
+    assert all("parameter change requests per second" in r for r in refused), refused[:2]
     described = client.call(DescribeParameters, f"{node}/describe_parameters",
                             DescribeParameters.Request(names=["use_sim_time"] * 5000))
     assert len(described.descriptors) == 0  # answered, empty: too many names
