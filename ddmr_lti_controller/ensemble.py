@@ -47,7 +47,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import model
-from .adjoint import value_and_grad
 from .rollout import (Plant, Problem, as_batch, cost, final_position_error, lti_law, metrics,
                       simulate)
 
@@ -274,6 +273,10 @@ class EnsembleObjective:
 
         One batched rollout per trajectory: all S gains on all of its members.
         """
+        # the adjoint is offline code: imported here, so that loading a scenario (which
+        # parses its ensemble block) does not load it into the nodes
+        from .adjoint import value_and_grad
+
         K = as_batch(K, self.problem.features)
         S, M = K.shape[0], self.members.count
         J = np.empty((S, M))

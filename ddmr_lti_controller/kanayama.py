@@ -53,9 +53,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import model
-from .adjoint import backward_pass
 from .features import tracking_errors
-from .optim import batched_projected_lbfgs
 from .rollout import (Problem, Rollout, closed_loop, cost, final_position_error,
                       position_error_integral, step_jacobians, tracking_error)
 
@@ -344,6 +342,8 @@ def kanayama_value_and_grad(problem: Problem, v_ref, w_ref, gains_batch):
     B = ro.states.shape[0]
     e = tracking_error(problem, ro.states)
     J = cost(problem, ro.states, e)
+    from .adjoint import backward_pass  # offline: not loaded by the controller node
+
     g = backward_pass(problem, ro.jac, e, np.broadcast_to(np.eye(2), (B, 2, 2)))
     grad = np.einsum("bki,bkij->bj", g, ro.jac["dz_dgains"])
     return J, grad, ro
@@ -554,6 +554,8 @@ def tune_kanayama(scenario, n_starts: int = 8, seed: int = 0, gain_upper=None,
     K0 = np.clip(tb * 10.0 ** rng.uniform(-1.5, 1.5, size=(n_starts, 3)), 0.0, upper)
     K0[0] = np.clip(tb, 0.0, upper)
     X0 = 2.0 * K0 / upper - 1.0
+    from .optim import batched_projected_lbfgs  # offline: not loaded by the controller node
+
     opt = batched_projected_lbfgs(fun, X0, 1.0, max_iterations=max_iterations, gtol=gtol,
                                   ftol=1e-12)
     f, iterations = opt.f, opt.iterations

@@ -16,16 +16,19 @@ import csv
 import math
 import os
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
 
-from .ensemble import MAX_MEMBERS, OBJECTIVES, EnsembleSpec
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .feedforward import FEEDFORWARD_MODES
 from .model import SATURATION_MODES, RobotParams
 from .trajectory import Circle, FigureEight, Line, Point, Samples, Trajectory, load_samples_csv
 from .validation import MAX_MAGNITUDE, number, yaml_error_summary
+
+if TYPE_CHECKING:  # the ensemble module is offline code: loaded only to parse its block
+    from .ensemble import EnsembleSpec
 
 METHODS = ("lbfgs", "paper_gd", "paper_vectorized")
 MAX_STEPS = 200_000  # N above this is refused: the rollout stores N x 3 states per start
@@ -367,6 +370,7 @@ def _scale_range(value, path):
 
 def parse_ensemble(node, path="synthesis.ensemble", base_dir=".") -> EnsembleSpec:
     """Validate a ``synthesis.ensemble`` block (:class:`ensemble.EnsembleSpec`)."""
+    from .ensemble import MAX_MEMBERS, OBJECTIVES, EnsembleSpec
     node = _mapping(node, path, ("members", "seed", "include_nominal", "initial_poses",
                                  "wheel_radius_scale", "wheel_base_scale", "odometry_noise",
                                  "objective", "alpha", "held_out", "trajectories"))

@@ -49,8 +49,10 @@ def test_runtime_nodes_import_no_optimiser(node):
     """The controller and the simulator run a law and a model: no scipy.optimize, no synthesis."""
     loaded = modules_loaded_by(f"import {node}")
     assert "scipy.optimize" not in loaded
-    assert "ddmr_lti_controller.synthesis" not in loaded
-    assert "ddmr_lti_controller.lower_bound" not in loaded
+    offline = {f"ddmr_lti_controller.{m}" for m in (
+        "synthesis", "lower_bound", "adjoint", "ensemble", "optim", "kernel", "starts",
+        "costate")}
+    assert not offline & loaded, sorted(offline & loaded)
     assert "numba" not in loaded  # no JIT compiler, no compile time at a node's start
 
 
