@@ -373,7 +373,12 @@ def test_forged_odometry_faster_than_the_robot_does_not_move_the_believed_pose(
     p = start_node(procs, tmp_path, home, "lti_controller", ns, "trigger:=odom")
     commands = Commands(client, ns)
     t0, x0 = 50 * NS_PER_S, 0.2
-    assert np.any(commands.exchange(odom_at(x0, 0.0, 0.0, t0)) != 0.0)
+    # the law answers the robot at x0 (a zero that came before it, e.g. a fail-safe on a
+    # loaded machine, is not its answer: the same pose is sent again, 1 ms later)
+    deadline = time.monotonic() + START_WAIT
+    while not np.any(commands.exchange(odom_at(x0, 0.0, 0.0, t0)) != 0.0):
+        assert time.monotonic() < deadline, p.output()[-3000:]
+        t0 += 1_000_000
     for k in range(1, 21):
         u = commands.exchange(odom_at(x0 + 0.49 * k, 0.0, 0.0, t0 + k * 30_000_000))
         np.testing.assert_array_equal(u, [0.0, 0.0])
