@@ -5,9 +5,9 @@ Every node runs as its own process from its shipped parameter file (as ``ros2 ru
 it); the hostile client is this process, or flooder processes it starts. Four attacks:
 
 1. **Paths** into ``lti_controller`` (``reference_topic``, the shipped real-time timer
-   trigger, odometry at 50 Hz from this process): a 100,000-pose Path, a 100,001-pose one
-   (over ``max_reference_poses``, refused by its pose count) and a 1,000,000-pose one
-   (69 MB, refused by its size). Measured: the time from publish to the controller's log
+   trigger, odometry at 50 Hz from a monitor process): a 100,000-pose Path, a 100,001-pose
+   one (over ``max_reference_poses``, refused by its pose count) and a 1,000,000-pose one
+   (80 MB, refused by its size). Measured: the time from publish to the controller's log
    line that took or refused it (the log's own stamp, the same system clock), and the
    longest gap between two ``cmd_vel`` messages around it (the command period is 0.4 s
    with a keep-alive every 0.1 s, so 0.1 s is the gap of an undisturbed loop).
@@ -32,6 +32,7 @@ the limit refused in < 0.1 s before deserialisation; no odometry gap > 0.1 s und
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import subprocess
@@ -139,42 +140,68 @@ def max_gap(times, start: float, end: float) -> float:
     return float(np.max(np.diff(np.concatenate([[start], t, [end]]))))
 
 
+MONITOR = """
+import json, sys, threading, time
+import rclpy
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from ddmr_lti_controller.ros import conversions as cv
+from ddmr_lti_controller.ros.qos import reliable_qos
+ns, pose = sys.argv[1], tuple(float(v) for v in sys.argv[2:5])
+rclpy.init()
+node = rclpy.create_node("hostile_monitor")
+times = []
+node.create_subscription(Twist, ns + "/cmd_vel", lambda m: times.append(time.monotonic()),
+                         reliable_qos(100))
+pub = node.create_publisher(Odometry, ns + "/odom", reliable_qos())
+clock = node.get_clock()
+node.create_timer(0.02, lambda: pub.publish(cv.odometry_msg(pose, clock.now().nanoseconds)))
+executor = SingleThreadedExecutor()
+executor.add_node(node)
+running = threading.Event()
+running.set()
+def spin():
+    while running.is_set():
+        executor.spin_once(timeout_sec=0.005)
+spinner = threading.Thread(target=spin)
+spinner.start()
+print("ready", flush=True)
+for line in sys.stdin:  # "times": the receipt times so far, one JSON line
+    print(json.dumps(list(times)), flush=True)
+running.clear()
+spinner.join()
+executor.shutdown()
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
 class Monitor:
     """
-    The robot's side of a controller, on a thread of its own (never paused by the attack).
+    The robot's side of a controller, in a process of its own.
 
     Publishes odometry at 50 Hz (a fixed pose, stamped with the node clock) and records
-    the receipt times of the controller's ``cmd_vel``.
+    the receipt times (``time.monotonic()``, the system's one monotonic clock) of the
+    controller's ``cmd_vel``. A process, not a thread of the bench: the hostile client's
+    own work here (rclpy holds the GIL while it publishes or takes a large message)
+    would otherwise pause the monitor and count as the controller's gap.
     """
 
-    def __init__(self, ctx, ns: str, pose=(0.2, -0.1, 0.3)):
-        import rclpy
-        from geometry_msgs.msg import Twist
-        from nav_msgs.msg import Odometry
-        from rclpy.executors import SingleThreadedExecutor
+    def __init__(self, ns: str, pose=(0.2, -0.1, 0.3)):
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", MONITOR, ns, *(repr(v) for v in pose)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"), preexec_fn=default_sigint)
+        if self._proc.stdout.readline().strip() != "ready":
+            raise RuntimeError("the monitor did not start")
 
-        from ddmr_lti_controller.ros import conversions as cv
-        from ddmr_lti_controller.ros.qos import reliable_qos
-
-        self.node = rclpy.create_node("hostile_monitor", context=ctx)
-        self.executor = SingleThreadedExecutor(context=ctx)
-        self.executor.add_node(self.node)
-        self.cmd_times: list = []
-        self.node.create_subscription(Twist, f"{ns}/cmd_vel",
-                                      lambda m: self.cmd_times.append(time.monotonic()),
-                                      reliable_qos(100))
-        self.odom_pub = self.node.create_publisher(Odometry, f"{ns}/odom", reliable_qos())
-        clock = self.node.get_clock()
-        self.node.create_timer(0.02, lambda: self.odom_pub.publish(
-            cv.odometry_msg(pose, clock.now().nanoseconds)))
-        self._running = threading.Event()
-        self._running.set()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while self._running.is_set():
-            self.executor.spin_once(timeout_sec=0.005)
+    @property
+    def cmd_times(self) -> list:
+        """Receipt times [s] of every ``cmd_vel`` so far."""
+        self._proc.stdin.write("times\n")
+        self._proc.stdin.flush()
+        return json.loads(self._proc.stdout.readline())
 
     def wait_for_commands(self, n: int = 10) -> None:
         deadline = time.monotonic() + WAIT
@@ -184,14 +211,14 @@ class Monitor:
             time.sleep(0.01)
 
     def max_gap(self, start: float, end: float) -> float:
-        return max_gap(list(self.cmd_times), start, end)
+        return max_gap(self.cmd_times, start, end)
 
     def close(self) -> None:
-        self._running.clear()
-        self._thread.join(timeout=WAIT)
-        self.executor.remove_node(self.node)
-        self.node.destroy_node()
-        self.executor.shutdown()
+        self._proc.stdin.close()
+        try:
+            self._proc.wait(timeout=WAIT)
+        except subprocess.TimeoutExpired:
+            stop_process(self._proc)
 
 
 # ------------------------------------------------------------------------- 1. Paths
@@ -253,7 +280,7 @@ def bench_paths(ctx, tmp: str, n_taken: int) -> dict:
     data = {label: path_bytes(n, t0_ns, distinct) for label, n, distinct, _ in cases}
     ctrl = node_process("lti_controller", ns, f"gains_file:={tracking_gains(tmp)}",
                         "reference_topic:=true", f"max_reference_poses:={n_taken}")
-    monitor = Monitor(ctx, ns)
+    monitor = Monitor(ns)
     node = rclpy.create_node("hostile_path_client", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
@@ -455,7 +482,7 @@ def bench_parameters(ctx, rate: float, seconds: float) -> dict:
     ns = f"/bench_hostile_params_{os.getpid()}"
     ctrl = node_process("lti_controller", ns, "gains_file:=''",
                         "gain_matrix:=[-1.0, 0.5, -0.3, -0.8, 0.4, 0.6]")
-    monitor = Monitor(ctx, ns)
+    monitor = Monitor(ns)
     node = rclpy.create_node("hostile_param_client", context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)

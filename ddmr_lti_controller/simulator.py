@@ -14,8 +14,9 @@ Lockstep (simulated time)
     applied: that step is taken with the wheels stopped (lockstep has no clock to time
     a stale command out on).
 Real time (wall clock)
-    :meth:`realtime_tick` integrates the time elapsed since the previous tick (steady
-    clock, passed in by the caller), at most ``max_time_step``, with the last valid
+    :meth:`realtime_tick` integrates the time elapsed since the previous tick (the
+    difference of the odometry stamps, or of the steady clock; passed in by the caller),
+    at most ``max_time_step``, with the last valid
     command, or with the wheels stopped when none came for ``cmd_timeout`` seconds. A
     non-finite command leaves the previous one in force until that timeout.
 
@@ -134,6 +135,7 @@ class Simulator:
         self.stale = False                 # real time: the command timed out (reported)
         self.steps = 0                     # lockstep: steps since start or reset
         self.last_tick: Optional[float] = None
+        self.last_stamp_ns: Optional[int] = None  # [ns] of the previous real-time tick
         self.rng = np.random.default_rng(self.seed)
 
     def update(self, **changes) -> None:
@@ -214,9 +216,22 @@ class Simulator:
 
     # -------------------------------------------------------------- real time
 
-    def realtime_tick(self, now: float) -> Tick:
-        """Integrate the time elapsed since the previous tick (capped), at steady time ``now``."""
-        elapsed = self.period if self.last_tick is None else float(now) - self.last_tick
+    def realtime_tick(self, now: float, stamp_ns: Optional[int] = None) -> Tick:
+        """
+        Integrate the time elapsed since the previous tick (capped), at steady time ``now``.
+
+        With ``stamp_ns`` (the node-clock stamp [ns] the odometry of this tick will carry)
+        the time integrated is the difference of the stamps, so that the pose is exactly
+        the one for its stamp; a stamp that goes back (a clock set back) integrates
+        nothing. Without it, the steady clock's difference. The command timeout always
+        runs on the steady clock.
+        """
+        if stamp_ns is None:
+            elapsed = self.period if self.last_tick is None else float(now) - self.last_tick
+        else:
+            elapsed = (self.period if self.last_stamp_ns is None
+                       else max(0, int(stamp_ns) - self.last_stamp_ns) / NS_PER_S)
+            self.last_stamp_ns = int(stamp_ns)
         self.last_tick = float(now)
         dt = min(elapsed, self.max_time_step)
         tick = Tick(dt=dt, u=self.u, elapsed=elapsed, late=elapsed > 2.0 * self.period,

@@ -234,7 +234,7 @@ class EpuckSimNode(GuardedNode):
     def _on_tick(self) -> None:
         self._take_newest_command()
         now, stamp_ns = time.monotonic(), self.get_clock().now().nanoseconds  # one instant
-        tick = self.sim.realtime_tick(now)
+        tick = self.sim.realtime_tick(now, stamp_ns)  # the pose is the one for its stamp
         if tick.late:
             self._warn_late(
                 f"real-time tick {tick.elapsed * 1e3:.1f} ms after the previous one (period "

@@ -10,16 +10,23 @@ and the reference in force stays.
 
 A Path is hostile until checked, and it never holds the control loop:
 
-* the subscription is raw: the executor thread only receives the serialised bytes and
-  compares their size with the largest Path of ``max_reference_poses`` poses
-  (:func:`path_message.serialized_size_bound`); a larger one is refused at once, before
-  anything is deserialised;
+* the subscription is taken by this input's own thread, outside Python's GIL
+  (:class:`.serialized_take.SerializedTake`; rclpy's take would hold the GIL, and with
+  it the control loop, while the middleware copies the message out, about 0.23 s for
+  80 MB). It polls every ``POLL_S``; the subscription's depth of 1 keeps the newest
+  Path, so a Path superseded before it is taken is never seen;
+* the length of the serialised bytes is compared with that of the largest Path of
+  ``max_reference_poses`` poses (:func:`path_message.serialized_size_bound`); a longer
+  one is refused at once, before anything is deserialised or copied into Python;
 * the bytes are then parsed into arrays (:mod:`.path_message`, no Python object per
-  pose) and checked on a worker thread of this input; the new reference is swapped in
-  whole under the controller's lock, between two control steps. While a Path is being
-  taken, a newer one replaces it in the queue (the newest wins; at most one waits).
+  pose) and checked on the same thread; the new reference is swapped in whole under
+  the controller's lock, between two control steps;
 * its log lines are throttled (:class:`.throttle.Throttled`): at most one a second for
-  the refusals on the executor thread, ten a second for each kind on the worker.
+  the refusals by size, ten a second for each other kind.
+
+Where rcl cannot be bound (:func:`.serialized_take.available`), rclpy's raw take on
+the executor thread is used instead, with a warning at start: then a Path far over the
+limit still holds the loop while it is copied, though it is refused as above.
 """
 from __future__ import annotations
 
@@ -29,16 +36,19 @@ from typing import Callable
 from nav_msgs.msg import Path
 
 from . import conversions as cv
+from . import serialized_take
 from .params import MAX_NAME_LENGTH
 from .path_message import serialized_size_bound
 from .qos import latched_qos
 from .throttle import Throttled
 from ..reference import ReferenceError
 
+POLL_S = 0.01  # [s] how often the input looks for a new Path
+
 
 class ReferenceTopic:
     """
-    Raw subscription of ``node`` to ``~/reference`` feeding ``core`` (module docstring).
+    Subscription of ``node`` to ``~/reference`` feeding ``core`` (module docstring).
 
     ``lock`` is the controller's: held while the reference is swapped in. ``frame()``
     gives the frame the Path must be in.
@@ -50,52 +60,71 @@ class ReferenceTopic:
         self.max_bytes = serialized_size_bound(self.max_poses, MAX_NAME_LENGTH)
         self.received = 0  # Paths taken or refused (tests wait on it)
         self.refused_by_size = 0
-        self._pending = None  # bytes waiting for the worker (the newest only)
+        self._pending = None  # bytes from rclpy's take waiting for the worker (fallback)
         self._wake = threading.Condition()
         self._closed = False
         log = node.get_logger()
-        self._warn_size, self._warn_superseded = Throttled(log, 1.0), Throttled(log, 1.0)
+        self._warn_size = Throttled(log, 1.0)
         self._warn_malformed, self._warn_refused = Throttled(log, 0.1), Throttled(log, 0.1)
         self._info_taken = Throttled(log, 0.1, "info")
+        unavailable = serialized_take.available()
+        if unavailable:
+            log.warning(f"~/reference is taken by rclpy on the executor thread ({unavailable}): "
+                        f"a Path far over max_reference_poses holds the control loop while "
+                        f"the middleware copies it")
+            self._sub = node.create_subscription(Path, "~/reference", self._on_bytes,
+                                                 latched_qos(), raw=True)
+            self._take_next = self._take_pending
+        else:
+            self._sub = node.create_subscription(
+                Path, "~/reference", lambda _data: None, latched_qos(), raw=True,
+                callback_group=serialized_take.NeverExecuted())
+            self._taker = serialized_take.SerializedTake(self._sub, self.max_bytes)
+            self._take_next = self._taker.take
         self._worker = threading.Thread(target=self._work, name="reference_input", daemon=True)
         self._worker.start()
-        self._sub = node.create_subscription(Path, "~/reference", self._on_bytes, latched_qos(),
-                                             raw=True)
 
     def _on_bytes(self, data: bytes) -> None:
-        """Executor thread: refuse by size, or hand the bytes to the worker (O(1))."""
-        if len(data) > self.max_bytes:
-            self.refused_by_size += 1
-            self.received += 1
-            self._warn_size(
-                f"~/reference refused, the previous reference stays: {len(data)} bytes, more "
-                f"than a Path of max_reference_poses = {self.max_poses} poses can have "
-                f"({self.max_bytes} bytes)")
-            return
+        """Executor thread (fallback only): hand the bytes to the worker, O(1)."""
         with self._wake:
-            superseded = self._pending is not None
             self._pending = data
             self._wake.notify()
-        if superseded:
-            self.received += 1
-            self._warn_superseded("~/reference: a newer Path arrived before the previous one "
-                                  "was taken; the newer one is taken")
+
+    def _take_pending(self):
+        """Fallback take: the bytes rclpy took, as ``(length, data or None)``, or ``None``."""
+        with self._wake:
+            data, self._pending = self._pending, None
+        if data is None:
+            return None
+        return len(data), (data if len(data) <= self.max_bytes else None)
 
     def _work(self) -> None:
         while True:
             with self._wake:
-                while self._pending is None and not self._closed:
-                    self._wake.wait()
                 if self._closed:
                     return
-                data, self._pending = self._pending, None
+                self._wake.wait(POLL_S)
+                if self._closed:
+                    return
             try:
-                self._take(data)
+                taken = self._take_next()
+                if taken is None:
+                    continue
+                self._handle(*taken)
             except Exception as exc:  # noqa: BLE001 - a Path never ends the input
                 self._warn_refused(f"~/reference refused after an internal error, the previous "
                                    f"reference stays: {type(exc).__name__}: {exc}")
-            finally:
-                self.received += 1
+            self.received += 1
+
+    def _handle(self, length: int, data) -> None:
+        if data is None:
+            self.refused_by_size += 1
+            self._warn_size(
+                f"~/reference refused, the previous reference stays: {length} bytes, more "
+                f"than a Path of max_reference_poses = {self.max_poses} poses can have "
+                f"({self.max_bytes} bytes)")
+        else:
+            self._take(data)
 
     def _take(self, data: bytes) -> None:
         try:
@@ -122,8 +151,11 @@ class ReferenceTopic:
 
         A parse still running after that is abandoned (the thread is a daemon; it checks
         ``_closed`` under the controller's lock before it swaps or logs anything).
+        The subscription's buffer is released once the worker has stopped.
         """
         with self._lock, self._wake:
             self._closed = True
             self._wake.notify()
         self._worker.join(timeout=5.0)
+        if not self._worker.is_alive() and hasattr(self, "_taker"):
+            self._taker.close()

@@ -65,6 +65,22 @@ def test_realtime_tick_integrates_the_elapsed_time_within_the_cap():
     assert sim.late_ticks == 2 and sim.lost_time == pytest.approx(0.15, abs=1e-12)
 
 
+def test_realtime_tick_with_stamps_integrates_their_difference_and_never_back():
+    sim = Simulator(ROBOT, initial_pose=START, rate=50.0, max_time_step=0.1, cmd_timeout=100.0)
+    v, w = 0.05, 0.4
+    assert sim.set_command(v, w, 0.0)
+    stamp = 1_700_000_000_000_000_000  # [ns]
+    sim.realtime_tick(0.0, stamp)  # the first tick: one nominal period
+    expected = model.step(START, applied(v, w), ROBOT, 0.02)
+    # the steady clock says 0.03 s each time; the stamps say otherwise, and they rule
+    for k, d_ns in enumerate((20_000_001, 19_999_999, -5_000_000, 30_000_000), start=1):
+        stamp += d_ns
+        tick = sim.realtime_tick(0.03 * k, stamp)
+        assert tick.dt == max(0, d_ns) / 1e9
+        expected = model.step(expected, applied(v, w), ROBOT, max(0, d_ns) / 1e9)
+    np.testing.assert_array_equal(sim.q, expected)
+
+
 def test_realtime_command_times_out_once_and_non_finite_keeps_the_previous():
     sim = Simulator(ROBOT, initial_pose=START, rate=50.0, cmd_timeout=0.2)
     t = 0.0

@@ -335,6 +335,36 @@ def test_realtime_constant_command_moves_along_the_heading(sim_harness):
         assert m.twist.twist.linear.x == pytest.approx(v, abs=TOL)
 
 
+def test_realtime_odometry_is_the_pose_for_its_stamp(sim_harness):
+    """
+    Real time: each odometry pose is the exact arc from the previous one, over their stamps.
+
+    The arc has the twist the message reports; to < 1e-9 m and < 1e-9 rad. The simulator
+    integrates the time between the stamps it publishes, not a steady-clock interval read
+    at another instant (1.5e-7 m apart at 5 cm/s when it did).
+    """
+    sim_harness.start(rate=50.0)
+    wait_initial_odom(sim_harness)
+    v, omega = 0.05, 0.8  # [m/s], [rad/s]: an arc
+    timer = sim_harness.probe.create_timer(0.05, lambda: sim_harness.send(v, omega))
+    sim_harness.send(v, omega)
+
+    def moving():
+        return [m for m in sim_harness.odom if m.twist.twist.angular.z > 0.0]
+    assert spin_until(sim_harness.executor, lambda: len(moving()) >= 25, WAIT)
+    sim_harness.probe.destroy_timer(timer)
+    msgs = moving()
+    checked = 0
+    for a, b in zip(msgs, msgs[1:]):
+        dt = (stamp_ns(b) - stamp_ns(a)) / 1e9
+        predicted = model.arc_step(pose_of(a), b.twist.twist.linear.x, b.twist.twist.angular.z, dt)
+        got = pose_of(b)
+        assert np.hypot(*(got[:2] - predicted[:2])) < 1e-9, (dt, got, predicted)
+        assert abs(model.wrap_angle(got[2] - predicted[2])) < 1e-9
+        checked += 1
+    assert checked >= 24
+
+
 def test_realtime_stops_after_cmd_timeout(sim_harness):
     sim_harness.start(rate=50.0, cmd_timeout=0.2)
     wait_initial_odom(sim_harness)
