@@ -4,7 +4,7 @@ The closed loop over DDS: lockstep speed and accuracy, real-time odometry -> com
 (a) The paper scenario (``config/scenarios/epuck_line.yaml``) with ``control_period = 0.05 s``
     (60 s, 1,200 steps). K is synthesized for that scenario with ``lbfgs``
     (:data:`N_STARTS` starts instead of the scenario's 16, to keep the benchmark short),
-    then :func:`ddmr_lti_controller.ros.loop.run_loop` drives simulator and controller in
+    then :func:`ddmr_lti_controller.tools.loop.run_loop` drives simulator and controller in
     lockstep over DDS (one process, one executor, the controller with the scenario file,
     i.e. with its tracking outputs). Prints the wall time of the DDS run alone (goal
     < 2 s; median of :data:`DDS_RUNS` runs) and the largest position deviation from the
@@ -33,7 +33,7 @@ import numpy as np
 
 import bench_load
 from ddmr_lti_controller.gains import load_gains
-from ddmr_lti_controller.ros.loop import run_loop
+from ddmr_lti_controller.tools.loop import run_loop
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.synthesis import run_synthesis
 from ddmr_lti_controller.tools.demo import compare

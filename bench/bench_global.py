@@ -152,7 +152,7 @@ def default_synthesis(doc):
 
     sc = loads_scenario(yaml.safe_dump(doc))
     t0 = time.perf_counter()
-    res, _ = synthesize(sc)
+    res = synthesize(sc)
     return {"key": doc_key(doc), "name": doc["name"], "J": res.J, "K": np.asarray(res.K).tolist(),
             "wall_s": time.perf_counter() - t0, "rollouts": res.rollouts,
             "best_start": res.message.split(";")[0], "start_labels": res.start_labels}

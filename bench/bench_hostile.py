@@ -45,6 +45,7 @@ import _common  # noqa: F401  (environment first)
 import numpy as np
 
 from bench_load import process_cpu_s, stop_process
+from ddmr_lti_controller.constants import NS_PER_S
 from ddmr_lti_controller.ros.run import default_sigint
 
 BIN = os.path.dirname(sys.executable)
@@ -52,7 +53,6 @@ PARAMS = os.path.join(_common.ROOT, "config", "params")
 WAIT = 60.0  # bound [s] of every wait
 FLOODERS = 3
 FLOOD_S = 5.0
-NS_PER_S = 1_000_000_000
 LOG_STAMP = re.compile(r"\[(\d+)\.(\d+)\] \[[^\]]+\]: (.*)")
 
 FLOODER = """

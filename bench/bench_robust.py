@@ -83,13 +83,13 @@ def run_case(case):
     tuned = kan.tune_kanayama(sc, textbook=textbook).gains
     starts = principled_starts(sc, textbook=textbook, tuned=tuned)
     t0 = time.perf_counter()
-    nominal, _ = synthesize(sc, starts=starts)
+    nominal = synthesize(sc, starts=starts)
     t_nominal = time.perf_counter() - t0
     synthesised = [("nominal K", nominal.K, t_nominal)]
     training = {}
     for name, objective, alpha in ENSEMBLES:
         t0 = time.perf_counter()
-        robust, _ = synthesize(sc.with_changes(synthesis={"ensemble": replace(
+        robust = synthesize(sc.with_changes(synthesis={"ensemble": replace(
             spec, objective=objective, alpha=alpha)}), starts=starts)
         synthesised.append((name, robust.K, time.perf_counter() - t0))
         training[name] = robust.ensemble

@@ -151,8 +151,9 @@ def main():
     for h in PERIODS:
         sc = base.with_changes(control_period=h)
         N = sc.n_steps
-        res, pb = synthesize(sc, method="lbfgs", n_starts=N_STARTS, seed=SEED,
-                             max_iterations=SYNTH_MAX_ITERATIONS)
+        res = synthesize(sc, method="lbfgs", n_starts=N_STARTS, seed=SEED,
+                         max_iterations=SYNTH_MAX_ITERATIONS)
+        pb = res.problem
         m = metrics(pb, res.K)
         t_eval = eval_cost(pb, K_probe, repeats=5 if N <= 1500 else 3)
         # J*: coarse-to-fine warm start

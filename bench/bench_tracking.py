@@ -125,7 +125,8 @@ def run_controllers(sc):
         s = sc.with_changes(features=Features(kind, observed), synthesis={"initial_gain": None})
         t0 = time.perf_counter()
         starts = principled_starts(s, textbook=textbook, tuned=tune.gains)
-        res, pb_s = synthesize(s, starts=starts)
+        res = synthesize(s, starts=starts)
+        pb_s = res.problem
         ro = simulate(pb_s, res.K)
         K = np.asarray(res.K)
         out[name] = dict(first(summarise(pb_s, ro)), synthesis_s=time.perf_counter() - t0,

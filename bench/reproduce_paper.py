@@ -28,7 +28,8 @@ def main():
     rows = []
     for label, method, feats in RUNS:
         sc = base.with_changes(features=Features(feats))
-        res, pb = synthesize(sc, method=method)
+        res = synthesize(sc, method=method)
+        pb = res.problem
         m = metrics(pb, res.K)
         end = np.linalg.norm(m["states"][-1, :2] - np.array([1.0, 2.0]))
         rows.append({"method": label, "features": feats, "initial_J": res.initial_J, "J": m["J"],

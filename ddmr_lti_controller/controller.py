@@ -46,6 +46,7 @@ from typing import Optional
 
 import numpy as np
 
+from .constants import NS_PER_S
 from . import model
 from .features import Features
 from .feedforward import FEEDFORWARD_MODES
@@ -63,7 +64,6 @@ QUATERNION_MIN_NORM = 1e-9
 #: Default ``[k_x 1/s, k_y 1/m^2, k_theta 1/m]`` of the Kanayama law: the textbook gains
 #: (damping 0.7, natural frequency 1 rad/s) at the paper line's speed v_r = 0.0471 m/s.
 DEFAULT_KANAYAMA_GAINS = (1.4, 450.0, 29.7)
-NS_PER_S = 1_000_000_000
 #: Span [s] of the speed guard's anchor (module docstring).
 SPEED_ANCHOR_SPAN = 1.0
 
@@ -104,6 +104,19 @@ class Command:
     def valid(self) -> bool:
         """Return True for a command of the law, False for a zero that replaced it."""
         return self.reason is None
+
+
+def odometry_values(pose, v: float = 0.0, omega: float = 0.0) -> np.ndarray:
+    """
+    Return the 13 numbers of planar odometry (:data:`ODOMETRY_FIELDS`) for a pose.
+
+    ``pose`` is ``[x m, y m, theta rad]``; the twist is ``v`` [m/s] along the body's x and
+    ``omega`` [rad/s] about z. What :meth:`ControllerCore.command` takes, without a
+    message (the nodes read the same numbers out of nav_msgs/Odometry).
+    """
+    x, y, theta = (float(c) for c in pose)
+    return np.array([x, y, 0.0, *model.quaternion_from_yaw(theta), float(v), 0.0, 0.0,
+                     0.0, 0.0, float(omega)])
 
 
 def planar_pose(values) -> tuple[Optional[np.ndarray], Optional[str]]:
@@ -250,6 +263,19 @@ class ControllerCore:
         """Tell whether the law in force uses a reference (and holds still without one)."""
         return (self.mode == "kanayama" or self.features.uses_reference
                 or self.feedforward != "none")
+
+    @classmethod
+    def from_gains(cls, gains, reference: Optional[Reference] = None,
+                   **options) -> "ControllerCore":
+        """
+        Build the ``lti`` law of a :class:`gains.Gains` on ``reference``.
+
+        K, features, robot, saturation, feed-forward and period are the gains'; ``options``
+        are the other keywords of the constructor (the guards).
+        """
+        return cls(gains.K, gains.features, gains.robot, gains.saturation,
+                   reference=reference, feedforward=gains.feedforward,
+                   control_period=gains.control_period, **options)
 
     @classmethod
     def from_settings(cls, settings: dict, features: Features, reference=None,

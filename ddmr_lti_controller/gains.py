@@ -45,7 +45,7 @@ import yaml
 
 from .features import POSE_COMPONENTS, Features
 from .feedforward import FEEDFORWARD_MODES
-from .model import SATURATION_MODES, RobotParams
+from .model import ROBOT_RANGES, SATURATION_MODES, RobotParams, robot_problems
 from .validation import number_problem, yaml_error_summary
 
 #: Node name the gains file is written for (the controller's default name).
@@ -181,7 +181,8 @@ def gains_from_parameters(params: dict, where: str = "gains") -> Gains:
                          ("wheel_base", defaults.wheel_base),
                          ("max_wheel_speed", defaults.max_wheel_speed), ("control_period", 0.4)):
         value = params.get(key, default)
-        problem = number_problem(value, positive=True)
+        problem = (robot_problems({key: value}).get(key) if key in ROBOT_RANGES
+                   else number_problem(value, positive=True))
         if problem is not None:
             raise GainsFileError(f"{where}: {key} {problem}")
         numbers[key] = float(value)

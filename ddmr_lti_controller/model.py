@@ -30,10 +30,30 @@ import numpy as np
 from .validation import number_problem
 
 SATURATION_MODES = ("clip", "scale")
+#: The accepted range of each robot parameter, whatever gives it (a scenario, a gains
+#: file, a node parameter), so that a robot the synthesis accepts is one the nodes
+#: accept: wheel radius ``r`` [m], wheel base ``l`` [m], wheel speed limit [rad/s].
+ROBOT_RANGES = {"wheel_radius": (1e-4, 1.0), "wheel_base": (1e-4, 10.0),
+                "max_wheel_speed": (1e-3, 1e4)}
 
 # Below this |omega*h| [rad] the arc functions use their Taylor series, which
 # avoids the cancellation in (1 - cos d)/d and its derivative.
 _SERIES_THRESHOLD = 1e-2
+
+
+def robot_problems(values: dict) -> dict:
+    """
+    Return ``{name: reason}`` for the robot parameters in ``values`` out of range.
+
+    The ranges are :data:`ROBOT_RANGES`; only the names present are checked.
+    """
+    problems = {}
+    for name, (low, high) in ROBOT_RANGES.items():
+        if name in values:
+            problem = number_problem(values[name], low=low, high=high)
+            if problem is not None:
+                problems[name] = problem
+    return problems
 
 
 @dataclass(frozen=True)
@@ -57,10 +77,8 @@ class RobotParams:
     max_wheel_speed: float = 7.0
 
     def __post_init__(self):
-        for name in ("wheel_radius", "wheel_base", "max_wheel_speed"):
-            problem = number_problem(getattr(self, name), positive=True)
-            if problem is not None:
-                raise ValueError(f"{name} {problem}")
+        for name, problem in robot_problems(self.__dict__).items():
+            raise ValueError(f"{name} {problem}")
 
     @property
     def wheel_to_twist(self) -> np.ndarray:

@@ -26,11 +26,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .constants import NS_PER_S
 from .feedforward import feedforward
 from .trajectory import Samples
 from .validation import MAX_MAGNITUDE
-
-NS_PER_S = 1_000_000_000
 
 
 class ReferenceError(ValueError):

@@ -23,8 +23,9 @@ import yaml
 
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .feedforward import FEEDFORWARD_MODES
-from .model import SATURATION_MODES, RobotParams
-from .trajectory import Circle, FigureEight, Line, Point, Samples, Trajectory, load_samples_csv
+from .model import ROBOT_RANGES, SATURATION_MODES, RobotParams
+from .trajectory import (TRAJECTORY_TYPES, Circle, FigureEight, Line, Point, Samples, Trajectory,
+                         load_samples_csv)
 from .validation import MAX_MAGNITUDE, number, yaml_error_summary
 
 if TYPE_CHECKING:  # the ensemble module is offline code: loaded only to parse its block
@@ -37,6 +38,11 @@ MAX_STEPS = 200_000  # N above this is refused: the rollout stores N x 3 states 
 #: with the wheel geometry: Kanayama's ``k_y`` alone gives ``l/(2r) k_y = 1.27 k_y`` (the
 #: textbook k_y of the paper line is 450), so the box must hold such gains.
 DEFAULT_GAIN_BOUND = {"pose": 50.0, "reference": 1e5}
+
+
+def default_gain_bound(features) -> float:
+    """Return the default box of the synthesis for a feature map (:data:`DEFAULT_GAIN_BOUND`)."""
+    return DEFAULT_GAIN_BOUND["reference" if features.uses_reference else "pose"]
 
 
 class ScenarioError(ValueError):
@@ -96,6 +102,12 @@ class SynthesisConfig:
     ensemble: EnsembleSpec | None = None
     warm_start: np.ndarray | None = None
 
+    def __post_init__(self):
+        if self.method not in METHODS:
+            _fail("synthesis.method", f"expected one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.ensemble is not None and self.method != "lbfgs":
+            _fail("synthesis.ensemble", f"needs method lbfgs, got {self.method!r}")
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -119,6 +131,49 @@ class Scenario:
     feedforward: str | None = None
     source: str | None = None
     document: dict | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        """
+        Check what holds between fields, however the scenario was built.
+
+        :func:`parse_scenario` checks each key as it reads it; this runs for every
+        :class:`Scenario`, so that :meth:`with_changes` cannot make an invalid one:
+        a whole number of control periods, at most :data:`MAX_STEPS`; vectors of the
+        right size; known modes; an ``initial_gain`` of the features' size inside the box.
+        """
+        h, duration = float(self.control_period), float(self.duration)
+        if not (math.isfinite(h) and h > 0.0):
+            _fail("control_period", f"must be > 0, got {h}")
+        n = duration / h
+        if not math.isfinite(n) or n > MAX_STEPS + 1:
+            _fail("duration", f"{duration} s / {h} s = {n:.6g} steps exceeds the limit of "
+                              f"{MAX_STEPS}")
+        if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
+            _fail("duration", f"{duration} s is not a whole number (>= 1) of control periods "
+                              f"of {h} s")
+        if round(n) > MAX_STEPS:
+            _fail("duration",
+                  f"{duration} s / {h} s = {round(n)} steps exceeds the limit of {MAX_STEPS}")
+        for name, low in (("initial_pose", None), ("P", 0.0), ("Q", 0.0)):
+            v = np.asarray(getattr(self, name), dtype=float)
+            below = low is not None and bool(np.any(v < low))
+            if v.shape != (3,) or not np.all(np.isfinite(v)) or below:
+                _fail(name if name == "initial_pose" else f"weights.{name}",
+                      f"expected 3 finite numbers{' >= 0' if low is not None else ''}, got "
+                      f"{v.tolist()}")
+        if self.saturation not in SATURATION_MODES:
+            _fail("feedback.saturation", f"expected one of {', '.join(SATURATION_MODES)}, got "
+                                         f"{self.saturation!r}")
+        if self.feedforward is not None and self.feedforward not in FEEDFORWARD_MODES:
+            _fail("feedback.feedforward", f"expected one of {', '.join(FEEDFORWARD_MODES)}, "
+                                          f"got {self.feedforward!r}")
+        K0 = self.synthesis.initial_gain
+        if K0 is not None:
+            if np.shape(K0) != (2, self.features.dim):
+                _fail("synthesis.initial_gain", f"expected 2 x {self.features.dim} for features "
+                                                f"{self.features.kind}, got {np.shape(K0)}")
+            if np.any(np.abs(K0) > self.gain_bound):
+                _fail("synthesis.initial_gain", f"entries exceed gain_bound {self.gain_bound}")
 
     @property
     def n_steps(self) -> int:
@@ -144,7 +199,7 @@ class Scenario:
         """Give the box ``|K_ij| <= gain_bound`` of the synthesis (the file's, else the map's)."""
         if self.synthesis.gain_bound is not None:
             return self.synthesis.gain_bound
-        return DEFAULT_GAIN_BOUND["reference" if self.features.uses_reference else "pose"]
+        return default_gain_bound(self.features)
 
     def initial_gain(self) -> np.ndarray:
         """``K_0`` of shape (2, dim): from the file, or the paper's ``1e-6`` matrix."""
@@ -217,16 +272,15 @@ def _choice(value, path, options):
 def parse_robot(node, path="robot") -> RobotParams:
     node = _mapping(node, path, ("wheel_radius", "wheel_base", "max_wheel_speed"))
     defaults = RobotParams()
-    kw = {k: _number(node.get(k, getattr(defaults, k)), f"{path}.{k}", positive=True)
-          for k in ("wheel_radius", "wheel_base", "max_wheel_speed")}
+    kw = {k: _number(node.get(k, getattr(defaults, k)), f"{path}.{k}", low=low, high=high)
+          for k, (low, high) in ROBOT_RANGES.items()}
     return RobotParams(**kw)
 
 
 def parse_trajectory(node, path="trajectory", base_dir=".") -> Trajectory:
     if not isinstance(node, dict):
         _fail(path, f"expected a mapping, got {type(node).__name__}")
-    kind = _choice(node.get("type"), f"{path}.type",
-                   ("line", "circle", "figure_eight", "point", "samples"))
+    kind = _choice(node.get("type"), f"{path}.type", TRAJECTORY_TYPES)
     if kind == "line":
         _mapping(node, path, ("type", "start", "velocity"), ("start", "velocity"))
         start = _vector(node["start"], f"{path}.start", 2)
@@ -304,7 +358,7 @@ def parse_feedback(node, path="feedback"):
     return features, saturation, feedforward
 
 
-def parse_synthesis(node, path="synthesis", n_features=3, default_bound=None,
+def parse_synthesis(node, path="synthesis", n_features=3,
                     features: Features | None = None, base_dir: str = ".") -> SynthesisConfig:
     node = _mapping(node, path, ("method", "n_starts", "seed", "gain_bound", "max_iterations",
                                  "tolerance", "step", "initial_gain", "init_scale", "R",
@@ -330,12 +384,9 @@ def parse_synthesis(node, path="synthesis", n_features=3, default_bound=None,
     kw["R"] = _number(node.get("R", d.R), f"{path}.R", nonnegative=True)
     if node.get("initial_gain") is not None:
         kw["initial_gain"] = parse_gain_matrix(node["initial_gain"], f"{path}.initial_gain",
-                                               n_features)
-        bound = kw.get("gain_bound", default_bound)
-        if bound is not None and np.any(np.abs(kw["initial_gain"]) > bound):
-            _fail(f"{path}.initial_gain", f"entries exceed gain_bound {bound}")
+                                               n_features)  # the box: Scenario.__post_init__
     if node.get("ensemble") is not None:
-        if kw["method"] != "lbfgs":
+        if kw["method"] != "lbfgs":  # before the block is parsed (SynthesisConfig checks too)
             _fail(f"{path}.ensemble", f"needs method lbfgs, got {kw['method']!r}")
         kw["ensemble"] = parse_ensemble(node["ensemble"], f"{path}.ensemble", base_dir)
     if node.get("warm_start") is not None:
@@ -456,19 +507,10 @@ def parse_scenario(doc, source: str | None = None) -> Scenario:
     q0 = _vector(doc["initial_pose"], "initial_pose", 3)
     duration = _number(doc["duration"], "duration", positive=True)
     h = _number(doc["control_period"], "control_period", positive=True)
-    n = duration / h
-    if not math.isfinite(n) or n > MAX_STEPS + 1:
-        _fail("duration", f"{duration} s / {h} s = {n:.6g} steps exceeds the limit of {MAX_STEPS}")
-    if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
-        _fail("duration", f"{duration} s is not a whole number (>= 1) of control periods of {h} s")
-    if round(n) > MAX_STEPS:
-        _fail("duration",
-              f"{duration} s / {h} s = {round(n)} steps exceeds the limit of {MAX_STEPS}")
     P, Q = parse_weights(doc["weights"])
     features, saturation, feedforward = parse_feedback(doc.get("feedback", {}))
-    default_bound = DEFAULT_GAIN_BOUND["reference" if features.uses_reference else "pose"]
     synthesis = parse_synthesis(doc.get("synthesis", {}), n_features=features.dim,
-                                default_bound=default_bound, features=features,
+                                features=features,
                                 base_dir=base_dir)
     return Scenario(robot=robot, trajectory=trajectory, initial_pose=q0, duration=duration,
                     control_period=h, P=P, Q=Q, features=features, saturation=saturation,

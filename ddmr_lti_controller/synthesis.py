@@ -120,6 +120,12 @@ class SynthesisResult:
     #: ensemble synthesis only: the objective and the held-out report
     #: (:func:`ensemble.held_out_report`); J, initial_J, cost_history are then the objective's
     ensemble: dict | None = None
+    #: what ``message`` says, as data (:func:`synthesize`): ``start_costs`` (label -> J of
+    #: each principled start), ``gain_bound``, ``gain_bound_raised``, ``clipped_starts``,
+    #: ``kanayama_twist_J`` (None unless computed), ``above_kanayama``, ``no_start_improved``
+    report: dict = field(default_factory=dict)
+    #: the compiled Problem the result was computed on (:func:`synthesize`)
+    problem: Problem | None = None
 
     def summary(self, problem: Problem) -> dict:
         """Return the JSON summary printed by ``ddmr-synthesize --json``."""
@@ -310,7 +316,8 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
         # the search ran on agrees with them to round-off
         pair = np.stack([np.reshape(K, shape), np.reshape(X0[0], shape)])
         J, J_initial = (float(v) for v in cost(problem, simulate(problem, pair).states))
-    if J >= J_initial and np.array_equal(np.ravel(K), X0[0]):
+    stuck = bool(J >= J_initial and np.array_equal(np.ravel(K), X0[0]))
+    if stuck:
         # a stationary point that is no solution: e.g. every observed feature is zero at the
         # start pose, so u = K phi = 0 for every K and the robot never moves
         message += ("; WARNING: no start improved on K0 (zero gradient everywhere tried: does the "
@@ -320,31 +327,28 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
                            wall_s=time.perf_counter() - t0,
                            converged=bool(converged[best]), cost_history=history, message=message,
                            start_costs=[float(v) for v in f],
-                           start_initial_costs=[float(v) for v in J0])
+                           start_initial_costs=[float(v) for v in J0],
+                           report={"no_start_improved": stuck})
 
 
 # --------------------------------------------------------------------------- entry point
 
-def _kanayama_comparison(scenario, starts, J: float) -> str:
+def _kanayama_comparison(scenario, starts) -> float | None:
     """
-    Say how J compares with tuned Kanayama's law, for ``tracking_error_kanayama``.
+    Return the J of tuned Kanayama's own law, for ``tracking_error_kanayama`` (or None).
 
     Under the ``twist`` feed-forward the tuned start *is* Kanayama's law, so J is at most
-    its J. Under another feed-forward that start is a different law; then Kanayama's own
-    J (the same K under ``twist``) is computed and a J above it is reported as a warning.
+    its J and nothing is computed. Under another feed-forward that start is a different
+    law; then Kanayama's own J (the same K under ``twist``) is computed, and the caller
+    reports a J above it as a warning.
     """
     tuned = dict(starts).get("kanayama_tuned")
     if scenario.features.kind != "tracking_error_kanayama" or tuned is None:
-        return ""
+        return None
     if scenario.feedforward_mode == "twist":
-        return ""
+        return None
     twist = Problem.from_scenario(scenario.with_changes(feedforward="twist"))
-    J_kan = float(metrics(twist, tuned)["J"])
-    text = f"; tuned Kanayama's law (twist feed-forward) J = {J_kan:.6g}"
-    if J > J_kan:
-        text += (f"; WARNING: J is above it by {J / J_kan - 1:.2%} (with feedforward: twist "
-                 "the synthesis cannot end above it)")
-    return text
+    return float(metrics(twist, tuned)["J"])
 
 
 def start_box(scenario, starts) -> tuple[float, list]:
@@ -364,51 +368,80 @@ def start_box(scenario, starts) -> tuple[float, list]:
     return bound, [label for label, K in starts if np.max(np.abs(K)) > bound]
 
 
-def synthesize(scenario, method: str | None = None, progress=None, starts=None,
-               **overrides) -> tuple[SynthesisResult, Problem]:
+def synthesize(scenario, method: str | None = None, *, progress=None, starts=None,
+               n_starts: int | None = None, seed: int | None = None,
+               max_iterations: int | None = None, step: float | None = None
+               ) -> SynthesisResult:
     """
-    Run the synthesis configured in ``scenario`` (``method``/``overrides`` take precedence).
+    Run the synthesis configured in ``scenario``; the keywords take precedence over it.
 
-    ``starts`` (``[(label, K), ...]``) replaces the principled starts of
-    :func:`starts.principled_starts` for ``lbfgs`` (a caller that knows them already).
-    Returns the result and the compiled :class:`Problem` it was computed on.
+    Parameters
+    ----------
+    scenario : Scenario
+        What to synthesise for (:func:`scenario.load_scenario`).
+    method : str, optional
+        ``lbfgs``, ``paper_gd`` or ``paper_vectorized`` (default: the scenario's).
+    progress : callable, optional
+        Called with a line of text per iteration.
+    starts : list of (label, K), optional
+        Replaces the principled starts of :func:`starts.principled_starts` for ``lbfgs``
+        (a caller that knows them already).
+    n_starts, seed, max_iterations, step
+        Override ``synthesis.n_starts``, ``seed``, ``max_iterations``, ``step``.
+
+    Returns
+    -------
+    SynthesisResult
+        K, J and the run's record; ``result.problem`` is the compiled Problem it was
+        computed on, ``result.report`` what ``result.message`` says, as data.
+
     """
     cfg = scenario.synthesis
     method = method or cfg.method
     problem = Problem.from_scenario(scenario)
     K0 = scenario.initial_gain()
-    max_it = overrides.get("max_iterations") or cfg.max_iterations or DEFAULT_ITERATIONS[method]
+    max_it = max_iterations or cfg.max_iterations or DEFAULT_ITERATIONS[method]
     if method != "lbfgs" and cfg.ensemble is not None:
         raise SynthesisError(f"synthesis.ensemble needs method lbfgs, not {method}")
+    report: dict = {}
     if method == "lbfgs":
         problems = None if cfg.ensemble is None else member_problems(scenario, problem)
         objective = (None if cfg.ensemble is None
                      else EnsembleObjective(problem, cfg.ensemble, problems=problems))
         extra = principled_starts(scenario) if starts is None else list(starts)
         bound, clipped = start_box(scenario, extra)
-        n_starts = overrides.get("n_starts")
         if n_starts is None:
             n_starts = cfg.n_starts
         if n_starts is None:  # the default search
             n_starts = default_starts(1 if objective is None else objective.members.count)
         result = lbfgs_synthesis(problem, K0, n_starts=n_starts,
-                                 seed=overrides.get("seed", cfg.seed),
+                                 seed=cfg.seed if seed is None else seed,
                                  gain_bound=bound, max_iterations=max_it,
                                  tolerance=cfg.tolerance, init_scale=cfg.init_scale,
                                  progress=progress, extra_starts=[K for _, K in extra],
                                  objective=objective)
         labels = ["initial_gain"] + [label for label, _ in extra]
         result.start_labels = labels
+        report.update(result.report, gain_bound=bound,
+                      gain_bound_raised=bound != scenario.gain_bound,
+                      clipped_starts=list(clipped), kanayama_twist_J=None, above_kanayama=False,
+                      start_costs=dict(zip(labels, result.start_initial_costs)))
         if extra:
             result.message += "; principled starts: " + ", ".join(
                 f"{label} J = {J:.6g}" for label, J in zip(labels, result.start_initial_costs))
-            if bound != scenario.gain_bound:
+            if report["gain_bound_raised"]:
                 result.message += f"; gain_bound raised to {bound:.6g} to hold the starts"
             if clipped:
                 result.message += (f"; starts clipped to synthesis.gain_bound = {bound:.6g}: "
                                    + ", ".join(clipped))
-            if objective is None:  # the ensemble's J is another quantity
-                result.message += _kanayama_comparison(scenario, extra, result.J)
+            J_kan = None if objective is not None else _kanayama_comparison(scenario, extra)
+            if J_kan is not None:  # (the ensemble's J is another quantity)
+                report.update(kanayama_twist_J=J_kan, above_kanayama=bool(result.J > J_kan))
+                result.message += f"; tuned Kanayama's law (twist feed-forward) J = {J_kan:.6g}"
+                if result.J > J_kan:
+                    result.message += (f"; WARNING: J is above it by {result.J / J_kan - 1:.2%} "
+                                       "(with feedforward: twist the synthesis cannot end above "
+                                       "it)")
         if objective is not None:
             spec = cfg.ensemble
             result.ensemble = {"objective": spec.objective, "alpha": spec.alpha,
@@ -418,7 +451,7 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
             result.message += (f"; ensemble of {objective.members.count} members, "
                                f"{spec.objective} J = {result.J:.6g}")
     elif method in ("paper_gd", "paper_vectorized"):
-        step = overrides.get("step") or cfg.step or default_step(method, problem.robot)
+        step = step or cfg.step or default_step(method, problem.robot)
         result = paper_gradient_descent(problem, K0, step=step,
                                         tolerance=cfg.tolerance or 0.0, max_iterations=max_it,
                                         gain_bound=scenario.gain_bound,
@@ -428,7 +461,8 @@ def synthesize(scenario, method: str | None = None, progress=None, starts=None,
         raise ValueError(f"unknown synthesis method {method!r}")
     if not np.all(np.isfinite(result.K)) or not np.isfinite(result.J):
         raise SynthesisError(f"{method}: non-finite result")
-    return result, problem
+    result.report, result.problem = report, problem
+    return result
 
 
 def run_synthesis(scenario, gains_path: str | None = None, method: str | None = None,
@@ -452,8 +486,8 @@ def run_synthesis(scenario, gains_path: str | None = None, method: str | None = 
         When the synthesis fails; then no file is touched.
 
     """
-    overrides = {} if n_starts is None else {"n_starts": n_starts}
-    result, problem = synthesize(scenario, method=method, progress=progress, **overrides)
+    result = synthesize(scenario, method=method, progress=progress, n_starts=n_starts)
+    problem = result.problem
     summary = result.summary(problem)
     if not all(np.isfinite([summary["J"], summary["E"]])):
         raise SynthesisError("synthesis produced a gain whose cost is not finite")

@@ -2,7 +2,7 @@
 The ``epuck_sim`` node: a kinematic e-puck that closes the loop over DDS.
 
 Subscribes ``cmd_vel`` (Twist, or TwistStamped with ``use_stamped``; ``linear.x``
-[m/s] and ``angular.z`` [rad/s]), steps :class:`ddmr_lti_controller.simulator.Simulator`
+[m/s] and ``angular.z`` [rad/s]), steps :class:`ddmr_sim.simulator.Simulator`
 and publishes ``odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, the applied body
 twist, the noise's covariance). Service ``~/reset`` (std_srvs/Trigger). Parameters:
 :data:`ddmr_lti_controller.ros.params.SIMULATOR`.
@@ -45,7 +45,8 @@ from ddmr_lti_controller.ros.params import SIMULATOR
 from ddmr_lti_controller.ros.qos import reliable_qos
 from ddmr_lti_controller.ros.run import GuardedNode, run_node, survive_fault
 from ddmr_lti_controller.ros.throttle import Throttled
-from ddmr_lti_controller.simulator import Simulator
+
+from .simulator import Simulator
 
 NODE_NAME = "epuck_sim"
 #: Lockstep: period [s] of the initial odometry's re-publication until the first command.
@@ -243,6 +244,11 @@ class EpuckSimNode(GuardedNode):
                    f"{tick.lost:.3f} s behind the wall clock" if tick.lost > 0.0
                    else "the elapsed time is integrated")
                 + f"; {self.sim.late_ticks} late tick(s) so far")
+        if tick.clock_jump is not None:
+            self._warn_late(
+                f"real time: the odometry stamps moved {tick.clock_jump * 1e3:+.1f} ms against "
+                f"the steady clock over one tick (the node clock was set, or is simulated "
+                f"time): the steady clock's {tick.elapsed * 1e3:.1f} ms were integrated")
         if tick.went_stale:
             self.get_logger().warning(f"no cmd_vel for more than "
                                       f"cmd_timeout={self.sim.cmd_timeout} "

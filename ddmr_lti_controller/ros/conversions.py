@@ -14,13 +14,12 @@ from nav_msgs.msg import Odometry
 
 from rclpy.serialization import serialize_message
 
+from ..constants import NS_PER_S
 from .params import MAX_NAME_LENGTH
 from .path_message import PathMessageError, parse_path
 from .. import model
 from ..controller import quaternion_yaws
 from ..reference import ReferenceError, TimedReference
-
-NS_PER_S = 1_000_000_000
 
 
 def stamp_to_ns(stamp) -> int:

@@ -29,7 +29,7 @@ from rclpy.parameter import Parameter
 from ..controller import CONTROL_LAWS, DEFAULT_KANAYAMA_GAINS
 from ..features import FEATURE_KINDS, POSE_COMPONENTS, check_observed
 from ..feedforward import FEEDFORWARD_MODES
-from ..model import SATURATION_MODES
+from ..model import ROBOT_RANGES, SATURATION_MODES, RobotParams
 from ..scenario import METHODS
 from ..validation import number_problem
 
@@ -283,14 +283,18 @@ class ParamTable:
 # the tables
 # ======================================================================================
 
+_ROBOT = RobotParams()  # the defaults of every robot parameter
+
+
 def _robot() -> list:
     return [
-        Param("wheel_radius", 0.0205, "Wheel radius r [m].", True, range=(1e-4, 1.0)),
-        Param("wheel_base", 0.052, "Distance l between the two wheels [m].", True,
-              range=(1e-4, 10.0)),
-        Param("max_wheel_speed", 7.0, "Wheel speed limit u_max [rad/s]: abs(u_R), abs(u_L) <= "
-              "u_max; the robot's own limit, so a runtime change may only lower it.",
-              range=(1e-3, 1e4), ceiling=True),
+        Param("wheel_radius", _ROBOT.wheel_radius, "Wheel radius r [m].", True,
+              range=ROBOT_RANGES["wheel_radius"]),
+        Param("wheel_base", _ROBOT.wheel_base, "Distance l between the two wheels [m].", True,
+              range=ROBOT_RANGES["wheel_base"]),
+        Param("max_wheel_speed", _ROBOT.max_wheel_speed, "Wheel speed limit u_max [rad/s]: "
+              "abs(u_R), abs(u_L) <= u_max; the robot's own limit, so a runtime change may only "
+              "lower it.", range=ROBOT_RANGES["max_wheel_speed"], ceiling=True),
         Param("saturation", "clip", "Wheel saturation: 'clip' each wheel, or 'scale' both "
               "(keeps the curvature).", choices=SATURATION_MODES),
     ]

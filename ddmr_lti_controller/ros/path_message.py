@@ -61,9 +61,10 @@ from typing import Dict, List, Tuple, Union
 
 import numpy as np
 
+from ..constants import NS_PER_S
+
 __all__ = ["PathArrays", "PathMessageError", "parse_path", "serialized_size_bound"]
 
-NS_PER_S = 1_000_000_000
 ENCAPSULATION_HEADER = 4  # bytes before the CDR body
 _REPRESENTATIONS = {b"\x00\x01": "<", b"\x00\x00": ">"}  # CDR_LE, CDR_BE
 _KNOWN_OTHERS = {b"\x00\x02": "PL_CDR_BE", b"\x00\x03": "PL_CDR_LE",

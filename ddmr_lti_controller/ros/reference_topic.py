@@ -26,7 +26,9 @@ A Path is hostile until checked, and it never holds the control loop:
 
 Where rcl cannot be bound (:func:`.serialized_take.available`), rclpy's raw take on
 the executor thread is used instead, with a warning at start: then a Path far over the
-limit still holds the loop while it is copied, though it is refused as above.
+limit still holds the loop while it is copied, though it is refused as above. The same
+holds under an executor that ignores callback groups (``rclpy.experimental.
+EventsExecutor``): it takes the Paths itself and hands them to this input's callback.
 """
 from __future__ import annotations
 
@@ -36,6 +38,8 @@ from typing import Callable
 from nav_msgs.msg import Path
 
 from . import conversions as cv
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
 from . import serialized_take
 from .params import MAX_NAME_LENGTH
 from .path_message import serialized_size_bound
@@ -64,7 +68,7 @@ class ReferenceTopic:
         self._wake = threading.Condition()
         self._closed = False
         log = node.get_logger()
-        self._warn_size = Throttled(log, 1.0)
+        self._warn_size, self._warn_take = Throttled(log, 1.0), Throttled(log, 1.0)
         self._warn_malformed, self._warn_refused = Throttled(log, 0.1), Throttled(log, 0.1)
         self._info_taken = Throttled(log, 0.1, "info")
         unavailable = serialized_take.available()
@@ -74,29 +78,33 @@ class ReferenceTopic:
                         f"the middleware copies it")
             self._sub = node.create_subscription(Path, "~/reference", self._on_bytes,
                                                  latched_qos(), raw=True)
-            self._take_next = self._take_pending
+            self._taker = None
         else:
             self._sub = node.create_subscription(
-                Path, "~/reference", lambda _data: None, latched_qos(), raw=True,
+                Path, "~/reference", self._on_bytes, latched_qos(), raw=True,
                 callback_group=serialized_take.NeverExecuted())
             self._taker = serialized_take.SerializedTake(self._sub, self.max_bytes)
-            self._take_next = self._taker.take
         self._worker = threading.Thread(target=self._work, name="reference_input", daemon=True)
         self._worker.start()
 
     def _on_bytes(self, data: bytes) -> None:
-        """Executor thread (fallback only): hand the bytes to the worker, O(1)."""
+        """Executor thread (only when rclpy takes, module docstring): to the worker, O(1)."""
         with self._wake:
             self._pending = data
             self._wake.notify()
 
-    def _take_pending(self):
-        """Fallback take: the bytes rclpy took, as ``(length, data or None)``, or ``None``."""
+    def _take_next(self):
+        """
+        Return the next Path as ``(length, data or None)``, or ``None`` if there is none.
+
+        Bytes that rclpy took come first, then this input's own take (``data`` None: over
+        the size bound).
+        """
         with self._wake:
             data, self._pending = self._pending, None
-        if data is None:
-            return None
-        return len(data), (data if len(data) <= self.max_bytes else None)
+        if data is not None:
+            return len(data), (data if len(data) <= self.max_bytes else None)
+        return None if self._taker is None else self._taker.take()
 
     def _work(self) -> None:
         while True:
@@ -108,8 +116,14 @@ class ReferenceTopic:
                     return
             try:
                 taken = self._take_next()
-                if taken is None:
-                    continue
+            except _rclpy.InvalidHandle:  # the subscription is gone: nothing more to take
+                return
+            except Exception as exc:  # noqa: BLE001 - the input goes on
+                self._warn_take(f"~/reference: taking a Path failed: {exc}")
+                continue
+            if taken is None:
+                continue
+            try:
                 self._handle(*taken)
             except Exception as exc:  # noqa: BLE001 - a Path never ends the input
                 self._warn_refused(f"~/reference refused after an internal error, the previous "
@@ -157,5 +171,5 @@ class ReferenceTopic:
             self._closed = True
             self._wake.notify()
         self._worker.join(timeout=5.0)
-        if not self._worker.is_alive() and hasattr(self, "_taker"):
+        if not self._worker.is_alive() and self._taker is not None:
             self._taker.close()

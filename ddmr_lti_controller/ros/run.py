@@ -37,11 +37,12 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from ..constants import EXIT_BAD_INPUT
 from .parameter_service import ChangeRate, start_parameter_services
 from .throttle import Throttled
 
 #: Exit code of a node whose parameters are invalid (as for a bad command line).
-EXIT_BAD_PARAMETER = 2
+EXIT_BAD_PARAMETER = EXIT_BAD_INPUT  # an invalid parameter at start
 #: Longest wait [s] of one spin: the latency of Ctrl-C / SIGTERM when the node is idle.
 SPIN_SLICE = 0.1
 #: Minimum interval [s] between two logged tracebacks of callback faults.

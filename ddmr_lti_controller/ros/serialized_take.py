@@ -10,30 +10,43 @@ thread of the process, the control loop among them, waits that long. Calls throu
 message longer than the caller's bound is dropped without ever becoming a Python object.
 
 The subscription is created by rclpy as usual (its name, remapping, QoS and graph entry
-stay rclpy's) in a callback group that no executor ever runs (:class:`NeverExecuted`),
-so that only this class takes from it. The structures passed to rcl are rcutils' byte
-array (``rcutils_uint8_array_t``) and allocator, whose layouts have been the same in
-every ROS 2 release; :func:`available` says whether the libraries could be bound.
+stay rclpy's) in a callback group in which rclpy's Python executors never wait on or run
+a subscription (:class:`NeverExecuted`), so that only this class takes from it. (The
+C++ ``rclpy.experimental.EventsExecutor`` ignores callback groups and takes the messages
+itself; the caller then receives them through the subscription's callback instead.)
+
+The structures passed to rcl are rcutils' byte array (``rcutils_uint8_array_t``) and
+allocator, whose layouts have been the same in every ROS 2 release; :func:`available`
+says whether the libraries could be bound.
 """
 from __future__ import annotations
 
 import ctypes
+import weakref
 from typing import Optional
 
 from rclpy.callback_groups import CallbackGroup
+from rclpy.subscription import Subscription
 
 RCL_RET_OK = 0
+RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401  # nothing to take
 MESSAGE_INFO_BYTES = 512  # room for rmw_message_info_t (about 80 bytes in Jazzy)
 
 
 class NeverExecuted(CallbackGroup):
-    """A callback group whose entities no executor waits on or runs."""
+    """
+    A callback group whose subscriptions no Python executor waits on or runs.
+
+    Its other entities (the subscription's QoS event handlers, which rclpy puts in the
+    subscription's group) run as in a reentrant group, so that a QoS mismatch is still
+    reported.
+    """
 
     def can_execute(self, entity) -> bool:  # noqa: D102 - rclpy's CallbackGroup API
-        return False
+        return not isinstance(entity, Subscription)
 
     def beginning_execution(self, entity) -> bool:  # noqa: D102
-        return False
+        return not isinstance(entity, Subscription)
 
     def ending_execution(self, entity) -> None:  # noqa: D102
         pass
@@ -43,6 +56,10 @@ class _Allocator(ctypes.Structure):
     _fields_ = [("allocate", ctypes.c_void_p), ("deallocate", ctypes.c_void_p),
                 ("reallocate", ctypes.c_void_p), ("zero_allocate", ctypes.c_void_p),
                 ("state", ctypes.c_void_p)]
+
+
+class _ErrorString(ctypes.Structure):  # rcutils_error_string_t
+    _fields_ = [("str", ctypes.c_char * 1024)]
 
 
 class _ByteArray(ctypes.Structure):  # rcutils_uint8_array_t = rcl_serialized_message_t
@@ -60,6 +77,10 @@ def _bind():
     rcutils.rcutils_uint8_array_init.argtypes = [
         ctypes.POINTER(_ByteArray), ctypes.c_size_t, ctypes.POINTER(_Allocator)]
     rcutils.rcutils_uint8_array_fini.argtypes = [ctypes.POINTER(_ByteArray)]
+    rcutils.rcutils_get_error_string.restype = _ErrorString
+    rcutils.rcutils_get_error_string.argtypes = []
+    rcutils.rcutils_reset_error.restype = None
+    rcutils.rcutils_reset_error.argtypes = []
     rcl.rcl_take_serialized_message.argtypes = [
         ctypes.c_void_p, ctypes.POINTER(_ByteArray), ctypes.c_void_p, ctypes.c_void_p]
     for function in (rcl.rcl_take_serialized_message, rcutils.rcutils_uint8_array_init,
@@ -86,17 +107,22 @@ class SerializedTake:
     Take serialised messages from ``subscription`` outside the GIL (module docstring).
 
     Use from one thread at a time. The buffer keeps the capacity of the largest message
-    kept; after a message longer than ``max_bytes`` it is released.
+    kept; after a message longer than ``max_bytes`` it is released, and it is released
+    when this object is (or at :meth:`close`). ``max_bytes`` must be below 2**31 - 1:
+    the copy into Python takes a C ``int`` length.
     """
 
     def __init__(self, subscription, max_bytes: int):
         if _RCL is None:
             raise RuntimeError(f"rcl could not be bound: {_BIND_ERROR}")
+        if not 0 <= int(max_bytes) < 2**31 - 1:
+            raise ValueError(f"max_bytes must be in [0, 2**31 - 1), got {max_bytes}")
         self._sub, self.max_bytes = subscription, int(max_bytes)
         self._info = ctypes.create_string_buffer(MESSAGE_INFO_BYTES)
         self._array = _ByteArray()
         self._allocator = _RCUTILS.rcutils_get_default_allocator()
         self._init()
+        self._finalizer = weakref.finalize(self, _release, self._array)
 
     def _init(self) -> None:
         ret = _RCUTILS.rcutils_uint8_array_init(ctypes.byref(self._array), 0,
@@ -109,13 +135,26 @@ class SerializedTake:
         Take the next message: ``None`` if there is none, else ``(length, data)``.
 
         ``data`` is the serialised message, or ``None`` if ``length`` [bytes] is over
-        ``max_bytes`` (the message is then dropped uncopied).
+        ``max_bytes`` (the message is then dropped without a copy into Python; the
+        middleware has copied it once already to learn its length).
+
+        Raises
+        ------
+        RuntimeError
+            When rcl fails otherwise than with nothing to take (its error message).
+        rclpy._rclpy_pybind11.InvalidHandle
+            When the subscription has been destroyed.
+
         """
         with self._sub.handle:  # the subscription stays alive during the call
             ret = _RCL.rcl_take_serialized_message(self._sub.handle.pointer,
                                                    ctypes.byref(self._array), self._info, None)
-        if ret != RCL_RET_OK:  # RCL_RET_SUBSCRIPTION_TAKE_FAILED: nothing to take
+        if ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED:
             return None
+        if ret != RCL_RET_OK:
+            text = _RCUTILS.rcutils_get_error_string().str.decode(errors="replace")
+            _RCUTILS.rcutils_reset_error()
+            raise RuntimeError(f"rcl_take_serialized_message failed ({ret}): {text}")
         length = int(self._array.buffer_length)
         if length > self.max_bytes:
             self.close()
@@ -125,6 +164,10 @@ class SerializedTake:
 
     def close(self) -> None:
         """Release the buffer (idempotent)."""
-        if self._array.buffer:
-            _RCUTILS.rcutils_uint8_array_fini(ctypes.byref(self._array))
-            self._array.buffer = None
+        _release(self._array)
+
+
+def _release(array: _ByteArray) -> None:
+    if array.buffer:
+        _RCUTILS.rcutils_uint8_array_fini(ctypes.byref(array))
+        array.buffer = None

@@ -12,12 +12,11 @@ import sys
 
 import numpy as np
 
+from ..constants import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from ..gains import GainsFileError, load_gains
 from ..rollout import Problem, metrics
 from ..scenario import METHODS, ScenarioError, load_scenario
 from ..synthesis import SynthesisError, run_synthesis
-
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 class Progress:

@@ -9,7 +9,7 @@
    with ``lbfgs`` and writes a gains file (in a temporary folder unless ``--gains`` names one).
 2. Runs the simulator and the controller (loading that file) in one process and one
    executor, in a fresh context and a namespace of the process
-   (:func:`ddmr_lti_controller.ros.loop.run_loop`): lockstep by default (the DDS run
+   (:func:`ddmr_lti_controller.tools.loop.run_loop`): lockstep by default (the DDS run
    reproduces the offline rollout to round-off), or ``--realtime`` (50 Hz wall-clock
    simulator, timer-triggered controller, ``duration`` seconds of wall time).
 3. Prints the offline prediction (:func:`rollout.metrics`) beside the DDS run: J, E,
@@ -32,14 +32,13 @@ import time
 
 import numpy as np
 
+from ..constants import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from ..gains import Gains, GainsFileError, load_gains
 from ..resources import scenario_path
 from ..ros.environment import configure_environment
 from ..rollout import Problem, cost, metrics, position_error_integral
 from ..scenario import Scenario, ScenarioError, load_scenario
 from ..synthesis import SynthesisError, run_synthesis
-
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def compare(scenario: Scenario, gains: Gains, run) -> dict:
@@ -138,7 +137,7 @@ def main(argv=None) -> int:
                   f"running {scenario.n_steps} steps over DDS "
                   f"({'real time' if args.realtime else 'lockstep'}, ROS_DOMAIN_ID="
                   f"{os.environ['ROS_DOMAIN_ID']})...", flush=True)
-        from ..ros.loop import LoopError, run_loop  # rclpy only after configure_environment()
+        from .loop import LoopError, run_loop  # rclpy only after configure_environment()
 
         try:
             run = run_loop(scenario, gains_path, realtime=args.realtime,

@@ -21,9 +21,8 @@ import sys
 
 import numpy as np
 
+from ..constants import NS_PER_S
 from ..scenario import ScenarioError, load_scenario
-
-NS_PER_S = 1_000_000_000
 
 
 def sample_trajectory(scenario, period: float):

@@ -23,7 +23,10 @@ import argparse
 import sys
 import time
 
-EXIT_OK, EXIT_REFUSED, EXIT_UNREACHABLE = 0, 1, 2
+from ..constants import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
+
+EXIT_REFUSED = EXIT_FAILED  # the service answered success: false
+EXIT_UNREACHABLE = EXIT_BAD_INPUT  # no such service, or no answer in time
 
 
 def call_trigger(service: str, timeout: float, args=None,

@@ -213,8 +213,9 @@ def robust_and_nominal():
                 "held_out": 100}
     doc["synthesis"]["ensemble"] = ensemble
     robust_sc = loads_scenario(yaml.safe_dump(doc))
-    nominal, pb = synthesize(nominal_sc)
-    robust, _ = synthesize(robust_sc)
+    nominal = synthesize(nominal_sc)
+    pb = nominal.problem
+    robust = synthesize(robust_sc)
     return pb, robust_sc.synthesis.ensemble, nominal, robust
 
 
@@ -360,6 +361,6 @@ def test_synthesis_over_two_trajectories_reports_them(tmp_path):
     doc["synthesis"] = {"method": "lbfgs", "n_starts": 4, "max_iterations": 30,
                         "ensemble": {"members": 4, "held_out": 6, "trajectories": [
                             {"type": "line", "start": [-1.0, 0.2], "velocity": [0.04, 0.0]}]}}
-    res, _ = synthesize(loads_scenario(yaml.safe_dump(doc)))
+    res = synthesize(loads_scenario(yaml.safe_dump(doc)))
     assert res.ensemble["held_out"]["trajectories"] == 2
     assert res.ensemble["held_out"]["members"] == 6

@@ -141,7 +141,7 @@ def test_validate_gain_vector_reasons():
      "features must be"),
     ("lti_controller: {ros__parameters: {features: pose, gain_matrix: [1, 2, 3, 4, 5, 6], "
      "max_wheel_speed: -1}}\n",
-     "max_wheel_speed must be > 0, got -1"),
+     "max_wheel_speed must be >= 0.001, got -1"),
 ])
 def test_bad_files_are_rejected_with_reason(tmp_path, text, reason):
     path = tmp_path / "bad.yaml"

@@ -33,8 +33,37 @@ def modules_loaded_by(statement: str) -> set:
 
 
 def test_the_core_is_every_module_outside_ros_and_tools():
-    assert {"model", "features", "rollout", "adjoint", "controller", "simulator", "synthesis",
+    assert {"model", "features", "rollout", "adjoint", "controller", "synthesis",
             "gains", "kanayama", "lower_bound", "optim"} <= set(CORE)
+
+
+def test_the_simulator_core_imports_no_ros():
+    loaded = modules_loaded_by("import ddmr_sim.simulator")
+    assert not sorted(m for m in loaded if m.split(".")[0] in ROS_MODULES)
+
+
+#: The project modules each node loads, exactly: a new import into a node is a decision.
+CORE_OF = {"constants", "controller", "features", "feedforward", "gains", "kanayama", "model",
+           "reference", "rollout", "scenario", "trajectory", "validation"}
+ROS_OF = {"ros", "ros.conversions", "ros.parameter_service", "ros.params", "ros.path_message",
+          "ros.qos", "ros.run", "ros.throttle"}
+NODE_MODULES = {
+    "ddmr_lti_controller.ros.controller_node": CORE_OF | {"resources"} | ROS_OF | {
+        "ros.controller_node", "ros.command_output", "ros.gains_reload",
+        "ros.reference_topic", "ros.serialized_take", "ros.tracking"},
+    "ddmr_sim.sim_node": CORE_OF | ROS_OF,
+}
+
+
+@pytest.mark.parametrize("node", sorted(NODE_MODULES))
+def test_each_node_loads_exactly_its_allowed_project_modules(node):
+    loaded = modules_loaded_by(f"import {node}")
+    project = {m for m in loaded if m.split(".")[0] in ("ddmr_lti_controller", "ddmr_sim")}
+    allowed = {"ddmr_lti_controller"} | {f"ddmr_lti_controller.{m}" for m in NODE_MODULES[node]}
+    if node.startswith("ddmr_sim"):
+        allowed |= {"ddmr_sim", "ddmr_sim.sim_node", "ddmr_sim.simulator"}
+    assert project == allowed, (f"more: {sorted(project - allowed)}, "
+                                f"fewer: {sorted(allowed - project)}")
 
 
 @pytest.mark.parametrize("module", CORE)
@@ -69,4 +98,5 @@ def test_core_tests_import_no_ros():
                 root = imported.split(".")[0]
                 assert root not in ROS_MODULES and root != "ros_helpers", (name, imported)
                 assert not imported.startswith("ddmr_lti_controller.ros"), (name, imported)
-                assert not imported.startswith("ddmr_sim"), (name, imported)
+                assert (not imported.startswith("ddmr_sim")
+                        or imported in ("ddmr_sim", "ddmr_sim.simulator")), (name, imported)

@@ -47,7 +47,7 @@ def _set(doc, path, value):
     ("initial_pose", [0.0, 1.0], "initial_pose: expected 3 numbers"),
     ("weights.Q", [1, 2, -3], r"weights.Q\[2\]: must be >= 0"),
     ("weights.P", [0, 0, 0], None),
-    ("robot.wheel_radius", 0.0, "robot.wheel_radius: must be > 0"),
+    ("robot.wheel_radius", 0.0, "robot.wheel_radius: must be >= 0.0001"),
     ("robot.max_wheel_speed", float("inf"), "robot.max_wheel_speed: expected a finite number"),
     ("robot.wheels", 2, "robot.wheels: unknown key"),
     ("trajectory.type", "spiral", "trajectory.type: expected one of"),

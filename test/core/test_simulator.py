@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ddmr_lti_controller import model
-from ddmr_lti_controller.simulator import Simulator
+from ddmr_sim.simulator import Simulator
 
 ROBOT = model.RobotParams()
 START = np.array([-1.5, 0.0, 0.0])
@@ -65,20 +65,33 @@ def test_realtime_tick_integrates_the_elapsed_time_within_the_cap():
     assert sim.late_ticks == 2 and sim.lost_time == pytest.approx(0.15, abs=1e-12)
 
 
-def test_realtime_tick_with_stamps_integrates_their_difference_and_never_back():
+def test_realtime_tick_with_stamps_integrates_their_difference_while_the_clocks_agree():
+    """
+    The stamps' difference is integrated while it agrees with the steady clock's to 1 ms.
+
+    A stamp that jumps (a clock set back or forward) gets the steady difference instead,
+    and the tick says by how much the clocks disagreed.
+    """
     sim = Simulator(ROBOT, initial_pose=START, rate=50.0, max_time_step=0.1, cmd_timeout=100.0)
     v, w = 0.05, 0.4
     assert sim.set_command(v, w, 0.0)
-    stamp = 1_700_000_000_000_000_000  # [ns]
-    sim.realtime_tick(0.0, stamp)  # the first tick: one nominal period
+    stamp, now = 1_700_000_000_000_000_000, 0.0  # [ns], [s]
+    sim.realtime_tick(now, stamp)  # the first tick: one nominal period
     expected = model.step(START, applied(v, w), ROBOT, 0.02)
-    # the steady clock says 0.03 s each time; the stamps say otherwise, and they rule
-    for k, d_ns in enumerate((20_000_001, 19_999_999, -5_000_000, 30_000_000), start=1):
-        stamp += d_ns
-        tick = sim.realtime_tick(0.03 * k, stamp)
-        assert tick.dt == max(0, d_ns) / 1e9
-        expected = model.step(expected, applied(v, w), ROBOT, max(0, d_ns) / 1e9)
+    # (stamp step [ns], steady step [s], integrated [s], jump reported [s] or None)
+    for d_ns, d_s, integrated, jump in ((20_000_400, 0.02, 0.0200004, None),
+                                        (19_999_100, 0.02, 0.0199991, None),
+                                        (-5_000_000_000, 0.02, 0.02, -5.02),
+                                        (3_600_000_000_000, 0.03, 0.03, 3599.97)):
+        stamp, now = stamp + d_ns, now + d_s
+        tick = sim.realtime_tick(now, stamp)
+        assert tick.dt == pytest.approx(integrated, abs=1e-12)
+        assert (tick.clock_jump is None) == (jump is None)
+        if jump is not None:
+            assert tick.clock_jump == pytest.approx(jump, abs=1e-9)
+        expected = model.step(expected, applied(v, w), ROBOT, tick.dt)
     np.testing.assert_array_equal(sim.q, expected)
+    assert sim.late_ticks == 0
 
 
 def test_realtime_command_times_out_once_and_non_finite_keeps_the_previous():

@@ -14,13 +14,16 @@ from ddmr_lti_controller.trajectory import Point
 from helpers import PAPER
 
 CONFIG = PAPER
+#: J of the default lbfgs synthesis on the paper scenario (``make demo`` prints it)
+PAPER_J = 51.2328501327
 
 
 def test_point_stabilisation_at_the_start_gives_zero_cost():
     sc = load_scenario(CONFIG)
     sc = sc.with_changes(trajectory=Point((-1.5, 0.0, 0.0)), features=Features("pose_affine"),
                          synthesis={"n_starts": 4})
-    res, pb = synthesize(sc)
+    res = synthesize(sc)
+    pb = res.problem
     assert res.J < 1e-8  # K = 0 is optimal and J(0) = 0
     assert metrics(pb, res.K)["final_position_error"] < 1e-5
 
@@ -32,9 +35,9 @@ def paper_lbfgs():
 
 
 def test_lbfgs_on_the_paper_scenario(paper_lbfgs):
-    res, pb = paper_lbfgs
+    res, pb = paper_lbfgs, paper_lbfgs.problem
     assert res.method == "lbfgs" and res.converged
-    assert res.J < 0.02 * res.initial_J
+    assert res.J == pytest.approx(PAPER_J, abs=5e-8)  # what make demo prints
     assert np.all(np.abs(res.K) <= load_scenario(CONFIG).gain_bound)
     m = metrics(pb, res.K)
     assert m["J"] == res.J  # the reported J is the contract's J of the returned K
@@ -57,12 +60,16 @@ def test_multistart_is_no_worse_than_single_start(paper_lbfgs):
     J by less than ``ftol`` (relative), and a start that meets another's point hands its
     descent over to it, so K0's own descent may end on its twin's last step instead.
     """
-    res_many, _ = paper_lbfgs
-    res1, _ = synthesize(load_scenario(CONFIG), n_starts=1)
+    res_many = paper_lbfgs
+    res1 = synthesize(load_scenario(CONFIG), n_starts=1)
     ftol = inspect.signature(batched_projected_lbfgs).parameters["ftol"].default
     assert res_many.J <= res1.J * (1.0 + ftol)
-    again, _ = synthesize(load_scenario(CONFIG))
-    np.testing.assert_array_equal(again.K, res_many.K)  # seeded: reproducible
+
+
+def test_a_seeded_search_is_reproducible():
+    first, again = (synthesize(load_scenario(CONFIG), n_starts=16) for _ in range(2))
+    np.testing.assert_array_equal(again.K, first.K)
+    assert again.J == first.J and again.start_costs == first.start_costs
 
 
 def test_paper_gd_descends_and_stops_at_delta():
@@ -86,8 +93,8 @@ def test_paper_vectorized_R_term_shrinks_gains():
     # the default eps (2e-8 times 2/r); from 3e-8 up the fixed steps are chaotic and where
     # they end depends on last-bit rounding
     sc = load_scenario(CONFIG).with_changes(synthesis={"max_iterations": 200})
-    free, _ = synthesize(sc, method="paper_vectorized")
-    penalised, _ = synthesize(sc.with_changes(synthesis={"R": 50.0}), method="paper_vectorized")
+    free = synthesize(sc, method="paper_vectorized")
+    penalised = synthesize(sc.with_changes(synthesis={"R": 50.0}), method="paper_vectorized")
     assert free.J < free.initial_J
     assert np.linalg.norm(penalised.K) < np.linalg.norm(free.K)
 
@@ -101,6 +108,11 @@ def test_degenerate_partial_observation_is_reported():
     sc = load_scenario(CONFIG).with_changes(initial_pose=np.zeros(3),
                                             features=Features("pose", ("x", "y")),
                                             synthesis={"n_starts": 2})
-    res, _ = synthesize(sc)
+    res = synthesize(sc)
     assert res.J == res.initial_J
-    assert "WARNING: no start improved" in res.message
+    assert res.report["no_start_improved"] and "WARNING: no start improved" in res.message
+
+
+def test_an_unknown_keyword_is_a_type_error():
+    with pytest.raises(TypeError, match="n_start"):
+        synthesize(load_scenario(CONFIG), n_start=4)

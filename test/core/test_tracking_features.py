@@ -264,8 +264,9 @@ def test_synthesis_on_kanayama_features_is_never_worse_than_tuned_kanayama():
                   duration=20.0, initial_pose=np.array([-0.5, -0.5, 0.0]),
                   synthesis={"n_starts": 6, "max_iterations": 40})
     tuned = kan.tune_kanayama(sc, textbook=kan.scenario_textbook_gains(sc, standstill=True))
-    res, pb = synthesize(sc)
-    assert "kanayama_tuned" in res.message
+    res = synthesize(sc)
+    pb = res.problem
+    assert "kanayama_tuned" in res.report["start_costs"]
     tuned_start = res.start_labels.index("kanayama_tuned")
     assert res.start_initial_costs[tuned_start] == pytest.approx(tuned.J, rel=1e-9)
     assert res.J <= tuned.J
@@ -279,22 +280,23 @@ def test_synthesis_under_arc_reports_tuned_kanayamas_own_law():
                   feedforward="arc", duration=20.0,
                   synthesis={"n_starts": 4, "max_iterations": 30})
     tuned = kan.tune_kanayama(sc, textbook=kan.scenario_textbook_gains(sc, standstill=True))
-    res, _ = synthesize(sc)
-    text = "tuned Kanayama's law (twist feed-forward) J = "
-    assert text in res.message, res.message
-    assert float(res.message.split(text)[1].split(";")[0]) == pytest.approx(tuned.J, rel=1e-5)
+    res = synthesize(sc)
+    assert res.report["kanayama_twist_J"] == pytest.approx(tuned.J, rel=1e-9)
+    assert "tuned Kanayama's law (twist feed-forward) J = " in res.message
     twist = Problem.from_scenario(sc.with_changes(feedforward="twist"))
     J_kan = float(cost(twist, simulate(twist, kan.kanayama_gain_matrix(tuned.gains, ROBOT))
                        .states)[0])
-    assert ("WARNING" in res.message) == (res.J > J_kan), (res.J, J_kan, res.message)
+    assert res.report["kanayama_twist_J"] == J_kan
+    assert res.report["above_kanayama"] == (res.J > J_kan) == ("WARNING" in res.message)
 
 
 def test_explicit_gain_bound_that_clips_a_start_is_reported():
     sc = scenario("circle", features=Features("tracking_error_kanayama"), duration=8.0,
                   initial_pose=np.array([-0.5, -0.5, 0.0]),
                   synthesis={"n_starts": 2, "max_iterations": 5, "gain_bound": 10.0})
-    res, _ = synthesize(sc)
-    assert "starts clipped to synthesis.gain_bound = 10" in res.message, res.message
+    res = synthesize(sc)
+    assert res.report["gain_bound"] == 10.0 and not res.report["gain_bound_raised"]
+    assert "kanayama_tuned" in res.report["clipped_starts"], res.report
     assert np.max(np.abs(res.K)) <= 10.0
 
 
@@ -302,7 +304,7 @@ def test_paper_method_runs_on_an_error_map():
     sc = scenario("circle", features=Features("tracking_error"), duration=12.0,
                   initial_pose=np.array([-0.5, -0.5, 0.0]),
                   synthesis={"method": "paper_gd", "max_iterations": 30})
-    res, _ = synthesize(sc)
+    res = synthesize(sc)
     assert res.method == "paper_gd" and len(res.cost_history) == 31
     assert res.cost_history[-1] < res.cost_history[0]
 

@@ -65,7 +65,8 @@ def test_lower_bound_is_below_every_controller_on_a_short_circle(suite):
                                  ("lti_affine", "pose_affine", ("x", "y", "theta")),
                                  ("lti_partial_xy", "pose", ("x", "y"))):
         s = sc.with_changes(features=Features(kind, observed), synthesis={"initial_gain": None})
-        res, pb = synthesize(s, n_starts=4, max_iterations=60)
+        res = synthesize(s, n_starts=4, max_iterations=60)
+        pb = res.problem
         ro = simulate(pb, res.K)
         J[name] = float(cost(pb, ro.states)[0])
         assert J[name] == pytest.approx(res.J, rel=1e-12)

@@ -47,12 +47,12 @@ from ddmr_lti_controller.gains import Gains, load_gains, write_gains  # noqa: E4
 from ddmr_lti_controller.model import RobotParams  # noqa: E402
 from ddmr_lti_controller.ros import conversions as cv  # noqa: E402
 from ddmr_lti_controller.ros.qos import latched_qos, reliable_qos  # noqa: E402
+from ddmr_lti_controller.constants import NS_PER_S  # noqa: E402
 from helpers import PARAMS, write_scenario  # noqa: E402
 from ros_helpers import (K_A, RESEND_S, ROBOT, START_WAIT, alive, expected_u,  # noqa: E402
                          parameters_over_dds, ros_env, spin_until, start, stop_cleanly,
                          write_shipped_gains)
 
-NS_PER_S = 1_000_000_000
 SYNTH_WAIT = 240.0  # bound [s] of 50 answered calls around one synthesis, loaded machine
 SECONDS_2038 = 2_147_000_000  # [s] a stamp in January 2038
 

@@ -8,7 +8,7 @@ Closed loop over DDS: simulator + controller in one process reproduce the offlin
   to 10 s: 25 steps, ~10 s of wall time);
 * the ``ddmr-demo`` entry point (``--json``, ``--plot``, ``--gains``) on a short scenario.
 
-The runs use :func:`ddmr_lti_controller.ros.loop.run_loop` in the test's fresh context (one
+The runs use :func:`ddmr_lti_controller.tools.loop.run_loop` in the test's fresh context (one
 executor, nodes destroyed before the context is shut down, every wait bounded).
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ import yaml
 rclpy = pytest.importorskip("rclpy")
 
 from ddmr_lti_controller.gains import load_gains  # noqa: E402
-from ddmr_lti_controller.ros.loop import run_loop  # noqa: E402
+from ddmr_lti_controller.tools.loop import run_loop  # noqa: E402
 from ddmr_lti_controller import model  # noqa: E402
 from ddmr_lti_controller.rollout import Plant, Problem, metrics, simulate  # noqa: E402
 from ddmr_lti_controller.scenario import load_scenario  # noqa: E402

@@ -107,3 +107,33 @@ def test_shipped_file_sets_only_parameters_of_its_node(table):
 def test_gains_file_sets_only_controller_parameters():
     gains = Gains(np.ones((2, 3)), Features(), "clip", RobotParams(), 0.4)
     assert set(gains.parameters()) <= set(CONTROLLER.params)
+
+
+@pytest.mark.parametrize("name", ["wheel_radius", "wheel_base", "max_wheel_speed"])
+def test_a_robot_the_synthesis_accepts_is_one_the_nodes_accept(name, tmp_path):
+    """
+    One range per robot parameter (``model.ROBOT_RANGES``): scenarios, gains, nodes.
+
+    At its ends a scenario gives a gains file the nodes take; beyond them the scenario
+    is refused, naming the key.
+    """
+    from ddmr_lti_controller.gains import Gains, load_gains, write_gains
+    from ddmr_lti_controller.model import ROBOT_RANGES
+    from ddmr_lti_controller.scenario import ScenarioError, load_scenario, loads_scenario
+    from helpers import PAPER
+
+    low, high = ROBOT_RANGES[name]
+    for value in (low, high):
+        doc = dict(load_scenario(PAPER).document, robot={name: value})
+        parsed = loads_scenario(yaml.safe_dump(doc))
+        path = str(tmp_path / f"{name}_{value}.yaml")
+        write_gains(path, Gains.for_scenario(parsed, np.zeros((2, 3))))
+        robot = load_gains(path).robot
+        for table in (CONTROLLER, SIMULATOR):
+            assert table[name].problem(getattr(robot, name)) is None, (table.node, value)
+    for value in (low * 0.5, high * 2.0):
+        doc = dict(load_scenario(PAPER).document, robot={name: value})
+        with pytest.raises(ScenarioError, match=f"robot.{name}"):
+            loads_scenario(yaml.safe_dump(doc))
+        for table in (CONTROLLER, SIMULATOR):
+            assert table[name].problem(value) is not None

@@ -129,3 +129,42 @@ def test_the_controllers_reference_is_taken_this_way(harness, tmp_path):
     reference = node._reference_input
     assert isinstance(reference._taker, st.SerializedTake)
     assert isinstance(reference._sub.callback_group, st.NeverExecuted)
+
+
+def test_the_subscriptions_qos_event_handlers_still_run(pair):
+    _, sub, _, _ = pair
+    assert sub.event_handlers  # rclpy put them in the subscription's group
+    for handler in sub.event_handlers:
+        assert sub.callback_group.can_execute(handler)
+    assert not sub.callback_group.can_execute(sub)
+
+
+def test_under_an_executor_that_ignores_groups_paths_still_reach_the_input(ros_context):
+    """The EventsExecutor of rclpy takes the Paths itself: the input gets them by callback."""
+    import threading
+
+    from rclpy.experimental import EventsExecutor
+
+    from ddmr_lti_controller.ros.reference_topic import ReferenceTopic
+
+    node = rclpy.create_node("reference_input_events", context=ros_context)
+    client = rclpy.create_node("reference_input_client", context=ros_context)
+    executor = EventsExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(client)
+    reference = ReferenceTopic(node, core=None, frame=lambda: "odom", lock=threading.RLock(),
+                               max_poses=10)
+    pub = client.create_publisher(Path, "/reference_input_events/reference", latched_qos())
+    try:
+        pub.publish(path_bytes(1000))  # over the size bound of 10 poses
+        deadline = time.monotonic() + WAIT
+        while reference.refused_by_size == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        assert reference.refused_by_size == 1 and reference.received == 1
+    finally:
+        reference.close()
+        executor.remove_node(client)
+        executor.remove_node(node)
+        client.destroy_node()
+        node.destroy_node()
+        executor.shutdown()

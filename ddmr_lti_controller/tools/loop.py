@@ -24,7 +24,6 @@ import os
 import time
 from dataclasses import dataclass, field
 
-from ddmr_sim.sim_node import EpuckSimNode
 import numpy as np
 import rclpy
 from nav_msgs.msg import Odometry
@@ -32,11 +31,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
-from . import conversions as cv
-from .controller_node import LtiControllerNode
-from .qos import reliable_qos
+from ddmr_sim.sim_node import EpuckSimNode
+
 from .. import model
 from ..gains import load_gains
+from ..ros import conversions as cv
+from ..ros.controller_node import LtiControllerNode
+from ..ros.qos import reliable_qos
 
 #: Simulator tick rate [Hz] of the real-time mode.
 REALTIME_RATE = 50.0

@@ -31,9 +31,12 @@ from typing import Optional
 
 import numpy as np
 
-from . import model
+from ddmr_lti_controller import model
+from ddmr_lti_controller.constants import NS_PER_S
 
-NS_PER_S = 1_000_000_000
+#: Largest disagreement [s] of the stamps' and the steady clock's differences over one
+#: real-time tick for which the stamps' is integrated (module docstring).
+CLOCK_AGREEMENT = 1e-3
 
 
 @dataclass
@@ -55,6 +58,10 @@ class Tick:
         Elapsed time beyond ``max_time_step`` that was not integrated [s].
     went_stale : bool
         The command timed out at this tick (the robot stops; reported once).
+    clock_jump : float or None
+        The stamps' difference minus the steady clock's [s] when they disagree by more
+        than :data:`CLOCK_AGREEMENT` (the node's clock was set, or does not run in real
+        time): the steady difference was integrated instead. None when they agree.
 
     """
 
@@ -64,6 +71,7 @@ class Tick:
     late: bool = False
     lost: float = 0.0
     went_stale: bool = False
+    clock_jump: Optional[float] = None
 
 
 class Simulator:
@@ -222,20 +230,26 @@ class Simulator:
 
         With ``stamp_ns`` (the node-clock stamp [ns] the odometry of this tick will carry)
         the time integrated is the difference of the stamps, so that the pose is exactly
-        the one for its stamp; a stamp that goes back (a clock set back) integrates
-        nothing. Without it, the steady clock's difference. The command timeout always
-        runs on the steady clock.
+        the one for its stamp, as long as it agrees with the steady clock's difference to
+        :data:`CLOCK_AGREEMENT`; otherwise (a clock that was set, or simulated time) the
+        steady difference is integrated and ``Tick.clock_jump`` says by how much they
+        differ. Without a stamp, the steady difference. Lateness and the command timeout
+        always run on the steady clock.
         """
-        if stamp_ns is None:
-            elapsed = self.period if self.last_tick is None else float(now) - self.last_tick
-        else:
-            elapsed = (self.period if self.last_stamp_ns is None
-                       else max(0, int(stamp_ns) - self.last_stamp_ns) / NS_PER_S)
+        steady = self.period if self.last_tick is None else float(now) - self.last_tick
+        elapsed, jump = steady, None
+        if stamp_ns is not None:
+            if self.last_stamp_ns is not None:
+                by_stamps = (int(stamp_ns) - self.last_stamp_ns) / NS_PER_S
+                if abs(by_stamps - steady) <= CLOCK_AGREEMENT:
+                    elapsed = by_stamps
+                else:
+                    jump = by_stamps - steady
             self.last_stamp_ns = int(stamp_ns)
         self.last_tick = float(now)
-        dt = min(elapsed, self.max_time_step)
-        tick = Tick(dt=dt, u=self.u, elapsed=elapsed, late=elapsed > 2.0 * self.period,
-                    lost=max(0.0, elapsed - self.max_time_step))
+        dt = min(max(elapsed, 0.0), self.max_time_step)
+        tick = Tick(dt=dt, u=self.u, elapsed=steady, late=steady > 2.0 * self.period,
+                    lost=max(0.0, elapsed - self.max_time_step), clock_jump=jump)
         if tick.late:
             self.late_ticks += 1
             self.lost_time += tick.lost
