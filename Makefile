@@ -42,7 +42,7 @@ demo: venv
 	$(VENV)/bin/ddmr-demo --gains $(DEMO_OUT)/gains.yaml --plot $(DEMO_OUT)/paths.png
 
 bench: venv
-	$(VPY) bench/run_all.py
+	$(VPY) -m bench.run_all
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache .hypothesis *.egg-info $(DEMO_OUT)

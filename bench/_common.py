@@ -2,13 +2,11 @@
 import json
 import os
 import platform
-import sys
+
+from ddmr_lti_controller.gains import atomic_write_text
+from ddmr_lti_controller.ros.environment import configure_environment
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-
-from ddmr_lti_controller.gains import atomic_write_text  # noqa: E402
-from ddmr_lti_controller.ros.environment import configure_environment  # noqa: E402
 
 # DDS never leaves this machine, whatever the caller's environment says (before rclpy).
 configure_environment(domain_id="43", force_localhost=True)

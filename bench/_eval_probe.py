@@ -1,14 +1,15 @@
 """
-Time one batched J + dJ/dK evaluation of whichever ``ddmr_lti_controller`` is importable.
+Time one batched J + dJ/dK evaluation, compiled kernel against the NumPy oracle.
 
-Run by ``bench_scale.py`` as a subprocess, once with the current package and once with
-the baseline commit's package first on PYTHONPATH, so that the two memory layouts are
-timed by the same code on the same machine in one run. Prints one JSON object per case.
+Run by ``bench_scale.py`` as a subprocess per case, so that the first call (the
+kernel's load from its cache, or its compilation) is measured in a fresh process. In
+that process the compiled evaluation (:func:`adjoint.value_and_grad`, the kernel) and
+the vectorised NumPy adjoint (:func:`adjoint.numpy_value_and_grad`) are called in turn,
+alternating, on the same gains. Prints one JSON object per case.
 
-    python bench/_eval_probe.py SCENARIO FEATURES PERIOD BATCH REPEATS [...]
+    python -m bench._eval_probe SCENARIO FEATURES PERIOD BATCH REPEATS [...]
 
-(the five values repeated for each case). It imports only the package's public core
-(scenario, features, rollout, adjoint), which both commits share, and starts no ROS.
+(the five values repeated for each case). It starts no ROS.
 """
 import json
 import statistics
@@ -17,7 +18,7 @@ import time
 
 import numpy as np
 
-from ddmr_lti_controller.adjoint import value_and_grad
+from ddmr_lti_controller.adjoint import numpy_value_and_grad, value_and_grad
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.rollout import Problem
 from ddmr_lti_controller.scenario import load_scenario
@@ -27,7 +28,7 @@ OFFSET = np.array([0.1, -0.1, 0.3])  # [m, m, rad] added to the scenario's initi
 
 
 def probe(path: str, features: str, period: float, batch: int, repeats: int) -> dict:
-    """Median wall [s] of ``value_and_grad`` for ``batch`` random gains (one warm-up call)."""
+    """Median wall [s] of the kernel and of the oracle for ``batch`` random gains."""
     sc = load_scenario(path)
     # off the reference, so that J is not round-off of a zero error
     start = np.asarray(sc.initial_pose, float) + OFFSET
@@ -37,17 +38,22 @@ def probe(path: str, features: str, period: float, batch: int, repeats: int) -> 
     rng = np.random.default_rng(SEED)
     K = rng.uniform(-1.0, 1.0, size=(batch, 2, sc.features.dim))
     t0 = time.perf_counter()
-    J, _ = value_and_grad(problem, K)  # warm-up (and every later call is the same work)
-    first = time.perf_counter() - t0  # a compiled evaluation's load (or compile) counts here
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        value_and_grad(problem, K)
-        times.append(time.perf_counter() - t0)
+    J, G = value_and_grad(problem, K)  # the kernel's first call: its load (or compile)
+    first = time.perf_counter() - t0
+    J_oracle, G_oracle = numpy_value_and_grad(problem, K)
+    times = {"kernel": [], "oracle": []}
+    for _ in range(repeats):  # alternating, so that both see the same machine
+        for name, fn in (("kernel", value_and_grad), ("oracle", numpy_value_and_grad)):
+            t0 = time.perf_counter()
+            fn(problem, K)
+            times[name].append(time.perf_counter() - t0)
+    scale = np.maximum(np.abs(G_oracle), 1.0)
     return {"scenario": path, "features": features, "N": problem.n_steps, "batch": batch,
-            "repeats": repeats, "median_s": statistics.median(times), "min_s": min(times),
-            "first_call_s": first,
-            "J_sum": float(np.sum(J))}
+            "repeats": repeats, "median_s": statistics.median(times["kernel"]),
+            "min_s": min(times["kernel"]), "oracle_median_s": statistics.median(times["oracle"]),
+            "oracle_min_s": min(times["oracle"]), "first_call_s": first,
+            "J_relative_difference": float(np.max(np.abs(J - J_oracle) / np.abs(J_oracle))),
+            "gradient_scaled_difference": float(np.max(np.abs(G - G_oracle) / scale))}
 
 
 def main(argv) -> int:

@@ -17,7 +17,7 @@ The closed loop over DDS: lockstep speed and accuracy, real-time odometry -> com
 
 Writes ``bench/results/dds.json``.
 
-``python bench/bench_dds.py [--messages 10000] [--rate 500] [--runs 3]
+``python -m bench.bench_dds [--messages 10000] [--rate 500] [--runs 3]
 [--controller process|thread]``
 """
 from __future__ import annotations
@@ -28,10 +28,10 @@ import statistics
 import tempfile
 import time
 
-import _common  # noqa: F401  (environment first)
+from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
-import bench_load
+from bench import bench_load
 from ddmr_lti_controller.gains import load_gains
 from ddmr_lti_controller.tools.loop import run_loop
 from ddmr_lti_controller.scenario import load_scenario

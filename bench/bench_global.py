@@ -27,7 +27,7 @@ import sys
 import time
 from multiprocessing import get_context
 
-import _common  # noqa: F401  (environment first)
+from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 import yaml
 

@@ -27,7 +27,7 @@ not stop a robot"): 100,000 poses taken in < 1 s with no command gap > 0.2 s; a 
 the limit refused in < 0.1 s before deserialisation; no odometry gap > 0.1 s under a
 60,000 msg/s flood; 50 simultaneous calls answered within 2 s.
 
-``python bench/bench_hostile.py [--quick]``
+``python -m bench.bench_hostile [--quick]``
 """
 from __future__ import annotations
 
@@ -41,10 +41,10 @@ import tempfile
 import threading
 import time
 
-import _common  # noqa: F401  (environment first)
+from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
-from bench_load import process_cpu_s, stop_process
+from bench.bench_load import process_cpu_s, stop_process
 from ddmr_lti_controller.constants import NS_PER_S
 from ddmr_lti_controller.ros.run import default_sigint
 

@@ -22,7 +22,7 @@ Prints and writes ``bench/results/load.json``:
 - latency p50 / p95 / p99 / max, also of the first and last tenth (no drift);
 - CPU time of this process and of the controller process.
 
-``python bench/bench_load.py [--seconds 60] [--rate 500] [--controller process|thread]``
+``python -m bench.bench_load [--seconds 60] [--rate 500] [--controller process|thread]``
 """
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ import tempfile
 import threading
 import time
 
-import _common  # noqa: F401  (environment first)
+from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
 from ddmr_lti_controller.ros.run import default_sigint

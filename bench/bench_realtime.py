@@ -21,7 +21,7 @@ ratio of the worst gaps compares the two in one run.
 
 Writes ``bench/results/realtime.json``.
 
-``python bench/bench_realtime.py [--robots 10] [--seconds 30] [--hogs 2]``
+``python -m bench.bench_realtime [--robots 10] [--seconds 30] [--hogs 2]``
 """
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ import sys
 import tempfile
 import time
 
-import _common  # noqa: F401  (environment first)
+from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
 from ddmr_lti_controller.ros.run import default_sigint

@@ -29,7 +29,7 @@ import os
 import time
 from dataclasses import replace
 
-import _common  # noqa: F401  (environment first)
+from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
 from ddmr_lti_controller import kanayama as kan
@@ -37,7 +37,8 @@ from ddmr_lti_controller.ensemble import distribution, draw_members, evaluate_me
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.lower_bound import largest_linearised_spectral_radius
 from ddmr_lti_controller.rollout import Problem, cost, final_position_error, lti_law, metrics
-from ddmr_lti_controller.scenario import load_scenario, parse_ensemble
+from ddmr_lti_controller.scenario import load_scenario
+from ddmr_lti_controller.scenario_file import parse_ensemble
 from ddmr_lti_controller.starts import principled_starts
 from ddmr_lti_controller.synthesis import synthesize
 

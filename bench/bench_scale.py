@@ -15,14 +15,11 @@ N = 150, 1,500 and 15,000 steps:
   K's inputs, each finer N from the optimum of the coarser one held over 10 periods, with
   an iteration cap; whether it converged is recorded.
 
-- the cost of one evaluation against the baseline commit (:data:`BASELINE`, before the
-  step-major / component-major rework) and the previous stop (:data:`PREVIOUS`, the
-  blocked NumPy adjoint, which the package keeps as ``adjoint.numpy_value_and_grad``),
-  side by side in this run: the same probe (``_eval_probe.py``) times one batched
-  J + gradient (``adjoint.value_and_grad``: here the compiled kernel) with each package
-  in its own subprocess, alternating, for B = 1 ... 1024 gains at N = 150 and for
-  N = 150 ... 15,000 at B = 4, with the relative difference of the J (round-off) and the
-  first call of each process (the kernel's load from its cache, or its compilation).
+- the cost of one evaluation, the compiled kernel against the vectorised NumPy oracle
+  (``adjoint.numpy_value_and_grad``), alternating in one fresh process per case
+  (``_eval_probe.py``), for B = 1 ... 1024 gains at N = 150 and for N = 150 ... 15,000 at
+  B = 4, with the differences of J and of the gradient (round-off) and the kernel's first
+  call (its load from the cache, or its compilation).
 
 Writes bench/results/scale.json.
 """
@@ -31,11 +28,9 @@ import os
 import statistics
 import subprocess
 import sys
-import tarfile
-import tempfile
 import time
 
-import _common  # noqa: F401  (environment first)
+from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
 from ddmr_lti_controller import lower_bound as lb
@@ -48,10 +43,6 @@ PERIODS = (0.4, 0.04, 0.004)
 N_STARTS, SEED = 4, 0
 SYNTH_MAX_ITERATIONS = 100          # same cap for every N
 JSTAR_MAX_ITERATIONS = {150: 5000, 1500: 1500, 15000: 400}   # L-BFGS-B cap per N (coarse-to-fine)
-#: The commit before the layout rework (the figures issue 11 quotes as "today").
-BASELINE = "f4a158f"
-#: The previous stop: the blocked NumPy adjoint, before the compiled kernel.
-PREVIOUS = "ce09ea8"
 #: (scenario, features, control period [s], batch, repeats) of the layout comparison
 LAYOUT_CASES = [("epuck_line.yaml", "pose", 0.4, b, 15) for b in (1, 4, 16, 64, 256, 1024)] + [
     ("epuck_line.yaml", "pose", 0.04, 4, 5), ("epuck_line.yaml", "pose", 0.004, 4, 3),
@@ -59,65 +50,37 @@ LAYOUT_CASES = [("epuck_line.yaml", "pose", 0.4, b, 15) for b in (1, 4, 16, 64, 
 LAYOUT_GOAL_S = 0.010  # one evaluation of 256 gains at N = 150
 
 
-def _package_at(commit: str, workdir: str) -> str | None:
-    """Extract the package at ``commit`` into ``workdir``; None without git history."""
-    os.makedirs(workdir, exist_ok=True)
-    archive = os.path.join(workdir, "package.tar")
-    try:
-        subprocess.run(["git", "-C", _common.ROOT, "archive", "-o", archive, commit,
-                        "ddmr_lti_controller"], check=True, capture_output=True)
-    except (OSError, subprocess.CalledProcessError) as exc:
-        print(f"layout comparison skipped: cannot read commit {commit} ({exc})")
-        return None
-    with tarfile.open(archive) as tar:
-        tar.extractall(workdir, filter="data")
-    return workdir
-
-
-def _probe(pythonpath: str, case) -> dict:
+def _probe(case) -> dict:
     path, features, period, batch, repeats = case
-    env = dict(os.environ, PYTHONPATH=pythonpath)
     args = [os.path.join(_common.SCENARIOS, path), features, str(period), str(batch), str(repeats)]
-    out = subprocess.run([sys.executable, os.path.join(_common.ROOT, "bench", "_eval_probe.py"),
-                          *args], env=env, cwd=tempfile.gettempdir(), check=True,
-                         capture_output=True, text=True).stdout
+    out = subprocess.run([sys.executable, "-m", "bench._eval_probe", *args], cwd=_common.ROOT,
+                         check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
-def layout_comparison() -> dict | None:
-    """Baseline, previous and current evaluation cost, case by case, alternating."""
-    with tempfile.TemporaryDirectory() as tmp:
-        base = _package_at(BASELINE, os.path.join(tmp, "baseline"))
-        prev = _package_at(PREVIOUS, os.path.join(tmp, "previous"))
-        if base is None or prev is None:
-            return None
-        rows = []
-        for case in LAYOUT_CASES:
-            old = _probe(base, case)
-            mid = _probe(prev, case)
-            new = _probe(_common.ROOT, case)
-            rel = abs(old["J_sum"] - new["J_sum"]) / abs(old["J_sum"])
-            rows.append({"scenario": case[0], "features": case[1], "N": new["N"],
-                         "batch": case[3], "baseline_s": old["median_s"],
-                         "previous_s": mid["median_s"], "current_s": new["median_s"],
-                         "baseline_min_s": old["min_s"], "previous_min_s": mid["min_s"],
-                         "current_min_s": new["min_s"],
-                         "current_first_call_s": new["first_call_s"],
-                         "speedup": old["median_s"] / new["median_s"],
-                         "speedup_over_previous": mid["median_s"] / new["median_s"],
-                         "J_relative_difference": rel})
-            print(f"{case[1]:>24} N = {new['N']:6d} B = {case[3]:4d}: baseline "
-                  f"{1e3 * old['median_s']:8.2f} ms, previous {1e3 * mid['median_s']:8.2f} ms, "
-                  f"current {1e3 * new['median_s']:8.2f} ms (min {1e3 * new['min_s']:.2f}; "
-                  f"baseline / current = {old['median_s'] / new['median_s']:.2f}, previous / "
-                  f"current = {mid['median_s'] / new['median_s']:.2f}), J differs by "
-                  f"{rel:.1e} (relative); first call {new['first_call_s']:.2f} s", flush=True)
+def layout_comparison() -> dict:
+    """Time the compiled kernel's evaluation against the NumPy oracle's, case by case."""
+    rows = []
+    for case in LAYOUT_CASES:
+        r = _probe(case)
+        rows.append({"scenario": case[0], "features": case[1], "N": r["N"], "batch": case[3],
+                     "oracle_s": r["oracle_median_s"], "current_s": r["median_s"],
+                     "oracle_min_s": r["oracle_min_s"], "current_min_s": r["min_s"],
+                     "current_first_call_s": r["first_call_s"],
+                     "speedup_over_oracle": r["oracle_median_s"] / r["median_s"],
+                     "J_relative_difference": r["J_relative_difference"],
+                     "gradient_scaled_difference": r["gradient_scaled_difference"]})
+        print(f"{case[1]:>24} N = {r['N']:6d} B = {case[3]:4d}: oracle "
+              f"{1e3 * r['oracle_median_s']:8.2f} ms, kernel {1e3 * r['median_s']:8.2f} ms "
+              f"(min {1e3 * r['min_s']:.2f}; oracle / kernel = "
+              f"{r['oracle_median_s'] / r['median_s']:.1f}), J differs by "
+              f"{r['J_relative_difference']:.1e} (relative), gradient by "
+              f"{r['gradient_scaled_difference']:.1e}; first call {r['first_call_s']:.2f} s",
+              flush=True)
     pose = [r for r in rows if r["features"] == "pose"]
     pose150 = {r["batch"]: r["current_s"] for r in pose if r["N"] == 150}
     b4 = {r["N"]: r["current_s"] for r in pose if r["batch"] == 4}
     summary = {
-        "baseline_commit": BASELINE,
-        "previous_commit": PREVIOUS,
         "goal_256_gains_N150_s": LAYOUT_GOAL_S,
         "current_256_gains_N150_s": pose150[256],
         "goal_met": pose150[256] <= LAYOUT_GOAL_S,

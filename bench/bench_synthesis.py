@@ -9,7 +9,7 @@ Prints, from one run:
 import statistics
 import time
 
-import _common  # noqa: F401  (environment first)
+from bench import _common  # noqa: F401  (environment first)
 
 from ddmr_lti_controller.rollout import Problem
 from ddmr_lti_controller.scenario import load_scenario

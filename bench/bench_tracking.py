@@ -22,14 +22,14 @@ seeded realisations) is applied on every trajectory's offset case, at both perio
 controller's noise-free gains.
 
 Writes bench/results/tracking.json, tracking.md and tracking_<trajectory>.png (h = 0.4 s).
-``python bench/bench_tracking.py [--periods 0.4 0.064]``
+``python -m bench.bench_tracking [--periods 0.4 0.064]``
 """
 import argparse
 import math
 import os
 import time
 
-import _common  # noqa: F401  (environment first)
+from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 import yaml
 

@@ -6,7 +6,7 @@ docs/fig3_<method>.png.
 """
 import os
 
-import _common  # noqa: F401
+from bench import _common  # noqa: F401
 import numpy as np
 
 from ddmr_lti_controller.features import Features

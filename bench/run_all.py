@@ -2,14 +2,15 @@
 Run every benchmark under bench/ (``make bench``), one process each, and say how long each took.
 
 Each script prints its own figures and writes bench/results/<name>.json (and .md/.png
-where it has tables or plots). ``python bench/run_all.py NAME ...`` runs a subset.
+where it has tables or plots). ``python -m bench.run_all NAME ...`` (from the
+repository's root) runs a subset.
 """
 import os
 import subprocess
 import sys
 import time
 
-import _common  # noqa: F401  (loopback-only DDS for every child process too)
+from bench import _common  # noqa: F401  (loopback-only DDS for every child process too)
 
 BENCHES = [
     ("synthesis", "bench_synthesis.py"),   # lbfgs vs the paper's method (speed, rollouts)
@@ -39,7 +40,8 @@ def main(argv=None):
             continue
         print(f"== {name} ({script})", flush=True)
         t0 = time.perf_counter()
-        rc = subprocess.call([sys.executable, path], cwd=here)
+        module = "bench." + os.path.splitext(script)[0]
+        rc = subprocess.call([sys.executable, "-m", module], cwd=os.path.dirname(here))
         print(f"== {name}: exit {rc}, {time.perf_counter() - t0:.1f} s\n", flush=True)
         if rc != 0:
             failed.append(name)

@@ -498,7 +498,7 @@ class KanayamaTuning:
 
 def tune_kanayama(scenario, n_starts: int = 8, seed: int = 0, gain_upper=None,
                   max_iterations: int = 200, gradient: str = "adjoint", gtol: float = 1e-6,
-                  textbook=None) -> KanayamaTuning:
+                  textbook=None, problem: Problem | None = None) -> KanayamaTuning:
     """
     Choose ``k_x, k_y, k_theta`` in the box ``[0, gain_upper]`` minimising the same J.
 
@@ -527,11 +527,13 @@ def tune_kanayama(scenario, n_starts: int = 8, seed: int = 0, gain_upper=None,
         Projected-gradient tolerance (in the scaled variables x).
     textbook : array_like (3,) or None
         Textbook gains; None: :func:`scenario_textbook_gains`.
+    problem : Problem, optional
+        The scenario compiled, when the caller has it (:func:`synthesis.synthesize`).
 
     """
     t0 = time.perf_counter()
-    problem = Problem.from_scenario(scenario)
-    v_ref, w_ref = reference_twist(scenario)
+    problem = Problem.from_scenario(scenario) if problem is None else problem
+    v_ref, w_ref = problem.reference_twist.T  # the twist at t_k, sampled once
     upper = default_gain_upper(scenario) if gain_upper is None else np.asarray(gain_upper, float)
     tb = scenario_textbook_gains(scenario) if textbook is None else np.asarray(textbook, float)
     if gradient == "adjoint":

@@ -27,7 +27,7 @@ loop carries the batch dimension B, so B starts cost one Python loop over k.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -75,18 +75,18 @@ class Problem:
     saturation: str = "clip"
     reference_twist: np.ndarray | None = None
     feedforward: str = "none"
+    #: Rows ``[x_d, y_d, theta_d, v_r, omega_r]`` at ``t_k``, shape (N+1, 5); derived,
+    #: computed once when the Problem is built (also by ``dataclasses.replace``).
+    reference_rows: np.ndarray = field(init=False, repr=False, compare=False)
+    #: Feed-forward wheel speeds ``u_ff,k`` [rad/s], shape (N, 2); derived, as above.
+    u_ff: np.ndarray = field(init=False, repr=False, compare=False)
 
-    @property
-    def reference_rows(self) -> np.ndarray:
-        """Rows ``[x_d, y_d, theta_d, v_r, omega_r]`` at ``t_k``, shape (N+1, 5)."""
+    def __post_init__(self):
         twist = (np.zeros((self.reference.shape[0], 2)) if self.reference_twist is None
                  else self.reference_twist)
-        return np.hstack([self.reference, twist])
-
-    @property
-    def u_ff(self) -> np.ndarray:
-        """Feed-forward wheel speeds ``u_ff,k`` [rad/s], shape (N, 2)."""
-        return feedforward(self.feedforward, self.reference_rows, self.h, self.robot)
+        rows = np.hstack([self.reference, twist])
+        object.__setattr__(self, "reference_rows", rows)
+        object.__setattr__(self, "u_ff", feedforward(self.feedforward, rows, self.h, self.robot))
 
     @property
     def n_steps(self) -> int:

@@ -176,13 +176,12 @@ def principled_starts(scenario, textbook=None, tuned=None, problem=None,
     if textbook is None:
         textbook = kanayama.scenario_textbook_gains(scenario, standstill=True)
     if tuned is None:
-        tuned = kanayama.tune_kanayama(scenario, textbook=textbook).gains
+        tuned = kanayama.tune_kanayama(scenario, textbook=textbook, problem=problem).gains
     laws = (("kanayama_textbook", textbook), ("kanayama_tuned", tuned))
     if kind == "tracking_error_kanayama":
         return out + [(label, kanayama.kanayama_gain_matrix(g, scenario.robot))
                       for label, g in laws]
-    v, _ = scenario.trajectory.twist(scenario.times)
-    v_bar = float(np.mean(v))
+    v_bar = float(np.mean(problem.reference_twist[:, 0]))
     return out + [(f"{label}_linearised",
                    kanayama.linearised_kanayama_matrix(g, v_bar, scenario.robot))
                   for label, g in laws]

@@ -28,32 +28,22 @@ results compare on one scale.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import minimize
 
 from .adjoint import value_and_grad
 from .ensemble import EnsembleObjective, held_out_report, member_problems
-from .costate import costate_gradient
 from .gains import Gains, write_gains
-from .optim import NonFiniteError, batched_projected_lbfgs, check_finite
+from .optim import NonFiniteError, batched_projected_lbfgs
+from .paper_method import PAPER_GD_STEP, default_step, paper_gradient_descent  # noqa: F401
 from .rollout import Problem, cost, metrics, simulate
 from .starts import principled_starts
+from .synthesis_result import SynthesisError, SynthesisResult  # noqa: F401
 
 DEFAULT_ITERATIONS = {"lbfgs": 300, "paper_gd": 5000, "paper_vectorized": 5000}
-# epsilon of (18). The paper gives none. On the Sec. IV scenario from K0 = 1e-6 the
-# fixed-step iteration is chaotic from 3e-8 up: J jumps to ~1e4 within a few steps, and
-# whether it comes back down depends on last-bit rounding (at 5e-8 after 5000 steps:
-# J = 67.6 by paper_gd, 10533 by paper_vectorized, whose update is the same up to
-# rounding). 2e-8 descends steadily and gives the same J to 1e-14 under either memory
-# layout of the rollout, so it is the default (README, "Reproducing Sec. IV").
-# paper_vectorized's gradient carries the r/2 of (9) that M^T of (18) omits, so its
-# default is the same step times 2/r.
-PAPER_GD_STEP = 2e-8
-
-
 #: Pruning of the multi-start L-BFGS (:func:`optim.batched_projected_lbfgs`): a start still
 #: above PRUNE_RATIO times the best after PRUNE_AFTER iterations stops. Pruning earlier
 #: (10 iterations, 2x) saved 25 % of the paper scenario's time but lost the best basin on
@@ -82,137 +72,6 @@ def default_starts(members: int = 1) -> int:
     robot, 32 over 32 members, 16 over 64 or more.
     """
     return max(MIN_STARTS, START_BUDGET // max(1, int(members)))
-
-
-def default_step(method: str, robot) -> float:
-    """Return the default ``epsilon`` of the paper methods (see :data:`PAPER_GD_STEP`)."""
-    return PAPER_GD_STEP if method == "paper_gd" else PAPER_GD_STEP * 2.0 / robot.wheel_radius
-
-
-class SynthesisError(RuntimeError):
-    """The synthesis failed (non-finite cost or gradient, diverging iterates)."""
-
-
-@dataclass
-class SynthesisResult:
-    """
-    Outcome of a synthesis run.
-
-    ``cost_history`` holds the best J after each iteration (index 0: the
-    starting gain); ``rollouts`` counts closed-loop simulations (one per gain
-    per cost evaluation, each with its gradient pass).
-    """
-
-    K: np.ndarray
-    J: float
-    initial_J: float
-    method: str
-    iterations: int
-    rollouts: int
-    wall_s: float
-    converged: bool
-    cost_history: list = field(default_factory=list)
-    message: str = ""
-    start_costs: list = field(default_factory=list)
-    start_initial_costs: list = field(default_factory=list)
-    #: labels of the starts whose J is in ``start_initial_costs`` (``initial_gain`` first)
-    start_labels: list = field(default_factory=list)
-    #: ensemble synthesis only: the objective and the held-out report
-    #: (:func:`ensemble.held_out_report`); J, initial_J, cost_history are then the objective's
-    ensemble: dict | None = None
-    #: what ``message`` says, as data (:func:`synthesize`): ``start_costs`` (label -> J of
-    #: each principled start), ``gain_bound``, ``gain_bound_raised``, ``clipped_starts``,
-    #: ``kanayama_twist_J`` (None unless computed), ``above_kanayama``, ``no_start_improved``
-    report: dict = field(default_factory=dict)
-    #: the compiled Problem the result was computed on (:func:`synthesize`)
-    problem: Problem | None = None
-
-    def summary(self, problem: Problem) -> dict:
-        """Return the JSON summary printed by ``ddmr-synthesize --json``."""
-        m = metrics(problem, self.K)
-        out = {"J": m["J"], "initial_J": self.initial_J, "E": m["E"],
-               "final_position_error": m["final_position_error"],
-               "max_wheel_speed": m["max_wheel_speed"], "K": self.K.tolist(),
-               "features": problem.features.kind, "observed": list(problem.features.observed),
-               "saturation": problem.saturation, "method": self.method,
-               "iterations": self.iterations, "rollouts": self.rollouts, "wall_s": self.wall_s,
-               "converged": self.converged, "message": self.message,
-               "cost_history": [float(c) for c in self.cost_history]}
-        if self.ensemble is not None:
-            out["ensemble"] = self.ensemble
-        return out
-
-
-def _check_finite(J, grad, what):
-    try:
-        check_finite(J, grad, what)
-    except NonFiniteError as exc:
-        raise SynthesisError(str(exc)) from None
-
-
-# --------------------------------------------------------------------------- paper methods
-
-def paper_gradient_descent(problem: Problem, K0, step: float, tolerance: float,
-                           max_iterations: int, gain_bound: float, vectorized: bool = False,
-                           R: float = 0.0, progress=None) -> SynthesisResult:
-    """
-    Run Steps 0-6 of Sec. III-C (``vectorized=False``) or Sec. III-A (``vectorized=True``).
-
-    Parameters
-    ----------
-    problem : Problem
-        The compiled scenario (:meth:`rollout.Problem.from_scenario`).
-    K0 : ndarray (2, m)
-        Starting gain (the paper: ``1e-6`` in every entry).
-    step : float
-        ``epsilon`` of (18).
-    tolerance : float
-        ``delta`` of Step 5: stop as soon as ``J(K_i) <= delta``.
-    max_iterations : int
-        Iteration cap (the last iterate is reported when it is reached).
-    gain_bound : float
-        ``K0`` and every step are projected on the box ``|K_ij| <= gain_bound``.
-    vectorized : bool
-        Sec. III-A (objective ``J + R t_f |K|^2``) instead of Sec. III-C.
-    R : float
-        ``paper_vectorized`` only: weight of ``kbar^T R kbar`` in (10).
-    progress : callable or None
-        ``progress(iteration, objective, rollouts)`` after each iteration.
-
-    """
-    t0 = time.perf_counter()
-    K = np.clip(np.array(K0, dtype=float), -gain_bound, gain_bound)
-    t_f = problem.n_steps * problem.h
-    r = problem.robot.wheel_radius
-    history, converged, rollouts = [], False, 0
-    for i in range(max_iterations + 1):
-        J, MT, _ = costate_gradient(problem, K)
-        rollouts += 1
-        J = float(J[0])
-        if vectorized:
-            grad = 0.5 * r * MT[0] + 2.0 * R * t_f * K
-            objective = J + R * t_f * float(np.sum(K * K))
-        else:
-            grad = MT[0]
-            objective = J
-        _check_finite(J, grad, "paper method")
-        history.append(objective)
-        if progress is not None:
-            progress(i, objective, rollouts)
-        if J <= tolerance:  # Step 5
-            converged = True
-            break
-        if i == max_iterations:
-            break
-        K = np.clip(K - step * grad, -gain_bound, gain_bound)  # Step 6, projected on the box
-    method = "paper_vectorized" if vectorized else "paper_gd"
-    msg = (f"J <= delta = {tolerance} after {i} iterations" if converged
-           else f"stopped at max_iterations = {max_iterations} (J > delta = {tolerance})")
-    # report the last iterate, as the paper's iteration does (Step 5/6 returns K_i)
-    return SynthesisResult(K=K, J=history[-1] if not vectorized else J, initial_J=history[0],
-                           method=method, iterations=i, rollouts=rollouts,
-                           wall_s=time.perf_counter() - t0, converged=converged,
-                           cost_history=history, message=msg)
 
 
 # --------------------------------------------------------------------------- batched L-BFGS
@@ -333,7 +192,7 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
 
 # --------------------------------------------------------------------------- entry point
 
-def _kanayama_comparison(scenario, starts) -> float | None:
+def _kanayama_comparison(scenario, problem: Problem, starts) -> float | None:
     """
     Return the J of tuned Kanayama's own law, for ``tracking_error_kanayama`` (or None).
 
@@ -347,7 +206,7 @@ def _kanayama_comparison(scenario, starts) -> float | None:
         return None
     if scenario.feedforward_mode == "twist":
         return None
-    twist = Problem.from_scenario(scenario.with_changes(feedforward="twist"))
+    twist = dataclasses.replace(problem, feedforward="twist")  # u_ff follows (Problem)
     return float(metrics(twist, tuned)["J"])
 
 
@@ -408,7 +267,7 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
         problems = None if cfg.ensemble is None else member_problems(scenario, problem)
         objective = (None if cfg.ensemble is None
                      else EnsembleObjective(problem, cfg.ensemble, problems=problems))
-        extra = principled_starts(scenario) if starts is None else list(starts)
+        extra = principled_starts(scenario, problem=problem) if starts is None else list(starts)
         bound, clipped = start_box(scenario, extra)
         if n_starts is None:
             n_starts = cfg.n_starts
@@ -434,7 +293,8 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
             if clipped:
                 result.message += (f"; starts clipped to synthesis.gain_bound = {bound:.6g}: "
                                    + ", ".join(clipped))
-            J_kan = None if objective is not None else _kanayama_comparison(scenario, extra)
+            J_kan = (None if objective is not None
+                     else _kanayama_comparison(scenario, problem, extra))
             if J_kan is not None:  # (the ensemble's J is another quantity)
                 report.update(kanayama_twist_J=J_kan, above_kanayama=bool(result.J > J_kan))
                 result.message += f"; tuned Kanayama's law (twist feed-forward) J = {J_kan:.6g}"

@@ -1,8 +1,8 @@
 """
 Helpers of the whole suite that need no ROS: paths and scenario files.
 
-Imported by ``test/core`` and ``test/ros`` alike (``conftest.py`` puts this folder on
-``sys.path``).
+Imported by ``test/core`` and ``test/ros`` alike (pytest's ``pythonpath`` in ``setup.cfg``
+puts this folder on the path).
 """
 from __future__ import annotations
 

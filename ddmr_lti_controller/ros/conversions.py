@@ -15,10 +15,10 @@ from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
 
 from ..constants import NS_PER_S
-from .params import MAX_NAME_LENGTH
+from .param_table import MAX_NAME_LENGTH
 from .path_message import PathMessageError, parse_path
 from .. import model
-from ..controller import quaternion_yaws
+from ..odometry import quaternion_yaws
 from ..reference import ReferenceError, TimedReference
 
 
@@ -42,7 +42,7 @@ def odometry_values(msg: Odometry) -> np.ndarray:
     """
     Return the 13 numbers of an odometry message that the controller checks.
 
-    In the order of :data:`ddmr_lti_controller.controller.ODOMETRY_FIELDS`: position
+    In the order of :data:`ddmr_lti_controller.odometry.ODOMETRY_FIELDS`: position
     (x, y, z) [m], orientation quaternion (x, y, z, w), linear (x, y, z) [m/s] and
     angular (x, y, z) [rad/s] twist.
     """

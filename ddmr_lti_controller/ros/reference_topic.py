@@ -41,7 +41,7 @@ from . import conversions as cv
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from . import serialized_take
-from .params import MAX_NAME_LENGTH
+from .param_table import MAX_NAME_LENGTH
 from .path_message import serialized_size_bound
 from .qos import latched_qos
 from .throttle import Throttled

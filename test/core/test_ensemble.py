@@ -17,8 +17,8 @@ from ddmr_lti_controller.ensemble import (EnsembleObjective, draw_members, evalu
                                           held_out_report, member_problems, risk_weights)
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.rollout import Plant, Problem, cost, simulate
-from ddmr_lti_controller.scenario import (ScenarioError, load_scenario, loads_scenario,
-                                          parse_ensemble)
+from ddmr_lti_controller.scenario import ScenarioError, load_scenario, loads_scenario
+from ddmr_lti_controller.scenario_file import parse_ensemble
 from ddmr_lti_controller.synthesis import synthesize
 from ddmr_lti_controller.tools import cli
 from helpers import PAPER, SUITE

@@ -1,4 +1,6 @@
 """The compiled evaluation (kernel) against its NumPy reference, map by map."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -155,7 +157,7 @@ def test_kernel_rejects_a_gain_of_the_wrong_shape():
 def test_a_diverging_rollout_gives_a_non_finite_cost_not_an_exception():
     """Huge gains can overflow; the optimiser then sees inf or nan (optim.NonFiniteError)."""
     problem = problem_for(Features("pose"), h=0.4)
-    problem = Problem(**{**problem.__dict__, "q0": np.array([1e300, -1e300, 1e300])})
+    problem = dataclasses.replace(problem, q0=np.array([1e300, -1e300, 1e300]))
     J, G = value_and_grad(problem, np.full((2, 3), 1e10))
     J_ref, _ = numpy_value_and_grad(problem, np.full((2, 3), 1e10))
     assert not np.isfinite(J[0]) and not np.isfinite(J_ref[0])

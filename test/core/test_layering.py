@@ -44,9 +44,9 @@ def test_the_simulator_core_imports_no_ros():
 
 #: The project modules each node loads, exactly: a new import into a node is a decision.
 CORE_OF = {"constants", "controller", "features", "feedforward", "gains", "kanayama", "model",
-           "reference", "rollout", "scenario", "trajectory", "validation"}
-ROS_OF = {"ros", "ros.conversions", "ros.parameter_service", "ros.params", "ros.path_message",
-          "ros.qos", "ros.run", "ros.throttle"}
+           "odometry", "reference", "rollout", "scenario", "trajectory", "validation"}
+ROS_OF = {"ros", "ros.conversions", "ros.param_table", "ros.parameter_service", "ros.params",
+          "ros.path_message", "ros.qos", "ros.run", "ros.throttle"}
 NODE_MODULES = {
     "ddmr_lti_controller.ros.controller_node": CORE_OF | {"resources"} | ROS_OF | {
         "ros.controller_node", "ros.command_output", "ros.gains_reload",
@@ -100,3 +100,14 @@ def test_core_tests_import_no_ros():
                 assert not imported.startswith("ddmr_lti_controller.ros"), (name, imported)
                 assert (not imported.startswith("ddmr_sim")
                         or imported in ("ddmr_sim", "ddmr_sim.simulator")), (name, imported)
+
+
+def test_no_test_or_benchmark_edits_the_import_path():
+    """The paths are pytest's ``pythonpath`` (setup.cfg) and ``bench`` is a package."""
+    edit = "sys.path" + ".insert"  # (so that this file does not name it)
+    for folder in ("test", "bench"):
+        for base, _, files in os.walk(os.path.join(REPO, folder)):
+            for name in files:
+                if name.endswith(".py"):
+                    with open(os.path.join(base, name), encoding="utf-8") as fh:
+                        assert edit not in fh.read(), os.path.join(base, name)

@@ -37,7 +37,8 @@ from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterValue  # noqa
 from rcl_interfaces.srv import (DescribeParameters, GetParameters, SetParameters,  # noqa: E402
                                 SetParametersAtomically)
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import QoSProfile  # noqa: E402
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
+                       ReliabilityPolicy)
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
@@ -413,12 +414,22 @@ def test_an_odometry_stamp_years_ahead_does_not_become_the_time_base(
 # ------------------------------------------------------------------------- 8. synthesize
 
 def test_fifty_simultaneous_synthesize_calls_are_all_answered(client, tmp_path, home, procs):
+    """
+    Fifty callers at once: the server answers every one (a queue of 10 requests did not).
+
+    Each caller keeps up to 100 replies: every client's reply reader receives every reply
+    and drops the oldest beyond its depth, and a loaded test process may read them later
+    than the server's 10 ms pacing; what a caller loses that way is the caller's queue,
+    not the server's (``bench/bench_hostile.py`` measures callers with the default 10).
+    """
     ns = namespace("synth")
     scenario = write_scenario(tmp_path, duration=8.0, n_starts=16)
     p = start_node(procs, tmp_path, home, "gain_synthesis", ns, f"scenario_file:={scenario}",
                    f"gains_file:={tmp_path / 'gains.yaml'}")
-    clients = [client.node.create_client(Trigger, f"{ns}/gain_synthesis/synthesize")
-               for _ in range(50)]
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,  # the services' default, deeper
+                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    clients = [client.node.create_client(Trigger, f"{ns}/gain_synthesis/synthesize",
+                                         qos_profile=qos) for _ in range(50)]
     assert client.spin_until(lambda: all(c.service_is_ready() for c in clients))
     client.spin_until(lambda: False, 1.0)  # let the server match every reply reader too
     futures = [c.call_async(Trigger.Request()) for c in clients]

@@ -85,12 +85,12 @@ def test_every_numeric_parameter_has_an_enforced_range(ros_context, cls):
         assert name in str(info.value)
 
 
-def test_readme_tables_are_generated_from_the_tables():
-    path = os.path.join(REPO, "README.md")
+def test_the_docs_tables_are_generated_from_the_tables():
+    path = os.path.join(REPO, "docs", "nodes.md")
     text = open(path, encoding="utf-8").read()
     assert readme_with_tables(text) == text, (
-        "README parameter tables differ from ddmr_lti_controller/ros/params.py; run "
-        "`.venv/bin/python -m ddmr_lti_controller.ros.params --write README.md`")
+        "docs/nodes.md parameter tables differ from ddmr_lti_controller/ros/params.py; run "
+        "`.venv/bin/python -m ddmr_lti_controller.ros.params --write docs/nodes.md`")
     for table in TABLES:
         for p in table:
             assert f"| `{p.name}` |" in text
