@@ -10,7 +10,7 @@ scenario's h = 0.4 s), four controllers are judged on the same 500 held-out memb
   :data:`TRAIN_MEMBERS` members with the objective ``mean`` (the nominal robot is member 0);
 - ``ensemble K``: the same ensemble with the objective ``cvar`` at ``alpha = 0.1`` (the
   mean of the worst 10 %), the recipe the goals below are set for: on the circle the mean
-  objective leaves rare held-out members far above the rest (see the README);
+  objective leaves rare held-out members far above the rest (see docs/synthesis.md);
 - ``Kanayama tuned``: Kanayama's nonlinear law with gains tuned on the nominal J;
 - ``Kanayama textbook``: the same law with the textbook gains.
 

@@ -58,7 +58,7 @@ JSTAR = {"chunk_iterations": 2500, "max_chunks": 6, "rel_stop": 1e-3}
 JSTAR_ZERO = 1e-6  # J* below this is "zero": J/J* is not reported
 KANAYAMA_TUNING = {"n_starts": 8, "seed": 0, "max_iterations": 200}
 ZETA, A = 0.7, 1.0  # textbook Kanayama gains (point: v_r = 0, only k_x = 2 zeta a acts)
-#: Goals of the benchmark (README)
+#: Goals of the benchmark (docs/benchmarks.md)
 GOAL_RATIO = 1.10      # lti_error_kanayama J / J* on every offset and heading_90 case
 GOAL_NOISE_RISE = 0.20  # mean J under odometry noise at most 20 % above the noise-free J
 

@@ -1,5 +1,5 @@
 """
-Reproduce Sec. IV of the paper with every synthesis method; write the README table and Fig. 3.
+Reproduce Sec. IV of the paper with every method; write bench/results/reproduction.md, Fig. 3.
 
 Writes bench/results/reproduction.md, bench/results/reproduction.json and
 docs/fig3_<method>.png.

@@ -28,8 +28,8 @@ except _metadata.PackageNotFoundError:  # pragma: no cover - running from an uni
 _EXPORTS = {
     "Scenario": "scenario", "ScenarioError": "scenario", "load_scenario": "scenario",
     "loads_scenario": "scenario",
-    "synthesize": "synthesis", "run_synthesis": "synthesis", "SynthesisResult": "synthesis",
-    "SynthesisError": "synthesis",
+    "synthesize": "synthesis", "run_synthesis": "synthesis",
+    "SynthesisResult": "synthesis_result", "SynthesisError": "synthesis_result",
     "Gains": "gains", "GainsFileError": "gains", "load_gains": "gains", "write_gains": "gains",
     "ControllerCore": "controller",
     "RobotParams": "model", "Features": "features", "Problem": "rollout", "metrics": "rollout",

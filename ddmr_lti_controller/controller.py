@@ -176,6 +176,12 @@ class ControllerCore:
         self.stamp_lead_ns = None if stamp_lead is None else round(float(stamp_lead) * NS_PER_S)
         self._anchor: Optional[tuple] = None  # (stamp_ns, [x, y]) of the speed guard
 
+    def describe(self) -> str:
+        """One line: K, the features, the saturation and the wheel limit."""
+        return (f"{self.K.tolist()}, features {self.features.kind} "
+                f"{list(self.features.observed)}, saturation {self.saturation}, "
+                f"u_max={self.robot.max_wheel_speed} rad/s")
+
     @property
     def needs_reference(self) -> bool:
         """Tell whether the law in force uses a reference (and holds still without one)."""

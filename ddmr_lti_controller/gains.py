@@ -86,8 +86,11 @@ class Gains:
         The file's features, saturation and robot replace the scenario's (the initial pose,
         trajectory, horizon and weights stay).
         """
+        synthesis = ({} if self.features == scenario.features
+                     else {"initial_gain": None})  # a K0 of the scenario's own map
         return scenario.with_changes(features=self.features, saturation=self.saturation,
-                                     robot=self.robot, feedforward=self.feedforward)
+                                     robot=self.robot, feedforward=self.feedforward,
+                                     synthesis=synthesis)
 
     def mismatches(self, features: Features, robot: RobotParams, control_period: float,
                    feedforward: str | None = None) -> list:

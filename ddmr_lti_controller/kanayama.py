@@ -533,7 +533,7 @@ def tune_kanayama(scenario, n_starts: int = 8, seed: int = 0, gain_upper=None,
     """
     t0 = time.perf_counter()
     problem = Problem.from_scenario(scenario) if problem is None else problem
-    v_ref, w_ref = problem.reference_twist.T  # the twist at t_k, sampled once
+    v_ref, w_ref = problem.reference_rows[:, 3:5].T  # the twist at t_k, sampled once
     upper = default_gain_upper(scenario) if gain_upper is None else np.asarray(gain_upper, float)
     tb = scenario_textbook_gains(scenario) if textbook is None else np.asarray(textbook, float)
     if gradient == "adjoint":

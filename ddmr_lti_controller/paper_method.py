@@ -20,7 +20,7 @@ from .synthesis_result import SynthesisResult, _check_finite
 # whether it comes back down depends on last-bit rounding (at 5e-8 after 5000 steps:
 # J = 67.6 by paper_gd, 10533 by paper_vectorized, whose update is the same up to
 # rounding). 2e-8 descends steadily and gives the same J to 1e-14 under either memory
-# layout of the rollout, so it is the default (README, "Reproducing Sec. IV").
+# layout of the rollout, so it is the default (docs/paper.md).
 # paper_vectorized's gradient carries the r/2 of (9) that M^T of (18) omits, so its
 # default is the same step times 2/r.
 PAPER_GD_STEP = 2e-8

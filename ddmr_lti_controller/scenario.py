@@ -46,6 +46,29 @@ class ScenarioError(ValueError):
     """A scenario (or gains) document is invalid; the message names the key path."""
 
 
+def check_horizon(duration, control_period) -> int:
+    """
+    Return ``N``, the number of control periods in ``duration`` [s].
+
+    ``duration`` must be a whole number (>= 1) of ``control_period`` [s], at most
+    :data:`MAX_STEPS` of them; else :class:`ScenarioError` naming ``duration``.
+    """
+    h, duration = float(control_period), float(duration)
+    if not (math.isfinite(h) and h > 0.0):
+        _fail("control_period", f"must be > 0, got {h}")
+    n = duration / h
+    if not math.isfinite(n) or n > MAX_STEPS + 1:
+        _fail("duration", f"{duration} s / {h} s = {n:.6g} steps exceeds the limit of "
+                          f"{MAX_STEPS}")
+    if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
+        _fail("duration", f"{duration} s is not a whole number (>= 1) of control periods "
+                          f"of {h} s")
+    if round(n) > MAX_STEPS:
+        _fail("duration",
+              f"{duration} s / {h} s = {round(n)} steps exceeds the limit of {MAX_STEPS}")
+    return int(round(n))
+
+
 @dataclass(frozen=True)
 class SynthesisConfig:
     """
@@ -138,19 +161,7 @@ class Scenario:
         a whole number of control periods, at most :data:`MAX_STEPS`; vectors of the
         right size; known modes; an ``initial_gain`` of the features' size inside the box.
         """
-        h, duration = float(self.control_period), float(self.duration)
-        if not (math.isfinite(h) and h > 0.0):
-            _fail("control_period", f"must be > 0, got {h}")
-        n = duration / h
-        if not math.isfinite(n) or n > MAX_STEPS + 1:
-            _fail("duration", f"{duration} s / {h} s = {n:.6g} steps exceeds the limit of "
-                              f"{MAX_STEPS}")
-        if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
-            _fail("duration", f"{duration} s is not a whole number (>= 1) of control periods "
-                              f"of {h} s")
-        if round(n) > MAX_STEPS:
-            _fail("duration",
-                  f"{duration} s / {h} s = {round(n)} steps exceeds the limit of {MAX_STEPS}")
+        check_horizon(self.duration, self.control_period)
         for name, low in (("initial_pose", None), ("P", 0.0), ("Q", 0.0)):
             v = np.asarray(getattr(self, name), dtype=float)
             below = low is not None and bool(np.any(v < low))
@@ -211,10 +222,9 @@ class Scenario:
         ``synthesis`` fields may be passed as ``synthesis={...}``.
         """
         syn = changes.pop("synthesis", None)
-        out = replace(self, **changes)
-        if syn is not None:
-            out = replace(out, synthesis=replace(out.synthesis, **syn))
-        return out
+        if syn is not None:  # one new Scenario, checked once with all the changes
+            changes["synthesis"] = replace(self.synthesis, **syn)
+        return replace(self, **changes)
 
 
 def _fail(path: str, message: str):

@@ -19,7 +19,7 @@ import yaml
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .feedforward import FEEDFORWARD_MODES
 from .model import ROBOT_RANGES, SATURATION_MODES, RobotParams
-from .scenario import METHODS, Scenario, ScenarioError, SynthesisConfig, _fail
+from .scenario import METHODS, Scenario, ScenarioError, SynthesisConfig, _fail, check_horizon
 from .trajectory import (TRAJECTORY_TYPES, Circle, FigureEight, Line, Point, Samples, Trajectory,
                          load_samples_csv)
 from .validation import MAX_MAGNITUDE, number, yaml_error_summary
@@ -312,6 +312,7 @@ def parse_scenario(doc, source: str | None = None) -> Scenario:
     q0 = _vector(doc["initial_pose"], "initial_pose", 3)
     duration = _number(doc["duration"], "duration", positive=True)
     h = _number(doc["control_period"], "control_period", positive=True)
+    check_horizon(duration, h)  # before anything else is read (Scenario checks it again)
     P, Q = parse_weights(doc["weights"])
     features, saturation, feedforward = parse_feedback(doc.get("feedback", {}))
     synthesis = parse_synthesis(doc.get("synthesis", {}), n_features=features.dim,

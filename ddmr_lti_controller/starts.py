@@ -181,7 +181,7 @@ def principled_starts(scenario, textbook=None, tuned=None, problem=None,
     if kind == "tracking_error_kanayama":
         return out + [(label, kanayama.kanayama_gain_matrix(g, scenario.robot))
                       for label, g in laws]
-    v_bar = float(np.mean(problem.reference_twist[:, 0]))
+    v_bar = float(np.mean(problem.reference_rows[:, 3]))  # v_r at t_k
     return out + [(f"{label}_linearised",
                    kanayama.linearised_kanayama_matrix(g, v_bar, scenario.robot))
                   for label, g in laws]

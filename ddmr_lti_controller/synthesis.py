@@ -262,7 +262,9 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
     max_it = max_iterations or cfg.max_iterations or DEFAULT_ITERATIONS[method]
     if method != "lbfgs" and cfg.ensemble is not None:
         raise SynthesisError(f"synthesis.ensemble needs method lbfgs, not {method}")
-    report: dict = {}
+    report: dict = {"initial_J_of_starts": {}, "gain_bound": scenario.gain_bound,
+                    "gain_bound_raised": False, "clipped_starts": [], "kanayama_twist_J": None,
+                    "above_kanayama": False, "no_start_improved": False}
     if method == "lbfgs":
         problems = None if cfg.ensemble is None else member_problems(scenario, problem)
         objective = (None if cfg.ensemble is None
@@ -284,7 +286,7 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
         report.update(result.report, gain_bound=bound,
                       gain_bound_raised=bound != scenario.gain_bound,
                       clipped_starts=list(clipped), kanayama_twist_J=None, above_kanayama=False,
-                      start_costs=dict(zip(labels, result.start_initial_costs)))
+                      initial_J_of_starts=dict(zip(labels, result.start_initial_costs)))
         if extra:
             result.message += "; principled starts: " + ", ".join(
                 f"{label} J = {J:.6g}" for label, J in zip(labels, result.start_initial_costs))

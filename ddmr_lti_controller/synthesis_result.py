@@ -40,9 +40,10 @@ class SynthesisResult:
     #: ensemble synthesis only: the objective and the held-out report
     #: (:func:`ensemble.held_out_report`); J, initial_J, cost_history are then the objective's
     ensemble: dict | None = None
-    #: what ``message`` says, as data (:func:`synthesize`): ``start_costs`` (label -> J of
-    #: each principled start), ``gain_bound``, ``gain_bound_raised``, ``clipped_starts``,
-    #: ``kanayama_twist_J`` (None unless computed), ``above_kanayama``, ``no_start_improved``
+    #: what ``message`` says, as data (:func:`synthesize`; the same keys for every method):
+    #: ``initial_J_of_starts`` (label -> J of ``initial_gain`` and each principled start),
+    #: ``gain_bound``, ``gain_bound_raised``, ``clipped_starts``, ``kanayama_twist_J``
+    #: (None unless computed), ``above_kanayama``, ``no_start_improved``
     report: dict = field(default_factory=dict)
     #: the compiled Problem the result was computed on (:func:`synthesize`)
     problem: Problem | None = None

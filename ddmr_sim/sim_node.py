@@ -2,28 +2,18 @@
 The ``epuck_sim`` node: a kinematic e-puck that closes the loop over DDS.
 
 Subscribes ``cmd_vel`` (Twist, or TwistStamped with ``use_stamped``; ``linear.x``
-[m/s] and ``angular.z`` [rad/s]), steps :class:`ddmr_sim.simulator.Simulator`
-and publishes ``odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, the applied body
-twist, the noise's covariance). Service ``~/reset`` (std_srvs/Trigger). Parameters:
+[m/s] and ``angular.z`` [rad/s]), steps :class:`ddmr_sim.simulator.Simulator` (whose
+docstring gives the two modes) and publishes ``odom`` (nav_msgs/Odometry, ``odom`` ->
+``base_link``, the applied body twist, the noise's covariance); in lockstep also
+``/clock``. Service ``~/reset`` (std_srvs/Trigger). Parameters:
 :data:`ddmr_lti_controller.ros.params.SIMULATOR`.
 
-real time (``lockstep: false``)
-    A tick thread of the node's own at ``rate`` Hz (steady clock): each tick integrates
-    the elapsed time (at most ``max_time_step``; late ticks are reported) and publishes
-    one odometry message stamped with the node clock, both clocks read at one instant.
-    No command for ``cmd_timeout`` s stops the wheels. The ticks do not share a thread
-    with the executor, and ``cmd_vel`` keeps only the newest command (keep-last 1, as a
-    motor driver does): the subscription is raw, its callback only keeps the newest bytes
-    and their arrival time, and the tick deserialises that one command. A flood of
-    commands costs the executor a take per message and cannot delay the odometry.
-lockstep (``lockstep: true``)
-    Each command advances exactly one ``control_period`` and publishes one odometry
-    message stamped ``k h`` (simulated time, also on ``/clock``). With ``use_stamped`` a
-    command must carry the stamp of the current odometry (else it is dropped, so a late
-    answer to a re-published odometry adds no step). Until the first command the initial
-    odometry is re-published every :data:`INITIAL_REPUBLISH_PERIOD`; with ``use_stamped``
-    a step no command answered for :data:`STALL_REPUBLISH_PERIOD` is re-published too,
-    so a restarted controller picks the loop up.
+In real time the ticks run on a thread of their own and ``cmd_vel`` keeps only the
+newest command (:mod:`ddmr_sim.realtime`), so a flood of commands cannot delay the
+odometry. In lockstep each command is a step; until the first command the initial
+odometry is re-published every :data:`INITIAL_REPUBLISH_PERIOD`, and with
+``use_stamped`` a step no command answered for :data:`STALL_REPUBLISH_PERIOD` is
+re-published too, so a restarted controller picks the loop up.
 """
 from __future__ import annotations
 
@@ -39,13 +29,14 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from ddmr_lti_controller.model import RobotParams, wheels_to_twist
+from ddmr_lti_controller.model import wheels_to_twist
 from ddmr_lti_controller.ros import conversions as cv
 from ddmr_lti_controller.ros.params import SIMULATOR
 from ddmr_lti_controller.ros.qos import reliable_qos
 from ddmr_lti_controller.ros.run import GuardedNode, run_node, survive_fault
 from ddmr_lti_controller.ros.throttle import Throttled
 
+from .realtime import NewestBytes, SteadyStamps, TickThread
 from .simulator import Simulator
 
 NODE_NAME = "epuck_sim"
@@ -67,7 +58,7 @@ class EpuckSimNode(GuardedNode):
         super().__init__(node_kwargs.pop("node_name", NODE_NAME), **node_kwargs)
         self._start_limits: dict = {}  # values at start of the limits that may only be lowered
         self._lock = threading.RLock()  # the simulator: the tick thread and the callbacks
-        self._stop_ticks, self._ticker = threading.Event(), None
+        self._ticker, self._stamps = None, SteadyStamps()  # real time: ticks, their stamps
         self._warn_command = Throttled(self.get_logger(), WARN_THROTTLE)
         self._warn_late = Throttled(self.get_logger(), LATE_WARN_THROTTLE)
         self.add_on_set_parameters_callback(
@@ -82,10 +73,7 @@ class EpuckSimNode(GuardedNode):
         self._lockstep, self._use_stamped = bool(p["lockstep"]), bool(p["use_stamped"])
         for name, attribute in NODE_RUNTIME.items():
             setattr(self, attribute, p[name])
-        self.sim = Simulator(RobotParams(p["wheel_radius"], p["wheel_base"], p["max_wheel_speed"]),
-                             p["saturation"], p["initial_pose"], p["control_period"], p["rate"],
-                             p["max_time_step"], p["cmd_timeout"], p["odom_noise"], p["seed"],
-                             p["wheel_radius_scale"], p["wheel_base_scale"])
+        self.sim = Simulator.from_settings(p)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         # lockstep + use_stamped: answers to older odometry dropped
         self.stale_commands = 0
@@ -97,47 +85,33 @@ class EpuckSimNode(GuardedNode):
             if self._lockstep else None
         # lockstep: every command is a step; real time: only the newest command counts
         self._cmd_type = TwistStamped if self._use_stamped else Twist
-        self._newest = None  # real time: (bytes, time.monotonic()) of the newest command
-        self._newest_lock = threading.Lock()  # the hand-off between the two threads
-        if self._lockstep:
-            self._cmd_sub = self.create_subscription(self._cmd_type, "cmd_vel",
-                                                     self._on_cmd_vel, reliable_qos())
-        else:
-            self._cmd_sub = self.create_subscription(self._cmd_type, "cmd_vel",
-                                                     self._on_raw_command, reliable_qos(1),
-                                                     raw=True)
+        self._newest = NewestBytes()  # real time: the newest command, executor -> tick
+        on_cmd, depth = ((self._on_cmd_vel, 10) if self._lockstep else (self._on_raw_command, 1))
+        self._cmd_sub = self.create_subscription(self._cmd_type, "cmd_vel", on_cmd,
+                                                 reliable_qos(depth), raw=not self._lockstep)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         wall = Clock(clock_type=ClockType.STEADY_TIME)  # never our own /clock
         if self._lockstep:
-            self._step_timer = None
             self._republish_timer = self.create_timer(INITIAL_REPUBLISH_PERIOD, self._republish,
                                                       clock=wall)
             self._publish_step()
         else:
             self._republish_timer = None
-            self._ticker = threading.Thread(target=self._tick_loop, name="epuck_sim_ticks",
-                                            daemon=True)
+            self._ticker = TickThread(lambda: self.sim.period, self._on_tick, self._lock,
+                                      self.context.ok, lambda exc: survive_fault(self, exc),
+                                      "epuck_sim_ticks")
             self._ticker.start()
         mode = (f"lockstep, h={self.sim.control_period} s" if self._lockstep
                 else f"real time, {p['rate']} Hz")
-        self.get_logger().info(
-            f"e-puck simulator ready ({mode}); r={p['wheel_radius']} m, l={p['wheel_base']} m, "
-            f"u_max={p['max_wheel_speed']} rad/s, saturation={p['saturation']}, "
-            f"initial pose={list(p['initial_pose'])}"
-            + ("" if self.sim.plant is None else
-               f"; plant mismatch: wheel radii x{list(p['wheel_radius_scale'])}, wheel base "
-               f"x{p['wheel_base_scale']}"))
+        self.get_logger().info(f"e-puck simulator ready ({mode}); {self.sim.describe()}")
 
     def _on_parameters_set(self, params) -> None:
-        with self._lock:
-            self._apply_parameters(params)
-
-    def _apply_parameters(self, params) -> None:
         changes = {p.name: p.value for p in params}
-        self.sim.update(**{k: v for k, v in changes.items() if k in Simulator.RUNTIME})
-        for name, attribute in NODE_RUNTIME.items():
-            if name in changes:
-                setattr(self, attribute, changes[name])
+        with self._lock:
+            self.sim.update(**{k: v for k, v in changes.items() if k in Simulator.RUNTIME})
+            for name, attribute in NODE_RUNTIME.items():
+                if name in changes:
+                    setattr(self, attribute, changes[name])
 
     def fail_safe(self, reason: str) -> None:
         """After a fault in a callback: the wheels stop until the next valid command."""
@@ -145,10 +119,8 @@ class EpuckSimNode(GuardedNode):
             self.sim.stop()
 
     def destroy_node(self):
-        with self._lock:  # a tick in progress ends first; none starts after this
-            self._stop_ticks.set()
-        if self._ticker is not None:
-            self._ticker.join(timeout=5.0)
+        if self._ticker is not None:  # a tick in progress ends first; none starts after this
+            self._ticker.stop()
         return super().destroy_node()
 
     @property
@@ -169,14 +141,11 @@ class EpuckSimNode(GuardedNode):
 
     def _on_raw_command(self, data: bytes) -> None:
         """Real time, executor thread: keep the newest command's bytes (O(1))."""
-        received = (data, time.monotonic())
-        with self._newest_lock:
-            self._newest = received
+        self._newest.put(data)
 
     def _take_newest_command(self) -> None:
         """Real time, tick thread: apply the newest command received since the last tick."""
-        with self._newest_lock:
-            newest, self._newest = self._newest, None
+        newest = self._newest.take()
         if newest is None:
             return
         try:
@@ -214,41 +183,13 @@ class EpuckSimNode(GuardedNode):
     def _warn_nonfinite(self, v, omega, consequence: str) -> None:
         self._warn_command(f"ignoring non-finite cmd_vel (v={v}, omega={omega}); {consequence}")
 
-    def _tick_loop(self) -> None:
-        """Real time: tick every period until the node is destroyed (never bursts to catch up)."""
-        due = time.monotonic()
-        while True:
-            due += self.sim.period
-            delay = due - time.monotonic()
-            if delay < 0.0:  # late: the next tick integrates the elapsed time
-                due, delay = time.monotonic(), 0.0
-            if self._stop_ticks.wait(delay) or not self.context.ok():
-                return
-            try:
-                with self._lock:
-                    if self._stop_ticks.is_set():  # the node is being destroyed
-                        return
-                    self._on_tick()
-            except Exception as exc:  # noqa: BLE001 - a fault never stops the ticks
-                survive_fault(self, exc)
-
     def _on_tick(self) -> None:
         self._take_newest_command()
-        now, stamp_ns = time.monotonic(), self.get_clock().now().nanoseconds  # one instant
+        now = time.monotonic()
+        stamp_ns, _ = self._stamps.stamp(now, self.get_clock().now().nanoseconds)
         tick = self.sim.realtime_tick(now, stamp_ns)  # the pose is the one for its stamp
-        if tick.late:
-            self._warn_late(
-                f"real-time tick {tick.elapsed * 1e3:.1f} ms after the previous one (period "
-                f"{self.sim.period * 1e3:.1f} ms): "
-                + (f"integrating max_time_step = {self.sim.max_time_step} s, the simulation falls "
-                   f"{tick.lost:.3f} s behind the wall clock" if tick.lost > 0.0
-                   else "the elapsed time is integrated")
-                + f"; {self.sim.late_ticks} late tick(s) so far")
-        if tick.clock_jump is not None:
-            self._warn_late(
-                f"real time: the odometry stamps moved {tick.clock_jump * 1e3:+.1f} ms against "
-                f"the steady clock over one tick (the node clock was set, or is simulated "
-                f"time): the steady clock's {tick.elapsed * 1e3:.1f} ms were integrated")
+        for text in self.sim.tick_warnings(tick):
+            self._warn_late(text)
         if tick.went_stale:
             self.get_logger().warning(f"no cmd_vel for more than "
                                       f"cmd_timeout={self.sim.cmd_timeout} "
@@ -258,29 +199,21 @@ class EpuckSimNode(GuardedNode):
     def _republish(self) -> None:
         """Lockstep: re-publish the current step before the first command, or after a stall."""
         with self._lock:
-            self._republish_step()
-
-    def _republish_step(self) -> None:
-        if self._last_step is None:
-            return
-        stalled = (self._use_stamped
-                   and time.monotonic() - self._published_at >= STALL_REPUBLISH_PERIOD)
-        if self._waiting_for_command or stalled:
-            clock, odom = self._last_step
-            self._clock_pub.publish(clock)
-            self._odom_pub.publish(odom)
-            self._published_at = time.monotonic()
+            stalled = (self._use_stamped
+                       and time.monotonic() - self._published_at >= STALL_REPUBLISH_PERIOD)
+            if self._last_step is not None and (self._waiting_for_command or stalled):
+                clock, odom = self._last_step
+                self._clock_pub.publish(clock)
+                self._odom_pub.publish(odom)
+                self._published_at = time.monotonic()
 
     def _on_reset(self, request, response):
         with self._lock:
-            return self._reset(response)
-
-    def _reset(self, response):
-        self.sim.reset()
-        if self._lockstep:
-            self._waiting_for_command = True
-            self._publish_step()
-            self._republish_timer.reset()
+            self.sim.reset()
+            if self._lockstep:
+                self._waiting_for_command = True
+                self._publish_step()
+                self._republish_timer.reset()
         response.success = True
         response.message = f"reset to initial pose {self.sim.initial_pose.tolist()}"
         self.get_logger().info(response.message)

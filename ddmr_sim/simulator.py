@@ -133,6 +133,23 @@ class Simulator:
         self.lost_time = 0.0      # real time: elapsed time not integrated (beyond the cap) [s]
         self.reset()
 
+    @classmethod
+    def from_settings(cls, p: dict) -> "Simulator":
+        """Build the simulator from the node's parameters (names as in ``params.SIMULATOR``)."""
+        return cls(model.RobotParams(p["wheel_radius"], p["wheel_base"], p["max_wheel_speed"]),
+                   p["saturation"], p["initial_pose"], p["control_period"], p["rate"],
+                   p["max_time_step"], p["cmd_timeout"], p["odom_noise"], p["seed"],
+                   p["wheel_radius_scale"], p["wheel_base_scale"])
+
+    def describe(self) -> str:
+        """One line: the robot, the saturation, the initial pose and any plant mismatch."""
+        r = self.robot
+        return (f"r={r.wheel_radius} m, l={r.wheel_base} m, u_max={r.max_wheel_speed} rad/s, "
+                f"saturation={self.saturation}, initial pose={self.initial_pose.tolist()}"
+                + ("" if self.plant is None else
+                   f"; plant mismatch: wheel radii x{list(self.wheel_radius_scale)}, wheel base "
+                   f"x{self.wheel_base_scale}"))
+
     # -------------------------------------------------------------- state
 
     def reset(self) -> None:
@@ -261,6 +278,24 @@ class Simulator:
             self.stale = True
         self.q = model.step(self.q, tick.u, self.robot, dt, self.plant)
         return tick
+
+    def tick_warnings(self, tick: Tick) -> list:
+        """Return what a real-time tick has to report: lateness, a clock that jumped."""
+        out = []
+        if tick.late:
+            out.append(
+                f"real-time tick {tick.elapsed * 1e3:.1f} ms after the previous one (period "
+                f"{self.period * 1e3:.1f} ms): "
+                + (f"integrating max_time_step = {self.max_time_step} s, the simulation falls "
+                   f"{tick.lost:.3f} s behind the wall clock" if tick.lost > 0.0
+                   else "the elapsed time is integrated")
+                + f"; {self.late_ticks} late tick(s) so far")
+        if tick.clock_jump is not None:
+            out.append(
+                f"real time: the odometry stamps moved {tick.clock_jump * 1e3:+.1f} ms against "
+                f"the steady clock over one tick (the node clock was set, or is simulated "
+                f"time): the steady clock's {tick.elapsed * 1e3:.1f} ms were integrated")
+        return out
 
     # -------------------------------------------------------------- measurement
 

@@ -3,33 +3,20 @@ The ``lti_controller`` node: odometry in, one wheel command out.
 
 ``odom`` (nav_msgs/Odometry) -> :class:`~ddmr_lti_controller.controller.ControllerCore`
 (guards, continuous heading, the law) -> ``cmd_vel`` (Twist, or TwistStamped with
-``use_stamped``) and ``~/wheel_speeds`` (Float64MultiArray, ``[u_R, u_L]`` rad/s).
-Parameters: :data:`ddmr_lti_controller.ros.params.CONTROLLER`.
+``use_stamped``) and ``~/wheel_speeds`` (``[u_R, u_L]`` rad/s). Parameters:
+:data:`ddmr_lti_controller.ros.params.CONTROLLER`; the start: :mod:`.controller_setup`.
 
-Triggers
-    ``odom``: every odometry message is answered by exactly one command; a TwistStamped
-    command carries the stamp of the odometry it answers (lockstep). ``timer``: a new
-    command every ``control_period`` (steady clock) from the latest accepted odometry,
-    and the command in force re-published every ``cmd_keepalive_period`` in between, so
-    a receiver's command timeout (0.5 s in ``epuck_sim`` and ``diff_drive_controller``)
-    does not stop the robot when a timer runs late on a loaded machine.
-Gains
-    From ``gains_file`` (its K, features, observed, saturation, robot and period win
-    over any override) or ``gain_matrix``; without either the node does not start.
-    ``~/reload_gains`` (std_srvs/Trigger) re-reads the file; a file made for other
-    features, wheels or period is refused and the last good K stays.
-Safety
-    No valid odometry for ``odom_timeout`` [s]: one zero command, then hold (nothing
-    published) until odometry returns. A rejected odometry message gets a zero command
-    (the guards of :class:`~ddmr_lti_controller.controller.ControllerCore`: numbers, pose
-    jump, speed, stamp lead). A fault in any callback gives a zero command and a log
-    line, and the node goes on (:func:`.run.survive_fault`). The limits that protect the
-    robot are read-only, or may only be lowered (``max_wheel_speed``).
-Reference (the tracking-error features, a feed-forward, ``controller_mode: kanayama``)
-    ``scenario_file`` (``t = 0`` at the first accepted odometry) or, with
-    ``reference_topic``, ``~/reference`` (:mod:`ddmr_lti_controller.ros.reference_topic`);
-    the law looks it up at each odometry's stamp. Tracking output:
-    :mod:`ddmr_lti_controller.ros.tracking`.
+* Trigger ``odom``: every odometry message gets exactly one command, stamped with it.
+  ``timer``: a command every ``control_period`` (steady clock) from the latest accepted
+  odometry, re-published every ``cmd_keepalive_period`` in between, so that a receiver's
+  command timeout does not stop the robot when a timer runs late.
+* Gains from ``gains_file`` or ``gain_matrix`` (the node does not start without);
+  ``~/reload_gains`` (:mod:`.gains_reload`) re-reads the file.
+* No valid odometry for ``odom_timeout`` [s]: one zero command, then nothing until
+  odometry returns. A rejected message, or a fault in a callback
+  (:func:`.run.survive_fault`), gets a zero command and a log line.
+* The reference from ``scenario_file`` (``t = 0`` at the first accepted odometry) or
+  ``~/reference`` (:mod:`.reference_topic`); tracking output: :mod:`.tracking`.
 """
 from __future__ import annotations
 
@@ -41,10 +28,10 @@ from typing import Optional
 import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterValueException
 
 from . import conversions as cv
 from .command_output import CommandOutput
+from .controller_setup import configure
 from .gains_reload import GainsReload
 from .params import CONTROLLER
 from .qos import reliable_qos
@@ -52,11 +39,9 @@ from .reference_topic import ReferenceTopic
 from .run import GuardedNode, run_node
 from .throttle import Throttled
 from .tracking import TrackingOutput
-from ..controller import ControllerCore, SettingError
+from ..controller import ControllerCore
 from ..features import Features
-from ..gains import GainsFileError, load_gains, validate_gain_vector
-from ..reference import ScenarioReference
-from ..resources import ResourceError, resolve_confined
+from ..gains import validate_gain_vector
 
 NODE_NAME = "lti_controller"
 #: Period [s] of the odometry watchdog (resolution of ``odom_timeout``).
@@ -111,62 +96,31 @@ class LtiControllerNode(GuardedNode):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=wall)
         self._control_timer = self._keepalive_timer = None
+        keepalive = float(self.get_parameter("cmd_keepalive_period").value)
         if self._trigger == "timer":
             self._control_timer = self.create_timer(self._period, self._on_control_tick,
                                                     clock=wall)
-            keepalive = float(self.get_parameter("cmd_keepalive_period").value)
             if 0.0 < keepalive < self._period:
                 self._keepalive_timer = self.create_timer(keepalive, self._on_keepalive,
                                                           clock=wall)
         self.get_logger().info(
             f"LTI controller ready ({self._core.mode}, trigger {self._trigger}, h={self._period} s"
             + (f", keep-alive every {keepalive} s" if self._keepalive_timer else "") + "); "
-            f"K from {self._gains_source} = {self._core.K.tolist()}, features "
-            f"{self._features.kind} {list(self._features.observed)}, saturation "
-            f"{self._core.saturation}, u_max={self._core.robot.max_wheel_speed} rad/s")
-
-    # ------------------------------------------------------------------ parameters
+            f"K from {self._gains_source} = {self._core.describe()}")
 
     def _configure(self) -> None:
         """Declare the parameters (a gains file's values win) and build the core."""
-        CONTROLLER.declare(self, ["gains_file"])
-        path = str(self.get_parameter("gains_file").value)
-        from_file = {}
-        if path:
-            try:
-                from_file = load_gains(resolve_confined(path, "gains_file"),
-                                       self.get_name()).parameters()
-            except (GainsFileError, ResourceError) as exc:
-                raise InvalidParameterValueException("gains_file", path,
-                                                     f"gains_file {exc}") from None
-        CONTROLLER.declare(self, ["features", "observed"], from_file, fixed=from_file)
-        self._features = Features(self.get_parameter("features").value,
-                                  list(self.get_parameter("observed").value))
-        CONTROLLER.declare(self, values=from_file, fixed=from_file)
-        p = CONTROLLER.values(self)
-        self._gains_source = f"gains_file {path}" if path else "parameter gain_matrix"
+        setup = configure(self, self._features_declared)
+        self._core, self._scenario, self._gains_source = setup.core, setup.scenario, setup.source
+        p = setup.values
         self._use_stamped, self._trigger = bool(p["use_stamped"]), str(p["trigger"])
         self._period = float(p["control_period"])  # [s]
+        self._reference_topic = bool(p["reference_topic"])
         for name, attribute in NODE_RUNTIME.items():
             setattr(self, attribute, p[name])
-        self._scenario, reference = None, None
-        self._reference_topic = bool(p["reference_topic"])
-        if p["feedforward"] == "auto":
-            p["feedforward"] = self._features.default_feedforward
-        if p["scenario_file"]:
-            from ..scenario import ScenarioError, load_scenario
-            try:
-                self._scenario = load_scenario(resolve_confined(p["scenario_file"],
-                                                                "scenario_file"))
-            except (ScenarioError, ResourceError) as exc:
-                raise InvalidParameterValueException("scenario_file", p["scenario_file"],
-                                                     f"scenario_file {exc}") from None
-            reference = ScenarioReference.from_scenario(self._scenario)
-        try:
-            self._core = ControllerCore.from_settings(p, self._features, reference,
-                                                      reference_topic=self._reference_topic)
-        except SettingError as exc:
-            raise InvalidParameterValueException(exc.name, p[exc.name], str(exc)) from None
+
+    def _features_declared(self, features: Features) -> None:
+        self._features = features  # the gain_matrix check needs them from here on
 
     def _on_set_parameters(self, params):
         return CONTROLLER.validate(params, special=self._check_gain_matrix,
@@ -195,8 +149,6 @@ class LtiControllerNode(GuardedNode):
         if "gain_matrix" in changes:
             self.get_logger().info(f"gain_matrix set: K = {self._core.K.tolist()}")
 
-    # ------------------------------------------------------------------ accessors (tests, tools)
-
     @property
     def K(self) -> np.ndarray:
         """Copy of the gain in force, shape (2, features.dim)."""
@@ -215,8 +167,6 @@ class LtiControllerNode(GuardedNode):
     def holding(self) -> bool:
         """Return True after an odometry timeout until valid odometry returns."""
         return self._holding
-
-    # ------------------------------------------------------------------ control loop
 
     def fail_safe(self, reason: str) -> None:
         """After a fault in a callback: publish a zero command (and forget the latest pose)."""
@@ -279,19 +229,16 @@ class LtiControllerNode(GuardedNode):
 
     def _on_watchdog(self) -> None:
         with self._lock:
-            self._check_odom_timeout()
+            last = self._last_valid_wall
+            if (last is not None and not self._holding
+                    and time.monotonic() - last > self._odom_timeout):
+                self._holding, self._latest = True, None
+                self._core.clear_jump_reference()
+                self.get_logger().warning(
+                    f"no valid odometry for more than odom_timeout = {self._odom_timeout} s: "
+                    "zero command published, holding until odometry returns")
+                self._publish(self._core.zero("odometry timeout"))
         self.watchdog_ticks += 1
-
-    def _check_odom_timeout(self) -> None:
-        if self._last_valid_wall is None or self._holding:
-            return
-        if time.monotonic() - self._last_valid_wall > self._odom_timeout:
-            self._holding, self._latest = True, None
-            self._core.clear_jump_reference()
-            self.get_logger().warning(
-                f"no valid odometry for more than odom_timeout = {self._odom_timeout} s: zero "
-                "command published, holding until odometry returns")
-            self._publish(self._core.zero("odometry timeout"))
 
 
 def main(args=None) -> int:

@@ -107,7 +107,7 @@ class Param:
     check : callable or None
         Extra rule, ``check(value) -> reason or None``.
     constraint : str or None
-        Words for a rule the fields above do not express (shown in the descriptor and README).
+        Words for a rule the fields above do not express (in the descriptor and docs/nodes.md).
     ceiling : bool
         A limit that protects the robot: at runtime it may be lowered, never raised above
         the value the node started with.
@@ -136,7 +136,7 @@ class Param:
         return isinstance(self.default, int) and not isinstance(self.default, bool)
 
     def rules(self) -> str:
-        """Return the rules in words (README column, ``additional_constraints``)."""
+        """Return the rules in words (docs/nodes.md column, ``additional_constraints``)."""
         parts = []
         if self.choices:
             parts.append("one of: " + ", ".join(self.choices))
@@ -256,7 +256,7 @@ class ParamTable:
         return out
 
     def markdown(self) -> str:
-        """Return the README table of this node."""
+        """Return the Markdown table of this node (docs/nodes.md)."""
         rows = ["| parameter | default | rules | read-only | description |",
                 "|---|---|---|---|---|"]
         for p in self:

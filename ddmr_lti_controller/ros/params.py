@@ -61,8 +61,9 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
     Param("rate", 50.0, "Real-time tick rate [Hz] (one odometry message per tick).", True,
           range=(0.1, 1000.0)),
     Param("max_time_step", 0.1, "Real time: longest time [s] integrated at one tick; each tick "
-          "integrates the time elapsed since the previous one, up to this (a later tick is "
-          "reported).", True, range=(1e-3, 10.0)),
+          "integrates the time between its odometry stamp and the previous one (the steady "
+          "clock's when they disagree by over 1 ms), up to this (a later tick is reported).",
+          True, range=(1e-3, 10.0)),
     Param("control_period", 0.4, "Step duration h [s] per received command in lockstep mode.",
           True, range=(1e-3, 100.0)),
     Param("lockstep", False, "If true, advance exactly one control_period per command "

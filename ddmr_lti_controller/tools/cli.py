@@ -115,12 +115,12 @@ def evaluate_main(argv=None) -> int:
     try:
         scenario = load_scenario(args.scenario)
         gains = load_gains(args.gains)
+        # the gains file carries its own features, saturation and robot: evaluate what the
+        # controller would run
+        scenario = gains.apply_to(scenario)
     except (ScenarioError, GainsFileError) as exc:
         print(f"ddmr-evaluate: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    # the gains file carries its own features, saturation and robot: evaluate what the
-    # controller would run
-    scenario = gains.apply_to(scenario)
     if abs(gains.control_period - scenario.control_period) > 1e-12:
         print(f"ddmr-evaluate: warning: gains were made for control_period "
               f"{gains.control_period} s, scenario uses {scenario.control_period} s",

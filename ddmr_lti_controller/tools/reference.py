@@ -21,7 +21,7 @@ import sys
 
 import numpy as np
 
-from ..constants import NS_PER_S
+from ..constants import EXIT_BAD_INPUT, NS_PER_S
 from ..scenario import ScenarioError, load_scenario
 
 
@@ -102,7 +102,7 @@ def main(argv=None) -> int:
             raise ValueError(f"--start-in must be >= 0 seconds, got {args.start_in}")
     except (OSError, ScenarioError, ValueError) as exc:
         print(f"ddmr-reference: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     return run_node("ddmr-reference", lambda: make_node(scenario, args.topic, args.start_in,
                                                         period, args.frame),
                     args=["ddmr-reference"] + argv)

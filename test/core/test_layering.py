@@ -38,7 +38,7 @@ def test_the_core_is_every_module_outside_ros_and_tools():
 
 
 def test_the_simulator_core_imports_no_ros():
-    loaded = modules_loaded_by("import ddmr_sim.simulator")
+    loaded = modules_loaded_by("import ddmr_sim.simulator, ddmr_sim.realtime")
     assert not sorted(m for m in loaded if m.split(".")[0] in ROS_MODULES)
 
 
@@ -49,7 +49,7 @@ ROS_OF = {"ros", "ros.conversions", "ros.param_table", "ros.parameter_service", 
           "ros.path_message", "ros.qos", "ros.run", "ros.throttle"}
 NODE_MODULES = {
     "ddmr_lti_controller.ros.controller_node": CORE_OF | {"resources"} | ROS_OF | {
-        "ros.controller_node", "ros.command_output", "ros.gains_reload",
+        "ros.controller_node", "ros.controller_setup", "ros.command_output", "ros.gains_reload",
         "ros.reference_topic", "ros.serialized_take", "ros.tracking"},
     "ddmr_sim.sim_node": CORE_OF | ROS_OF,
 }
@@ -61,7 +61,7 @@ def test_each_node_loads_exactly_its_allowed_project_modules(node):
     project = {m for m in loaded if m.split(".")[0] in ("ddmr_lti_controller", "ddmr_sim")}
     allowed = {"ddmr_lti_controller"} | {f"ddmr_lti_controller.{m}" for m in NODE_MODULES[node]}
     if node.startswith("ddmr_sim"):
-        allowed |= {"ddmr_sim", "ddmr_sim.sim_node", "ddmr_sim.simulator"}
+        allowed |= {"ddmr_sim", "ddmr_sim.realtime", "ddmr_sim.sim_node", "ddmr_sim.simulator"}
     assert project == allowed, (f"more: {sorted(project - allowed)}, "
                                 f"fewer: {sorted(allowed - project)}")
 
@@ -99,7 +99,8 @@ def test_core_tests_import_no_ros():
                 assert root not in ROS_MODULES and root != "ros_helpers", (name, imported)
                 assert not imported.startswith("ddmr_lti_controller.ros"), (name, imported)
                 assert (not imported.startswith("ddmr_sim")
-                        or imported in ("ddmr_sim", "ddmr_sim.simulator")), (name, imported)
+                        or imported in ("ddmr_sim", "ddmr_sim.simulator", "ddmr_sim.realtime")), \
+                    (name, imported)
 
 
 def test_no_test_or_benchmark_edits_the_import_path():

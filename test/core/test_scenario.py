@@ -202,3 +202,37 @@ def test_fuzz_random_text(text):
         loads_scenario(text)
     except ScenarioError:
         pass
+
+
+def test_with_changes_checks_the_scenario_once_with_every_change():
+    """A change of map together with its initial gain is one valid scenario."""
+    from ddmr_lti_controller.features import Features
+
+    sc = load_scenario(PAPER).with_changes(synthesis={"initial_gain": np.full((2, 3), 0.1)})
+    changed = sc.with_changes(features=Features("pose_affine"),
+                              synthesis={"initial_gain": np.full((2, 4), 0.1)})
+    assert changed.synthesis.initial_gain.shape == (2, 4)
+    with pytest.raises(ScenarioError, match="synthesis.initial_gain: expected 2 x 4"):
+        sc.with_changes(features=Features("pose_affine"))  # the old K0 does not fit
+    with pytest.raises(ScenarioError, match="duration"):
+        sc.with_changes(duration=60.1)
+    with pytest.raises(ScenarioError, match="synthesis.initial_gain: entries exceed"):
+        sc.with_changes(synthesis={"initial_gain": np.full((2, 3), 60.0)})
+
+
+def test_the_horizon_is_checked_before_the_sections_after_it():
+    doc = yaml.safe_load(open(PAPER, encoding="utf-8"))
+    doc["duration"] = 60.1
+    doc["weights"]["Q"][2] = -3
+    with pytest.raises(ScenarioError, match="^duration: "):
+        loads_scenario(yaml.safe_dump(doc))
+
+
+def test_gains_of_another_map_apply_to_a_scenario_with_an_initial_gain():
+    from ddmr_lti_controller.features import Features
+    from ddmr_lti_controller.gains import Gains
+
+    sc = load_scenario(PAPER).with_changes(synthesis={"initial_gain": np.full((2, 3), 0.1)})
+    gains = Gains(np.zeros((2, 4)), Features("pose_affine"), "clip", sc.robot, 0.4)
+    applied = gains.apply_to(sc)
+    assert applied.features.kind == "pose_affine" and applied.synthesis.initial_gain is None

@@ -266,7 +266,7 @@ def test_synthesis_on_kanayama_features_is_never_worse_than_tuned_kanayama():
     tuned = kan.tune_kanayama(sc, textbook=kan.scenario_textbook_gains(sc, standstill=True))
     res = synthesize(sc)
     pb = res.problem
-    assert "kanayama_tuned" in res.report["start_costs"]
+    assert "kanayama_tuned" in res.report["initial_J_of_starts"]
     tuned_start = res.start_labels.index("kanayama_tuned")
     assert res.start_initial_costs[tuned_start] == pytest.approx(tuned.J, rel=1e-9)
     assert res.J <= tuned.J

@@ -1,9 +1,9 @@
 """
-The parameter tables: declared once, and the nodes, the shipped files and the README agree.
+The parameter tables: declared once, and the nodes, the shipped files and docs/nodes.md agree.
 
 * every numeric parameter of every node has a range in its descriptor, enforced at start
   and at runtime; every array states its rule in ``additional_constraints``;
-* the README tables are the ones :mod:`ddmr_lti_controller.ros.params` generates;
+* the tables of docs/nodes.md are the ones :mod:`ddmr_lti_controller.ros.params` generates;
 * every key of a shipped parameter file, and of a gains file, is a parameter of its node.
 """
 from __future__ import annotations

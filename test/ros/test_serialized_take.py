@@ -158,7 +158,7 @@ def test_under_an_executor_that_ignores_groups_paths_still_reach_the_input(ros_c
     try:
         pub.publish(path_bytes(1000))  # over the size bound of 10 poses
         deadline = time.monotonic() + WAIT
-        while reference.refused_by_size == 0 and time.monotonic() < deadline:
+        while reference.received == 0 and time.monotonic() < deadline:  # counted last
             executor.spin_once(timeout_sec=0.01)
         assert reference.refused_by_size == 1 and reference.received == 1
     finally:
