@@ -296,8 +296,8 @@ class ControllerCore:
         if now_ns is None:
             now_ns, now_of = int(clock_now_ns), "the node's clock"
         if reference.ends_before(now_ns):
-            raise ReferenceError(f"it ends at {reference.end_ns / 1e9:.3f} s, before now "
-                                 f"({now_ns / 1e9:.3f} s by {now_of})")
+            raise ReferenceError(f"it ends at {reference.end_ns / NS_PER_S:.3f} s, before now "
+                                 f"({now_ns / NS_PER_S:.3f} s by {now_of})")
         self.set_reference(reference)
 
     def clear_jump_reference(self) -> None:

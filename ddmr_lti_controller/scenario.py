@@ -24,6 +24,7 @@ from .features import Features
 from .feedforward import FEEDFORWARD_MODES
 from .model import SATURATION_MODES, RobotParams
 from .trajectory import Trajectory
+from .validation import number_problem
 
 if TYPE_CHECKING:  # the ensemble module is offline code: loaded only to parse its block
     from .ensemble import EnsembleSpec
@@ -44,6 +45,15 @@ def default_gain_bound(features) -> float:
 
 class ScenarioError(ValueError):
     """A scenario (or gains) document is invalid; the message names the key path."""
+
+
+#: The number rules of the synthesis options (:func:`validation.number`), checked by
+#: :class:`SynthesisConfig` however it is built (the file reader checks them first).
+_SYNTHESIS_RULES = {"n_starts": {"integer": True, "low": 1},
+                    "seed": {"integer": True, "low": 0}, "gain_bound": {"positive": True},
+                    "max_iterations": {"integer": True, "low": 1},
+                    "tolerance": {"nonnegative": True}, "step": {"positive": True},
+                    "init_scale": {"positive": True}, "R": {"nonnegative": True}}
 
 
 def check_horizon(duration, control_period) -> int:
@@ -125,6 +135,11 @@ class SynthesisConfig:
     def __post_init__(self):
         if self.method not in METHODS:
             _fail("synthesis.method", f"expected one of {', '.join(METHODS)}, got {self.method!r}")
+        for name, rules in _SYNTHESIS_RULES.items():
+            value = getattr(self, name)
+            problem = None if value is None else number_problem(value, **rules)
+            if problem is not None:
+                _fail(f"synthesis.{name}", problem)
         if self.ensemble is not None and self.method != "lbfgs":
             _fail("synthesis.ensemble", f"needs method lbfgs, got {self.method!r}")
 
@@ -169,6 +184,8 @@ class Scenario:
                 _fail(name if name == "initial_pose" else f"weights.{name}",
                       f"expected 3 finite numbers{' >= 0' if low is not None else ''}, got "
                       f"{v.tolist()}")
+        if not (np.any(np.asarray(self.P) > 0) or np.any(np.asarray(self.Q) > 0)):
+            _fail("weights", "P and Q are all zero: the cost would be identically zero")
         if self.saturation not in SATURATION_MODES:
             _fail("feedback.saturation", f"expected one of {', '.join(SATURATION_MODES)}, got "
                                          f"{self.saturation!r}")

@@ -29,6 +29,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
+from ddmr_lti_controller.constants import NS_PER_S
 from ddmr_lti_controller.model import wheels_to_twist
 from ddmr_lti_controller.ros import conversions as cv
 from ddmr_lti_controller.ros.params import SIMULATOR
@@ -161,8 +162,8 @@ class EpuckSimNode(GuardedNode):
             if not self.sim.answers_current_step(stamp):
                 self.stale_commands += 1
                 self._warn_command(
-                    f"lockstep: ignoring cmd_vel stamped {stamp / 1e9:.9f} s; it does not answer "
-                    f"the odometry of the current step ({self.sim.stamp_ns / 1e9:.9f} s)")
+                    f"lockstep: ignoring cmd_vel stamped {stamp / NS_PER_S:.9f} s; it does not "
+                    f"answer the odometry of the step ({self.sim.stamp_ns / NS_PER_S:.9f} s)")
                 return
         v, omega = cv.twist_values(msg)
         if self._lockstep:

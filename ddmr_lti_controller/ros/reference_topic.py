@@ -45,6 +45,7 @@ from .param_table import MAX_NAME_LENGTH
 from .path_message import serialized_size_bound
 from .qos import latched_qos
 from .throttle import Throttled
+from ..constants import NS_PER_S
 from ..reference import ReferenceError
 
 POLL_S = 0.01  # [s] how often the input looks for a new Path
@@ -156,8 +157,9 @@ class ReferenceTopic:
             except ReferenceError as exc:
                 self._warn_refused(f"~/reference refused, the previous reference stays: {exc}")
                 return
-        self._info_taken(f"~/reference: {reference.stamps_ns.size} poses from "
-                         f"{reference.start_ns / 1e9:.3f} s to {reference.end_ns / 1e9:.3f} s")
+        start_s, end_s = reference.start_ns / NS_PER_S, reference.end_ns / NS_PER_S
+        self._info_taken(f"~/reference: {reference.stamps_ns.size} poses from {start_s:.3f} s "
+                         f"to {end_s:.3f} s")
 
     def close(self) -> None:
         """

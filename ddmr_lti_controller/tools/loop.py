@@ -34,6 +34,7 @@ from std_msgs.msg import Float64MultiArray
 from ddmr_sim.sim_node import EpuckSimNode
 
 from .. import model
+from ..constants import NS_PER_S
 from ..gains import load_gains
 from ..ros import conversions as cv
 from ..ros.controller_node import LtiControllerNode
@@ -129,7 +130,7 @@ class _Recorder:
         x, y, yaw = cv.odometry_pose(msg)
         rec = (cv.stamp_to_ns(msg.header.stamp), x, y, yaw, *cv.odometry_twist(msg))
         self.odometry.append(rec)
-        self.by_step.setdefault(int(round(rec[0] / (self.h * 1e9))), rec)
+        self.by_step.setdefault(int(round(rec[0] / (self.h * NS_PER_S))), rec)
 
     def realtime_start(self):
         """Index of the last stationary odometry before the robot first moves (or None)."""
@@ -152,7 +153,7 @@ class _Recorder:
             return [self.by_step[k] for k in range(n_steps + 1)]
         i0 = self.realtime_start()
         stamps = np.array([rec[0] for rec in self.odometry[i0:]], dtype=np.int64)
-        wanted = stamps[0] + np.round(np.arange(n_steps + 1) * self.h * 1e9).astype(np.int64)
+        wanted = stamps[0] + np.round(np.arange(n_steps + 1) * self.h * NS_PER_S).astype(np.int64)
         idx = np.clip(np.searchsorted(stamps, wanted), 1, stamps.size - 1)
         idx -= (wanted - stamps[idx - 1]) < (stamps[idx] - wanted)  # the nearer neighbour
         return [self.odometry[i0 + int(i)] for i in idx]

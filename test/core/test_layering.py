@@ -52,6 +52,11 @@ NODE_MODULES = {
         "ros.controller_node", "ros.controller_setup", "ros.command_output", "ros.gains_reload",
         "ros.reference_topic", "ros.serialized_take", "ros.tracking"},
     "ddmr_sim.sim_node": CORE_OF | ROS_OF,
+    # the offline layer: the synthesis and what it needs, and the node's plumbing only
+    "ddmr_lti_controller.ros.synthesis_node": CORE_OF | {
+        "adjoint", "costate", "ensemble", "optim", "paper_method", "resources", "starts",
+        "synthesis", "synthesis_result", "ros", "ros.param_table", "ros.parameter_service",
+        "ros.params", "ros.run", "ros.synthesis_node", "ros.throttle"},
 }
 
 

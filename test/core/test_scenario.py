@@ -236,3 +236,15 @@ def test_gains_of_another_map_apply_to_a_scenario_with_an_initial_gain():
     gains = Gains(np.zeros((2, 4)), Features("pose_affine"), "clip", sc.robot, 0.4)
     applied = gains.apply_to(sc)
     assert applied.features.kind == "pose_affine" and applied.synthesis.initial_gain is None
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"synthesis": {"n_starts": 0}}, "synthesis.n_starts: must be >= 1"),
+    ({"synthesis": {"gain_bound": -1.0}}, "synthesis.gain_bound: must be > 0"),
+    ({"synthesis": {"seed": -5}}, "synthesis.seed: must be >= 0"),
+    ({"synthesis": {"init_scale": 0.0}}, "synthesis.init_scale: must be > 0"),
+    ({"P": np.zeros(3), "Q": np.zeros(3)}, "weights: P and Q are all zero"),
+])
+def test_with_changes_cannot_make_what_a_file_could_not(changes, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(PAPER).with_changes(**changes)
