@@ -52,8 +52,7 @@ from .features import Features
 from .feedforward import FEEDFORWARD_MODES
 from .gains import validate_gain_vector
 from .kanayama import kanayama_wheels
-from .odometry import (ODOMETRY_FIELDS, QUATERNION_MIN_NORM, _distance,  # noqa: F401
-                       odometry_values, planar_pose, quaternion_yaw, quaternion_yaws)
+from .odometry import _distance, planar_pose
 from .reference import Reference, ReferenceError
 
 CONTROL_LAWS = ("lti", "kanayama")
@@ -318,7 +317,7 @@ class ControllerCore:
         Parameters
         ----------
         values : sequence of 13 floats
-            In the order of :data:`ODOMETRY_FIELDS`.
+            In the order of :data:`odometry.ODOMETRY_FIELDS`.
         stamp_ns : int
             Stamp of the message [ns].
         clock_ns : int or None

@@ -3,7 +3,7 @@ Odometry as numbers: the 13 values the controller checks, and the yaw of a quate
 
 :func:`planar_pose` is the one check of an odometry message's numbers (finite, a
 usable orientation); :func:`quaternion_yaws` the one rule for the heading of odometry
-and of the poses of a reference Path; :func:`odometry_values` builds the numbers from a
+and of the poses of a reference Path; :func:`planar_odometry` builds the numbers from a
 planar pose, as the nodes read them out of ``nav_msgs/Odometry``.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ ODOMETRY_FIELDS = ("position.x", "position.y", "position.z", "orientation.x", "o
 QUATERNION_MIN_NORM = 1e-9
 
 
-def odometry_values(pose, v: float = 0.0, omega: float = 0.0) -> np.ndarray:
+def planar_odometry(pose, v: float = 0.0, omega: float = 0.0) -> np.ndarray:
     """
     Return the 13 numbers of planar odometry (:data:`ODOMETRY_FIELDS`) for a pose.
 

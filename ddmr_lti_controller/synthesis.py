@@ -285,7 +285,7 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
         result.start_labels = labels
         report.update(result.report, gain_bound=bound,
                       gain_bound_raised=bound != scenario.gain_bound,
-                      clipped_starts=list(clipped), kanayama_twist_J=None, above_kanayama=False,
+                      clipped_starts=list(clipped),
                       initial_J_of_starts=dict(zip(labels, result.start_initial_costs)))
         if extra:
             result.message += "; principled starts: " + ", ".join(

@@ -50,22 +50,22 @@ class SteadyStamps:
 
     :meth:`stamp` returns ``anchor_ns + round((steady - anchor_steady) 1e9)``; when that
     is more than ``tolerance`` [s] away from the node clock's reading (the clock was set,
-    or it drifted that far), it re-anchors on that reading and says so.
+    or it drifted that far), it re-anchors on that reading (the simulator then reports
+    the jump: :attr:`ddmr_sim.simulator.Tick.clock_jump`).
     """
 
     def __init__(self, tolerance: float = 0.05):
         self.tolerance_ns = int(round(tolerance * NS_PER_S))
         self._anchor: Optional[tuple] = None  # (steady [s], ROS [ns])
 
-    def stamp(self, steady: float, clock_ns: int) -> tuple:
-        """Return ``(stamp [ns], re-anchored)`` for steady time ``steady`` [s]."""
+    def stamp(self, steady: float, clock_ns: int) -> int:
+        """Return the stamp [ns] at steady time ``steady`` [s]; ``clock_ns``: the node clock."""
         if self._anchor is not None:
             stamp_ns = self._anchor[1] + int(round((steady - self._anchor[0]) * NS_PER_S))
             if abs(stamp_ns - int(clock_ns)) <= self.tolerance_ns:
-                return stamp_ns, False
-        jumped = self._anchor is not None
+                return stamp_ns
         self._anchor = (float(steady), int(clock_ns))
-        return int(clock_ns), jumped
+        return int(clock_ns)
 
 
 class TickThread:

@@ -187,7 +187,7 @@ class EpuckSimNode(GuardedNode):
     def _on_tick(self) -> None:
         self._take_newest_command()
         now = time.monotonic()
-        stamp_ns, _ = self._stamps.stamp(now, self.get_clock().now().nanoseconds)
+        stamp_ns = self._stamps.stamp(now, self.get_clock().now().nanoseconds)
         tick = self.sim.realtime_tick(now, stamp_ns)  # the pose is the one for its stamp
         for text in self.sim.tick_warnings(tick):
             self._warn_late(text)

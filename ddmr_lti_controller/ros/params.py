@@ -20,8 +20,7 @@ from ..features import FEATURE_KINDS, POSE_COMPONENTS, check_observed
 from ..feedforward import FEEDFORWARD_MODES
 from ..model import ROBOT_RANGES, SATURATION_MODES, RobotParams
 from ..scenario import METHODS
-from .param_table import (MAX_NAME_LENGTH, Param, ParamTable, frame_name,  # noqa: F401
-                          node_name, node_names, path_value, with_tables)
+from .param_table import Param, ParamTable, frame_name, node_names, path_value, with_tables
 
 
 def observed_components(value) -> Optional[str]:

@@ -9,11 +9,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ddmr_lti_controller import model
-from ddmr_lti_controller.controller import (CONTROL_LAWS, ODOMETRY_FIELDS, SPEED_ANCHOR_SPAN,
-                                            ControllerCore, SettingError, planar_pose)
+from ddmr_lti_controller.controller import (CONTROL_LAWS, SPEED_ANCHOR_SPAN, ControllerCore,
+                                            SettingError)
 from ddmr_lti_controller.features import FEATURE_KINDS, Features
 from ddmr_lti_controller.feedforward import FEEDFORWARD_MODES
 from ddmr_lti_controller.kanayama import kanayama_wheels
+from ddmr_lti_controller.odometry import ODOMETRY_FIELDS, planar_pose
 from ddmr_lti_controller.reference import ScenarioReference
 from ddmr_lti_controller.trajectory import Line
 

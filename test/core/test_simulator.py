@@ -145,10 +145,10 @@ def test_steady_stamps_advance_with_the_steady_clock_and_reanchor_on_a_jump():
 
     stamps = SteadyStamps(tolerance=0.05)
     t0_ns = 1_700_000_000_000_000_000
-    assert stamps.stamp(10.0, t0_ns) == (t0_ns, False)
+    assert stamps.stamp(10.0, t0_ns) == t0_ns
     # the node clock read 3 ms late (a thread switch between the two reads): ignored
-    assert stamps.stamp(10.02, t0_ns + 23_000_000) == (t0_ns + 20_000_000, False)
-    assert stamps.stamp(10.04, t0_ns + 40_000_000) == (t0_ns + 40_000_000, False)
+    assert stamps.stamp(10.02, t0_ns + 23_000_000) == t0_ns + 20_000_000
+    assert stamps.stamp(10.04, t0_ns + 40_000_000) == t0_ns + 40_000_000
     # the clock was set 2 s ahead: the stamps follow it from here, once re-anchored
-    assert stamps.stamp(10.06, t0_ns + 2_060_000_000) == (t0_ns + 2_060_000_000, True)
-    assert stamps.stamp(10.08, t0_ns + 2_081_000_000) == (t0_ns + 2_080_000_000, False)
+    assert stamps.stamp(10.06, t0_ns + 2_060_000_000) == t0_ns + 2_060_000_000
+    assert stamps.stamp(10.08, t0_ns + 2_081_000_000) == t0_ns + 2_080_000_000
