@@ -3,13 +3,16 @@ Time one batched J + dJ/dK evaluation, compiled kernel against the NumPy oracle.
 
 Run by ``bench_scale.py`` as a subprocess per case, so that the first call (the
 kernel's load from its cache, or its compilation) is measured in a fresh process. In
-that process the compiled evaluation (:func:`adjoint.value_and_grad`, the kernel) and
-the vectorised NumPy adjoint (:func:`adjoint.numpy_value_and_grad`) are called in turn,
-alternating, on the same gains. Prints one JSON object per case.
+that process the compiled evaluation (:func:`kernel.value_and_grad`) and the vectorised
+NumPy adjoint of the test suite (``numpy_oracle.numpy_value_and_grad``,
+``test/numpy_oracle.py``) are called in turn, alternating, on the same gains. Prints one
+JSON object per case.
 
-    python -m bench._eval_probe SCENARIO FEATURES PERIOD BATCH REPEATS [...]
+    PYTHONPATH=test python -m bench._eval_probe SCENARIO FEATURES PERIOD BATCH REPEATS [...]
 
-(the five values repeated for each case). It starts no ROS.
+(the five values repeated for each case; ``numpy_oracle`` is imported from the repository's
+``test/`` folder, which ``bench_scale.py`` puts on the probe's ``PYTHONPATH``). It starts no
+ROS.
 """
 import json
 import statistics
@@ -17,9 +20,10 @@ import sys
 import time
 
 import numpy as np
+from numpy_oracle import numpy_value_and_grad
 
-from ddmr_lti_controller.adjoint import numpy_value_and_grad, value_and_grad
 from ddmr_lti_controller.features import Features
+from ddmr_lti_controller.kernel import value_and_grad
 from ddmr_lti_controller.rollout import Problem
 from ddmr_lti_controller.scenario import load_scenario
 

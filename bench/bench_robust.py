@@ -36,7 +36,7 @@ from ddmr_lti_controller import kanayama as kan
 from ddmr_lti_controller.ensemble import distribution, draw_members, evaluate_members
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.lower_bound import largest_linearised_spectral_radius
-from ddmr_lti_controller.rollout import Problem, cost, final_position_error, lti_law, metrics
+from ddmr_lti_controller.rollout import Problem, metrics
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.scenario_file import parse_ensemble
 from ddmr_lti_controller.starts import principled_starts
@@ -67,21 +67,13 @@ def scenario_of(case):
     return sc.with_changes(**changes)
 
 
-def kanayama_on_members(pb, v_ref, w_ref, gains, members):
-    ro = kan.simulate_kanayama(pb, v_ref, w_ref, np.tile(np.asarray(gains, float),
-                                                         (members.count, 1)),
-                               plant=members.plant())
-    return {"J": cost(pb, ro.states), "final_position_error": final_position_error(pb, ro.states)}
-
-
 def run_case(case):
     sc = scenario_of(case)
     spec = parse_ensemble(dict(PERTURBATION, members=TRAIN_MEMBERS, seed=SEED,
                                held_out=HELD_OUT))
     pb = Problem.from_scenario(sc)
-    v_ref, w_ref = kan.reference_twist(sc)
-    textbook = kan.scenario_textbook_gains(sc, standstill=True)
-    tuned = kan.tune_kanayama(sc, textbook=textbook).gains
+    textbook = kan.textbook_gains_of(pb, standstill=True)
+    tuned = kan.tune_kanayama(pb, textbook=textbook).gains
     starts = principled_starts(sc, textbook=textbook, tuned=tuned)
     t0 = time.perf_counter()
     nominal = synthesize(sc, starts=starts)
@@ -100,15 +92,15 @@ def run_case(case):
         ev = evaluate_members(pb, K, held)
         rows[name] = dict(distribution(ev["J"], ev["final_position_error"]),
                           nominal_J=metrics(pb, K)["J"],
-                          spectral_radius=largest_linearised_spectral_radius(pb, lti_law(pb, K)),
+                          spectral_radius=largest_linearised_spectral_radius(pb, K),
                           synthesis_s=wall, K=np.asarray(K).tolist(), J_members=ev["J"].tolist())
+    pk = kan.kanayama_problem(pb)  # Kanayama's law: its features, the twist feed-forward
     for name, gains in (("Kanayama tuned", tuned), ("Kanayama textbook", textbook)):
-        ev = kanayama_on_members(pb, v_ref, w_ref, gains, held)
-        nominal_J = float(cost(pb, kan.simulate_kanayama(pb, v_ref, w_ref, gains).states)[0])
-        law = kan.kanayama_law(pb, v_ref, w_ref, np.asarray(gains, float)[None])
+        K = kan.kanayama_gain_matrix(gains, pb.robot)
+        ev = evaluate_members(pk, K, held)
         rows[name] = dict(distribution(ev["J"], ev["final_position_error"]),
-                          nominal_J=nominal_J,
-                          spectral_radius=largest_linearised_spectral_radius(pb, law),
+                          nominal_J=metrics(pk, K)["J"],
+                          spectral_radius=largest_linearised_spectral_radius(pk, K),
                           gains=np.asarray(gains).tolist(), J_members=ev["J"].tolist())
     for r in rows.values():
         r["mean_over_nominal"] = r["mean_J"] / r["nominal_J"]

@@ -16,10 +16,11 @@ N = 150, 1,500 and 15,000 steps:
   an iteration cap; whether it converged is recorded.
 
 - the cost of one evaluation, the compiled kernel against the vectorised NumPy oracle
-  (``adjoint.numpy_value_and_grad``), alternating in one fresh process per case
-  (``_eval_probe.py``), for B = 1 ... 1024 gains at N = 150 and for N = 150 ... 15,000 at
-  B = 4, with the differences of J and of the gradient (round-off) and the kernel's first
-  call (its load from the cache, or its compilation).
+  of the test suite (``test/numpy_oracle.py``), alternating in one fresh process per case
+  (``_eval_probe.py``, with the repository's ``test/`` on its ``PYTHONPATH``), for
+  B = 1 ... 1024 gains at N = 150 and for N = 150 ... 15,000 at B = 4, with the
+  differences of J and of the gradient (round-off) and the kernel's first call (its load
+  from the cache, or its compilation).
 
 Writes bench/results/scale.json.
 """
@@ -34,7 +35,7 @@ from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
 from ddmr_lti_controller import lower_bound as lb
-from ddmr_lti_controller.adjoint import value_and_grad
+from ddmr_lti_controller.kernel import value_and_grad
 from ddmr_lti_controller.rollout import Problem, metrics
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.synthesis import synthesize
@@ -50,11 +51,21 @@ LAYOUT_CASES = [("epuck_line.yaml", "pose", 0.4, b, 15) for b in (1, 4, 16, 64, 
 LAYOUT_GOAL_S = 0.010  # one evaluation of 256 gains at N = 150
 
 
+def _probe_environment() -> dict:
+    """Return this environment with the repository's ``test/`` (``numpy_oracle``) on PYTHONPATH."""
+    env = dict(os.environ)
+    paths = [os.path.join(_common.ROOT, "test")] + [
+        p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env["PYTHONPATH"] = os.pathsep.join(paths)
+    return env
+
+
 def _probe(case) -> dict:
     path, features, period, batch, repeats = case
     args = [os.path.join(_common.SCENARIOS, path), features, str(period), str(batch), str(repeats)]
     out = subprocess.run([sys.executable, "-m", "bench._eval_probe", *args], cwd=_common.ROOT,
-                         check=True, capture_output=True, text=True).stdout
+                         env=_probe_environment(), check=True, capture_output=True,
+                         text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 

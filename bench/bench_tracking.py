@@ -36,8 +36,8 @@ import yaml
 from ddmr_lti_controller import kanayama as kan
 from ddmr_lti_controller import lower_bound as lb
 from ddmr_lti_controller.features import Features
-from ddmr_lti_controller.rollout import (Problem, cost, final_position_error, lti_law,
-                                         position_error_integral, simulate)
+from ddmr_lti_controller.rollout import (Problem, final_position_error, position_error_integral,
+                                         simulate)
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.starts import principled_starts
 from ddmr_lti_controller.synthesis import default_starts, synthesize
@@ -94,7 +94,7 @@ def at_period(sc, h: float):
 def summarise(problem, ro):
     """Return per-rollout J, E, final position error, peak |u| (arrays of shape (B,))."""
     final = final_position_error(problem, ro.states)
-    return {"J": cost(problem, ro.states), "E": position_error_integral(problem, ro.states),
+    return {"J": ro.J, "E": position_error_integral(problem, ro.states),
             "final_position_error": final,
             "max_wheel_speed": np.max(np.abs(ro.inputs), axis=(1, 2))}
 
@@ -107,19 +107,19 @@ def run_controllers(sc):
     """Synthesise / tune every controller on scenario ``sc`` (initial pose included)."""
     out = {}
     pb = Problem.from_scenario(sc)
-    v_ref, w_ref = kan.reference_twist(sc)
-    textbook = kan.scenario_textbook_gains(sc, ZETA, A, standstill=True)
-    tune = kan.tune_kanayama(sc, textbook=textbook, **KANAYAMA_TUNING)
+    pk = kan.kanayama_problem(pb)  # Kanayama's law: its features, the twist feed-forward
+    textbook = kan.textbook_gains_of(pb, ZETA, A, standstill=True)
+    tune = kan.tune_kanayama(pb, textbook=textbook, **KANAYAMA_TUNING)
     for name, gains, extra in (
             ("kanayama", tune.gains, {"synthesis_s": tune.wall_s, "rollouts": tune.rollouts,
                                       "iterations": tune.iterations}),
             ("kanayama_textbook", textbook, {"synthesis_s": 0.0, "rollouts": 0, "iterations": 0})):
-        ro = kan.simulate_kanayama(pb, v_ref, w_ref, gains)
-        out[name] = dict(first(summarise(pb, ro)), **extra, gains=np.asarray(gains).tolist(),
-                         gain_names=list(kan.GAIN_NAMES), problem=pb,
-                         law=kan.kanayama_law(pb, v_ref, w_ref, np.asarray(gains, float)),
-                         rollout=lambda noise, R, g=np.asarray(gains), p=pb: kan.simulate_kanayama(
-                             p, v_ref, w_ref, np.tile(g, (R, 1)), measurement_noise=noise),
+        K = kan.kanayama_gain_matrix(gains, pb.robot)
+        ro = simulate(pk, K)
+        out[name] = dict(first(summarise(pk, ro)), **extra, gains=np.asarray(gains).tolist(),
+                         gain_names=list(kan.GAIN_NAMES), problem=pk, law=K,
+                         rollout=lambda noise, R, K=K, p=pk: simulate(
+                             p, np.repeat(K[None], R, axis=0), measurement_noise=noise),
                          states=ro.states[0], inputs=ro.inputs[0])
     for name, kind, observed in LTI:
         s = sc.with_changes(features=Features(kind, observed), synthesis={"initial_gain": None})
@@ -133,16 +133,15 @@ def run_controllers(sc):
                          rollouts=res.rollouts, iterations=res.iterations,
                          converged=res.converged, gains=K.tolist(), features=kind,
                          observed=list(observed), feedforward=s.feedforward_mode,
-                         problem=pb_s, law=lti_law(pb_s, K),
+                         problem=pb_s, law=K,
                          rollout=lambda noise, R, K=K, p=pb_s: simulate(
                              p, np.repeat(K[None], R, axis=0), measurement_noise=noise),
                          states=ro.states[0], inputs=ro.inputs[0],
                          start_costs=dict(zip(["initial_gain"] + [lbl for lbl, _ in starts],
                                               res.start_initial_costs)))
-    # The tuning's J came from a batched rollout, which rounds u @ T^T differently: the
-    # same to round-off where the loop damps it (1e-9 relative on figure_eight/offset at
-    # h = 0.4 s), not where the tuned gains sit at the edge of stability and amplify it.
-    # Both are recorded; the table reports this run's rollout of the gains alone.
+    # The tuning's J came from a batched rollout (the tuned and the textbook gains); the
+    # kernel's rollouts do not depend on the batch, so it is this run's J of the gains
+    # alone: recorded both, a check (the table reports the rollout alone).
     out["kanayama"]["J_tuning"] = tune.J
     out["kanayama"]["roundoff_rel"] = abs(out["kanayama"]["J"] - tune.J) / max(1.0, tune.J)
     return out
@@ -326,9 +325,9 @@ def markdown(rows, summary, noise, checks, meta):
     sensitive = [r for r in rows if r["controller"] == "kanayama"
                  and r.get("roundoff_rel", 0.0) > 1e-9]
     L += ["", "## Round-off sensitivity of tuned Kanayama", "",
-          "The tuning evaluates J in a batch, which rounds differently from the rollout of "
-          "the gains alone; where the loop amplifies round-off the two differ (relative "
-          "difference > 1e-9 below). The tables use the rollout alone.", ""]
+          "The tuning evaluates J in a batch; the kernel's rollouts do not depend on the "
+          "batch, so it is the J of the rollout of the gains alone (any relative difference "
+          "> 1e-9 is listed below). The tables use the rollout alone.", ""]
     L += ([f"- {r['case']} at h = {r['period']:g} s: {r['roundoff_rel']:.1e} "
            f"(J {fmt(r['J'])} alone, {fmt(r['J_tuning'])} in the tuning's batch)"
            for r in sensitive] or ["- none"])

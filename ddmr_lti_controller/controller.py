@@ -31,8 +31,11 @@ Measurement guards (:meth:`ControllerCore.measure`)
 Control laws (:meth:`ControllerCore.law`)
     ``lti``: ``u = sat(u_ff + K phi(q, r))``, the paper's (6) with the features of
     :mod:`ddmr_lti_controller.features` and the feed-forward of
-    :mod:`ddmr_lti_controller.feedforward`; ``kanayama``: Kanayama's law of
-    :mod:`ddmr_lti_controller.kanayama`. The reference ``r`` comes from a
+    :mod:`ddmr_lti_controller.feedforward`; ``kanayama``: Kanayama's law, which is that
+    same law with the gain :func:`kanayama.kanayama_gain_matrix` of the features
+    ``tracking_error_kanayama`` and the ``twist`` feed-forward. Each step is a function of
+    :mod:`ddmr_lti_controller.step_model`, the one the synthesis compiles. The reference
+    ``r`` comes from a
     :class:`~ddmr_lti_controller.reference.Reference` at the odometry's stamp; before it
     starts the command is zero (the robot holds still). Whatever the input, the command
     is finite and within ``+-max_wheel_speed``: a non-finite result becomes a zero
@@ -47,15 +50,17 @@ from typing import Optional
 import numpy as np
 
 from . import model
+from . import step_model as sm
 from .constants import NS_PER_S
 from .features import Features
 from .feedforward import FEEDFORWARD_MODES
 from .gains import validate_gain_vector
-from .kanayama import kanayama_wheels
+from .kanayama import KANAYAMA_FEATURES, kanayama_gain_matrix
 from .odometry import _distance, planar_pose
 from .reference import Reference, ReferenceError
 
 CONTROL_LAWS = ("lti", "kanayama")
+_NO_ROW = np.zeros(5)  # the row a map on the absolute pose is given (it reads none of it)
 #: Default ``[k_x 1/s, k_y 1/m^2, k_theta 1/m]`` of the Kanayama law: the textbook gains
 #: (damping 0.7, natural frequency 1 rad/s) at the paper line's speed v_r = 0.0471 m/s.
 DEFAULT_KANAYAMA_GAINS = (1.4, 450.0, 29.7)
@@ -166,6 +171,7 @@ class ControllerCore:
         self.mode = mode
         self.kanayama_gains = tuple(float(k) for k in kanayama_gains)
         self.K = validate_gain_vector(np.ravel(K), features)
+        self._kanayama_K = kanayama_gain_matrix(self.kanayama_gains, robot)
         self.heading: Optional[float] = None             # continuous heading [rad]
         self.last_position: Optional[np.ndarray] = None  # last accepted [x, y] [m]
         self.first_stamp_ns: Optional[int] = None
@@ -272,6 +278,18 @@ class ControllerCore:
             self.max_pose_jump = float(changes["max_pose_jump"])
         if "kanayama_gains" in changes:
             self.kanayama_gains = tuple(float(k) for k in changes["kanayama_gains"])
+            self._kanayama_K = kanayama_gain_matrix(self.kanayama_gains, self.robot)
+
+    def law_in_force(self) -> tuple:
+        """
+        Return ``(K (2, m), features, feed-forward)`` of the law the next command runs.
+
+        ``lti``: the gain, features and feed-forward set; ``kanayama``: Kanayama's gain of
+        ``tracking_error_kanayama`` with the ``twist`` feed-forward.
+        """
+        if self.mode == "kanayama":
+            return self._kanayama_K, KANAYAMA_FEATURES, "twist"
+        return self.K.reshape(2, self.features.dim), self.features, self.feedforward
 
     def set_reference(self, reference: Optional[Reference]) -> None:
         """Track ``reference`` from the next command on (it replaces the previous one at once)."""
@@ -390,27 +408,29 @@ class ControllerCore:
                 return Command(np.zeros(2), 0.0, 0.0, pose, None, "no reference yet",
                                waiting=True)
             t = self.reference.time(stamp_ns, first)
-            row = self.reference.row(stamp_ns, first)
+            row = self.reference.row(stamp_ns, first, self.control_period)
             if row is None:
                 return Command(np.zeros(2), 0.0, 0.0, pose, t,
                                f"the reference starts in {-t:.3f} s: holding still",
                                waiting=True)
-        with np.errstate(all="ignore"):
-            if self.mode == "kanayama":
-                u = np.asarray(kanayama_wheels(pose, row[:3], row[3], row[4], self.kanayama_gains,
-                                               self.robot, self.saturation),
-                               dtype=float).reshape(2)
-            else:
-                u_raw = self.K @ self.features.value(pose, row)
-                if self.feedforward != "none":
-                    u_raw = u_raw + self.reference.feedforward(
-                        self.feedforward, stamp_ns, first, self.control_period, self.robot)
-                u = model.saturate(u_raw, self.robot.max_wheel_speed, self.saturation)
+        K, feats, ff = self.law_in_force()
         umax = self.robot.max_wheel_speed
+        try:
+            with np.errstate(all="ignore"):
+                phi, D = np.empty(feats.dim), np.empty((feats.dim, 3))
+                feats.map.function(float(pose[0]), float(pose[1]), float(pose[2]),
+                                   _NO_ROW if row is None else row, feats.observed_index, phi, D)
+                u_ff = (self.reference.feedforward(ff, stamp_ns, first, self.control_period,
+                                                   self.robot) if ff != "none" else _NO_ROW)
+                z0, z1 = sm.law_input(K, phi, float(u_ff[0]), float(u_ff[1]))
+                u0, u1, *_ = sm.saturate(z0, z1, umax, self.saturation == "scale")
+        except (ValueError, OverflowError):  # math's domain errors (a cos of inf)
+            u0 = u1 = float("nan")
+        u = np.array([u0, u1])
         if not (np.all(np.isfinite(u)) and np.all(np.abs(u) <= umax)):
             return Command(np.zeros(2), 0.0, 0.0, pose, t,
                            f"non-finite or out-of-range command {u.tolist()}")
-        v, omega = model.wheels_to_twist(u, self.robot)
+        v, omega = sm.wheels_to_twist(u0, u1, self.robot.wheel_radius, self.robot.wheel_base)
         return Command(u, float(v), float(omega), pose, t, None)
 
     def command(self, values, stamp_ns: int, clock_ns: Optional[int] = None) -> Command:

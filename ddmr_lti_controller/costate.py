@@ -2,7 +2,7 @@ r"""
 The paper's continuous-time costate gradient (Sec. III-B, III-C).
 
 This is the gradient the paper's method uses, kept literal so that it can be
-reproduced and compared with the exact discrete adjoint of :mod:`adjoint`.
+reproduced and compared with the exact discrete adjoint of :mod:`kernel`.
 
 Step 1 integrates the feedback model (7); here that is the sampled-data rollout
 of :mod:`rollout` on the N subintervals of Step 0 (the paper's simulation holds
@@ -39,8 +39,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import model
-from .rollout import Problem, as_batch, cost, simulate, tracking_error
+from . import step_model as sm
+from .rollout import Problem, as_batch, simulate, tracking_error
+
+
+def saturate_all(z: np.ndarray, umax: float, scale: bool):
+    """``sat(z)`` (..., 2) and ``dsat/dz`` (..., 2, 2) of :func:`step_model.saturate`."""
+    out = np.array([sm.saturate(float(a), float(b), umax, scale) for a, b in z.reshape(-1, 2)])
+    return out[:, :2].reshape(z.shape), out[:, 2:].reshape(z.shape[:-1] + (2, 2))
 
 
 def paper_G(theta: np.ndarray, wheel_base: float) -> np.ndarray:
@@ -71,20 +77,19 @@ def costate_gradient(problem: Problem, K):
     K = as_batch(K, problem.features)
     robot, h, feats = problem.robot, problem.h, problem.features
     r = robot.wheel_radius
-    q = simulate(problem, K).states  # (B, N+1, 3)
+    ro = simulate(problem, K)
+    q, J = ro.states, ro.J  # (B, N+1, 3), (B,)
     e = tracking_error(problem, q)
-    J = cost(problem, q)
     B, N1, _ = q.shape
     N = N1 - 1
     # closed-loop input and saturation Jacobian at every grid point, including t_N
     rows = problem.reference_rows[None]  # (1, N+1, 5)
-    phi = feats.value(q, rows)
+    phi, D = feats.value_and_jacobian(q, rows)  # (B, N+1, m), (B, N+1, m, 3)
     u_ff = problem.u_ff
     u_ff = np.vstack([u_ff, u_ff[-1:]]) if u_ff.size else np.zeros((1, 2))  # held at t_N
     z = u_ff[None] + np.einsum("bij,bkj->bki", K, phi)
-    u, S = model.saturate_with_jacobian(z, robot.max_wheel_speed, problem.saturation)
+    u, S = saturate_all(z, robot.max_wheel_speed, problem.saturation == "scale")
     G = paper_G(q[..., 2], robot.wheel_base)  # (B, N+1, 3, 2)
-    D = feats.jacobian(q, rows)  # (B, N+1, m, 3)
     v = 0.5 * r * (u[..., 0] + u[..., 1])
     # f_q = d/dq [r/2 G(q) u(q)] = (dG/dtheta u) e_3^T r/2 + r/2 G S K D
     fq = 0.5 * r * np.einsum("bkij,bkjl,blm,bkmn->bkin", G, S, K, D)

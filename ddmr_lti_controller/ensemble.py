@@ -47,8 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import model
-from .rollout import (Plant, Problem, as_batch, cost, final_position_error, lti_law, metrics,
-                      simulate)
+from .rollout import Plant, Problem, as_batch, final_position_error, metrics, simulate
 
 OBJECTIVES = ("mean", "cvar", "max")
 #: A member whose final position error exceeds this [m] counts as diverged.
@@ -273,9 +272,9 @@ class EnsembleObjective:
 
         One batched rollout per trajectory: all S gains on all of its members.
         """
-        # the adjoint is offline code: imported here, so that loading a scenario (which
+        # the kernel is offline code: imported here, so that loading a scenario (which
         # parses its ensemble block) does not load it into the nodes
-        from .adjoint import value_and_grad
+        from .kernel import value_and_grad  # noqa: PLC0415
 
         K = as_batch(K, self.problem.features)
         S, M = K.shape[0], self.members.count
@@ -308,7 +307,7 @@ def evaluate_members(problem: Problem, K, members: Members, problems=None) -> di
     for g, idx in members.groups():
         pb, sub = problems[g], members.subset(idx)
         ro = simulate(pb, np.repeat(K, idx.size, axis=0), plant=sub.plant())
-        J[idx] = cost(pb, ro.states)
+        J[idx] = ro.J
         final[idx] = final_position_error(pb, ro.states)
     return {"J": J, "final_position_error": final}
 
@@ -332,14 +331,15 @@ def held_out_report(problem: Problem, K, spec: EnsembleSpec, problems=None) -> d
     """
     # lower_bound brings scipy.optimize: imported here, so that loading a scenario (which
     # parses EnsembleSpec) stays light for the controller node
-    from .lower_bound import largest_linearised_spectral_radius
+    from .lower_bound import largest_linearised_spectral_radius  # noqa: PLC0415
 
     problems = list(problems) if problems is not None else [problem]
     members = draw_members(spec, problem, spec.held_out, stream=1, problems=problems)
     ev = evaluate_members(problem, K, members, problems)
     report = {"nominal_J": metrics(problem, K)["J"], "seed": spec.seed, "stream": 1}
     report.update(distribution(ev["J"], ev["final_position_error"]))
-    report["spectral_radius"] = max(largest_linearised_spectral_radius(pb, lti_law(pb, K))
+    gain = as_batch(K, problem.features)[0]
+    report["spectral_radius"] = max(largest_linearised_spectral_radius(pb, gain)
                                     for pb in problems)
     if len(problems) > 1:
         report["trajectories"] = len(problems)

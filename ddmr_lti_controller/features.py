@@ -25,13 +25,11 @@ Maps on the tracking error in the robot's frame (REP 103: x forward, y left)
     (:func:`ddmr_lti_controller.kanayama.kanayama_gain_matrix`). Both need the whole
     pose (every error component depends on theta), so they refuse partial observation.
 
-A map is one small class (:class:`FeatureMap`): its value, its Jacobian ``dphi/dq``
-(for the adjoint) and its labels; :data:`MAPS` registers it under its name, and the
-rollout, the adjoint, the controller and the gains file use only :attr:`Features.dim`,
-:meth:`Features.value` and :meth:`Features.jacobian`, so none of them assumes a number
-of columns. The one other place a map is written is its branch of the compiled
-evaluation (:func:`kernel._features`), which a test holds to :meth:`FeatureMap.value`
-and :meth:`FeatureMap.jacobian` for every map in :data:`MAPS`.
+A map is one registry entry (:class:`FeatureMap` in :data:`MAPS`): its labels, its
+flags, and one scalar function of :mod:`ddmr_lti_controller.step_model` that writes
+``phi`` and ``dphi/dq``. The controller core calls that function on each pose, the compiled
+kernel compiles the same function into its loops, and the test oracle checks both, so a new
+map is one entry here and one function there.
 """
 from __future__ import annotations
 
@@ -39,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import wrap_angle
+from . import step_model
 
 POSE_COMPONENTS = ("x", "y", "theta")
 #: Columns of a reference row: pose and feed-forward twist.
@@ -68,34 +66,21 @@ def check_observed(observed) -> tuple:
     return tuple(observed)
 
 
-def tracking_errors(q, reference):
-    """
-    Return the tracking error ``(e_x, e_y, e_theta)`` in the robot's frame.
-
-    Parameters
-    ----------
-    q : array_like (..., 3)
-        Pose ``[x, y, theta]``.
-    reference : array_like (..., >= 3)
-        Reference rows; the first three columns are the desired pose.
-
-    """
-    q = np.asarray(q, dtype=float)
-    reference = np.asarray(reference, dtype=float)
-    dx = reference[..., 0] - q[..., 0]  # [m]
-    dy = reference[..., 1] - q[..., 1]  # [m]
-    c, s = np.cos(q[..., 2]), np.sin(q[..., 2])
-    return c * dx + s * dy, -s * dx + c * dy, wrap_angle(reference[..., 2] - q[..., 2])
-
-
+@dataclass(frozen=True)
 class FeatureMap:
     """
-    One feature map ``phi(q, r)``; subclasses implement :meth:`value` and :meth:`jacobian`.
+    One feature map ``phi(q, r)``: a registry entry of :data:`MAPS`.
 
     Attributes
     ----------
     name : str
         The name in scenario files, gains files and the ``features`` parameter.
+    function : callable
+        ``function(s0, s1, s2, row, index, phi, D)`` of :mod:`step_model`: writes ``phi``
+        (m,) and ``D = dphi/dq`` (m, 3) for the pose ``(s0, s1, s2)`` the law sees, the
+        reference row and the observed components ``index``.
+    labels : callable
+        ``labels(observed) -> list``: the name of each feature, i.e. of each column of K.
     uses_reference : bool
         True if ``phi`` depends on the reference (then the controller needs one).
     partial : bool
@@ -105,103 +90,27 @@ class FeatureMap:
 
     """
 
-    name = "abstract"
-    uses_reference = False
-    partial = False
-    feedforward = "none"
-
-    def labels(self, observed: tuple) -> list:
-        """Name of each feature, i.e. of each column of K."""
-        raise NotImplementedError
-
-    def value(self, q: np.ndarray, reference: np.ndarray, index: np.ndarray) -> np.ndarray:
-        """Return ``phi`` with shape (..., dim) for poses (..., 3) and references (..., 5)."""
-        raise NotImplementedError
-
-    def jacobian(self, q: np.ndarray, reference: np.ndarray, index: np.ndarray) -> np.ndarray:
-        """Return ``d phi / d q`` with shape (..., dim, 3)."""
-        raise NotImplementedError
+    name: str
+    function: object
+    labels: object
+    uses_reference: bool = False
+    partial: bool = False
+    feedforward: str = "none"
 
 
-class PoseMap(FeatureMap):
-    """``phi = C q`` (``affine``: ``[C q, 1]``): the paper's law on the observed pose."""
-
-    partial = True
-
-    def __init__(self, affine: bool):
-        self.affine = affine
-        self.name = "pose_affine" if affine else "pose"
-
-    def labels(self, observed):
-        return list(observed) + (["1"] if self.affine else [])
-
-    def value(self, q, reference, index):
-        phi = q[..., index]
-        if self.affine:
-            phi = np.concatenate([phi, np.ones(q.shape[:-1] + (1,))], axis=-1)
-        return phi
-
-    def jacobian(self, q, reference, index):
-        jac = np.eye(3)[index]
-        if self.affine:
-            jac = np.vstack([jac, np.zeros((1, 3))])
-        return np.broadcast_to(jac, q.shape[:-1] + jac.shape)
-
-
-class TrackingErrorMap(FeatureMap):
-    r"""
-    The tracking error in the robot's frame, optionally with Kanayama's terms.
-
-    The Jacobian follows from ``de_x/dq = [-cos th, -sin th, e_y]``,
-    ``de_y/dq = [sin th, -cos th, -e_x]``, ``de_theta/dq = [0, 0, -1]`` (almost everywhere:
-    the wrap of ``e_theta`` jumps at ``+-pi``); Kanayama's terms add
-    ``d(v_r sin e_th)/dtheta = -v_r cos e_th`` and ``d(v_r (cos e_th - 1))/dtheta = v_r sin e_th``.
-    """
-
-    uses_reference = True
-    feedforward = "arc"
-
-    def __init__(self, kanayama: bool):
-        self.kanayama = kanayama
-        self.name = "tracking_error_kanayama" if kanayama else "tracking_error"
-
-    def labels(self, observed):
-        base = ["e_x", "e_y", "e_theta"]
-        return base + (["v_r e_y", "v_r sin e_theta", "v_r (cos e_theta - 1)"]
-                       if self.kanayama else [])
-
-    def value(self, q, reference, index):
-        e_x, e_y, e_th = tracking_errors(q, reference)
-        phi = np.empty(e_x.shape + (6 if self.kanayama else 3,))
-        phi[..., 0], phi[..., 1], phi[..., 2] = e_x, e_y, e_th
-        if self.kanayama:
-            v_r = np.asarray(reference, float)[..., 3]
-            np.multiply(v_r, e_y, out=phi[..., 3])
-            np.multiply(v_r, np.sin(e_th), out=phi[..., 4])
-            np.multiply(v_r, np.cos(e_th) - 1.0, out=phi[..., 5])
-        return phi
-
-    def jacobian(self, q, reference, index):
-        q = np.asarray(q, dtype=float)
-        e_x, e_y, e_th = tracking_errors(q, reference)
-        c, s = np.cos(q[..., 2]), np.sin(q[..., 2])
-        shape = np.broadcast_shapes(e_x.shape, q.shape[:-1])
-        jac = np.zeros(shape + (6 if self.kanayama else 3, 3))
-        jac[..., 0, 0], jac[..., 0, 1], jac[..., 0, 2] = -c, -s, e_y
-        jac[..., 1, 0], jac[..., 1, 1], jac[..., 1, 2] = s, -c, -e_x
-        jac[..., 2, 2] = -1.0
-        if self.kanayama:
-            v_r = np.asarray(reference, float)[..., 3]
-            jac[..., 3, :] = v_r[..., None] * jac[..., 1, :]
-            jac[..., 4, 2] = -v_r * np.cos(e_th)
-            jac[..., 5, 2] = v_r * np.sin(e_th)
-        return jac
-
-
-#: Every feature map, by name. A new map: a :class:`FeatureMap` subclass, an entry here, and
-#: its branch in :func:`kernel._features` (the compiled evaluation the synthesis runs on).
-MAPS = {m.name: m for m in (PoseMap(False), PoseMap(True), TrackingErrorMap(False),
-                            TrackingErrorMap(True))}
+_ERRORS = ["e_x", "e_y", "e_theta"]
+#: Every feature map, by name. A new map: its scalar function in :mod:`step_model` and an
+#: entry here; the controller, the kernel and the oracle then run it.
+MAPS = {m.name: m for m in (
+    FeatureMap("pose", step_model.pose_features, lambda observed: list(observed), partial=True),
+    FeatureMap("pose_affine", step_model.pose_affine_features,
+               lambda observed: list(observed) + ["1"], partial=True),
+    FeatureMap("tracking_error", step_model.tracking_error_features,
+               lambda observed: list(_ERRORS), uses_reference=True, feedforward="arc"),
+    FeatureMap("tracking_error_kanayama", step_model.kanayama_features,
+               lambda observed: _ERRORS + ["v_r e_y", "v_r sin e_theta", "v_r (cos e_theta - 1)"],
+               uses_reference=True, feedforward="arc"),
+)}
 FEATURE_KINDS = tuple(MAPS)
 
 
@@ -239,19 +148,16 @@ class Features:
                              f"{list(observed)}")
         # canonical order so that the same set always gives the same K layout
         object.__setattr__(self, "observed", tuple(c for c in POSE_COMPONENTS if c in observed))
-        positions = [POSE_COMPONENTS.index(c) for c in self.observed]
-        contiguous = positions == list(range(positions[0], positions[-1] + 1))
-        # a slice when it can be one: q[..., index] is then a view, not a copy
-        object.__setattr__(self, "_index", slice(positions[0], positions[-1] + 1) if contiguous
-                           else np.array(positions))
+        object.__setattr__(self, "_index", np.array(
+            [POSE_COMPONENTS.index(c) for c in self.observed], dtype=np.int64))
 
     @property
     def map(self) -> FeatureMap:
         return MAPS[self.kind]
 
     @property
-    def index(self):
-        """Observed pose components as an index of the last axis (a slice when contiguous)."""
+    def observed_index(self) -> np.ndarray:
+        """Observed pose components as indices 0, 1, 2 of ``[x, y, theta]`` (int64)."""
         return self._index
 
     @property
@@ -282,28 +188,37 @@ class Features:
         """Count the features, i.e. the columns of K."""
         return len(self.labels)
 
-    def value(self, q, reference=None) -> np.ndarray:
+    def value_and_jacobian(self, q, reference=None):
         """
-        Return ``phi(q, r)`` for poses (..., 3), shape (..., dim).
+        Return ``phi(q, r)`` (..., dim) and ``dphi/dq`` (..., dim, 3) for poses (..., 3).
 
-        ``reference`` (..., 5) rows ``[x_d, y_d, theta_d, v_r, omega_r]`` broadcast
-        against ``q``; maps on the absolute pose ignore it (it may be None for them).
+        ``reference`` (..., 5) rows ``[x_d, y_d, theta_d, v_r, omega_r]`` broadcast against
+        ``q``; maps on the absolute pose ignore it (it may be None for them). Each pose is
+        one call of the map's :mod:`step_model` function.
         """
         q = np.asarray(q, dtype=float)
-        return self.map.value(q, self._reference(q, reference), self._index)
+        if reference is None:
+            if self.uses_reference:
+                raise ValueError(f"features {self.kind} need the reference (x_d, y_d, theta_d, "
+                                 "v_r, omega_r)")
+            reference = np.zeros(5)
+        reference = np.asarray(reference, dtype=float)
+        shape = np.broadcast_shapes(q.shape[:-1], reference.shape[:-1])
+        qs = np.broadcast_to(q, shape + (3,)).reshape(-1, 3)
+        rows = np.broadcast_to(reference, shape + (reference.shape[-1],)).reshape(qs.shape[0], -1)
+        m, fn, index = self.dim, self.map.function, self._index
+        phi, D = np.empty((qs.shape[0], m)), np.empty((qs.shape[0], m, 3))
+        for i in range(qs.shape[0]):
+            fn(float(qs[i, 0]), float(qs[i, 1]), float(qs[i, 2]), rows[i], index, phi[i], D[i])
+        return phi.reshape(shape + (m,)), D.reshape(shape + (m, 3))
+
+    def value(self, q, reference=None) -> np.ndarray:
+        """Return ``phi(q, r)`` with shape (..., dim) (:meth:`value_and_jacobian`)."""
+        return self.value_and_jacobian(q, reference)[0]
 
     def jacobian(self, q, reference=None) -> np.ndarray:
-        """Return ``d phi / d q`` with shape (..., dim, 3)."""
-        q = np.asarray(q, dtype=float)
-        return self.map.jacobian(q, self._reference(q, reference), self._index)
-
-    def _reference(self, q, reference):
-        if not self.uses_reference:
-            return reference
-        if reference is None:
-            raise ValueError(f"features {self.kind} need the reference (x_d, y_d, theta_d, v_r, "
-                             "omega_r)")
-        return np.asarray(reference, dtype=float)
+        """Return ``d phi / d q`` with shape (..., dim, 3) (:meth:`value_and_jacobian`)."""
+        return self.value_and_jacobian(q, reference)[1]
 
     def describe(self) -> dict:
         return {"features": self.kind, "observed": list(self.observed)}

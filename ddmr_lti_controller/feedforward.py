@@ -7,8 +7,8 @@ only, never on the robot, so it changes nothing in the gradient of J with respec
 ``none``
     ``u_ff = 0``: the paper's law (the default of the maps on the absolute pose).
 ``twist``
-    The reference's own twist at ``t_k``, ``u_ff = T^{-1} [v_r(t_k), omega_r(t_k)]``
-    (what Kanayama's law feeds forward).
+    The reference row's twist at ``t_k``, ``u_ff = T^{-1} [v_r, omega_r]`` (what
+    Kanayama's law feeds forward).
 ``arc`` (the default of the tracking-error maps)
     The wheel speeds of the exact arc that takes ``q_d(t_k)`` to ``q_d(t_{k+1})`` in one
     period ``h``: with ``Delta theta = theta_d(t_{k+1}) - theta_d(t_k)`` (continuous
@@ -20,43 +20,48 @@ only, never on the robot, so it changes nothing in the gradient of J with respec
         v = \frac{\Delta p \cdot [\cos m, \sin m]}{h\,\sigma(\omega h)}, \qquad
         m = \theta_d(t_k) + \frac{\omega h}{2},
 
-    the arc of :func:`model.arc_step`, whose chord points along ``m``. Where the reference
-    is an arc over each period (a line, a circle, a point) a robot that starts on it stays
-    on it exactly; elsewhere ``v`` is the least-squares fit of the chord to ``Delta p``.
+    the arc of :func:`step_model.arc_step`, whose chord points along ``m``. Where the
+    reference is an arc over each period (a line, a circle, a point) a robot that starts on
+    it stays on it exactly; elsewhere ``v`` is the least-squares fit of the chord to
+    ``Delta p``.
+
+The row's ``(v_r, omega_r)`` is *defined* as that arc's twist, for every source of the
+reference (:mod:`ddmr_lti_controller.reference`, :class:`rollout.Problem`), so ``twist``
+and ``arc`` give the same wheel speeds: the two names are kept because they name two
+laws' conventions (Kanayama's and the tracking-error maps'), not two numbers.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from . import model
+from . import step_model as sm
 
 FEEDFORWARD_MODES = ("none", "twist", "arc")
-#: Below this ``|sigma(omega h)|`` (a turn of about 2 pi per period) the arc has no chord
-#: to fit and ``v = 0``.
-_MIN_SIGMA = 1e-6
 
 
-def arc_twist(pose0, pose1, h: float):
+def arc_twists(pose0, pose1, h: float):
     """
     Return ``(v [m/s], omega [rad/s])`` of the arc from ``pose0`` to ``pose1`` in ``h`` [s].
 
-    Parameters
-    ----------
-    pose0, pose1 : array_like (..., 3)
-        Poses ``[x, y, theta]`` with a continuous heading (``pose1`` after ``pose0``).
-    h : float
-        Duration [s].
-
+    :func:`step_model.arc_twist` for each pair of rows of ``pose0``, ``pose1`` (..., 3),
+    poses with a continuous heading (``pose1`` after ``pose0``); arrays of shape (...).
     """
     pose0, pose1 = np.asarray(pose0, dtype=float), np.asarray(pose1, dtype=float)
-    omega = (pose1[..., 2] - pose0[..., 2]) / h
-    sigma, _ = model._sinc_half(omega * h)
-    mid = pose0[..., 2] + 0.5 * omega * h
-    along = ((pose1[..., 0] - pose0[..., 0]) * np.cos(mid)
-             + (pose1[..., 1] - pose0[..., 1]) * np.sin(mid))
-    ok = np.abs(sigma) > _MIN_SIGMA
-    v = np.where(ok, along / (h * np.where(ok, sigma, 1.0)), 0.0)
-    return v, omega
+    shape = np.broadcast_shapes(pose0.shape, pose1.shape)
+    a = np.broadcast_to(pose0, shape).reshape(-1, 3)
+    b = np.broadcast_to(pose1, shape).reshape(-1, 3)
+    out = np.array([sm.arc_twist(*(float(x) for x in a[i]), *(float(x) for x in b[i]), h)
+                    for i in range(a.shape[0])]).reshape(-1, 2)
+    return out[:, 0].reshape(shape[:-1]), out[:, 1].reshape(shape[:-1])
+
+
+def twists_to_wheels(v, omega, robot) -> np.ndarray:
+    """Wheel speeds (..., 2) [rad/s] of twists (:func:`step_model.twist_to_wheels`)."""
+    v, omega = np.broadcast_arrays(np.asarray(v, float), np.asarray(omega, float))
+    r, base = robot.wheel_radius, robot.wheel_base
+    out = [sm.twist_to_wheels(float(a), float(b), r, base)
+           for a, b in zip(v.ravel(), omega.ravel())]
+    return np.array(out, dtype=float).reshape(v.shape + (2,))
 
 
 def feedforward(mode: str, reference: np.ndarray, h: float, robot) -> np.ndarray:
@@ -83,8 +88,8 @@ def feedforward(mode: str, reference: np.ndarray, h: float, robot) -> np.ndarray
     if mode == "twist":
         v, omega = reference[:-1, 3], reference[:-1, 4]
     elif mode == "arc":
-        v, omega = arc_twist(reference[:-1, :3], reference[1:, :3], h)
+        v, omega = arc_twists(reference[:-1, :3], reference[1:, :3], h)
     else:
         raise ValueError(f"feedforward must be one of {', '.join(FEEDFORWARD_MODES)}, got "
                          f"{mode!r}")
-    return model.twist_to_wheels(v, omega, robot)
+    return twists_to_wheels(v, omega, robot)

@@ -1,15 +1,15 @@
 r"""
-Compiled kernel of the LTI closed loop, its cost J and its exact adjoint gradient.
+The compiled loops of the synthesis: closed-loop rollouts, the cost J and its exact adjoint.
 
-The same mathematics as :func:`adjoint.numpy_value_and_grad` (the vectorised NumPy
-reference, whose docstrings carry the derivation), evaluated rollout by rollout in one
-function compiled by numba. The NumPy version makes about fifty array calls per
-step, and each call has a fixed cost of 0.4-2.5 us here, so 256 gains at N = 150 cannot go
-below about 15 ms with it. Here every step of every rollout is a few dozen scalar
-operations. A rollout's J and gradient do not depend on the batch it is computed in (each
-rollout is its own loop), and they agree with the NumPy reference to round-off (the
-sine and cosine of libm and of NumPy may differ in the last bit); a test holds them to it
-for every feature map, both saturations, feed-forward and perturbed plants.
+Every per-step rule is a function of :mod:`ddmr_lti_controller.step_model`; this module
+only registers those functions with numba (``numba.extending.register_jitable``) and calls
+them from three loops, one rollout at a time:
+
+- :func:`value_and_grad`: ``J`` and ``dJ/dK`` of the closed loop (and, on request, its
+  states and inputs: :func:`simulate`);
+- :func:`open_loop_value_and_grad`: ``J`` and ``dJ/dU`` of an open-loop input sequence,
+  for the lower bound J*;
+- :func:`wrap_array`: the heading wrap over an array.
 
 For rollout b, with the pose the law sees ``s_k = q_k + n_k``:
 
@@ -18,8 +18,8 @@ For rollout b, with the pose the law sees ``s_k = q_k + n_k``:
     z_k = u_{ff,k} + K \phi(s_k, r_k), \quad u_k = \mathrm{sat}(z_k), \quad
     [v_k, \omega_k] = T u_k, \quad q_{k+1} = F(q_k, v_k, \omega_k),
 
-``F`` the exact arc of :func:`model.arc_step`, ``J`` the trapezoid cost (12) of
-:func:`rollout.cost`, and backwards (the discrete costate, counterpart of (16))
+``F`` the exact arc, ``J`` the trapezoid cost (12) of :func:`rollout.cost`, and backwards
+(the discrete costate, counterpart of the paper's (16))
 
 .. math::
 
@@ -28,255 +28,287 @@ For rollout b, with the pose the law sees ``s_k = q_k + n_k``:
     \frac{\partial J}{\partial K} = \sum_k g_k \phi_k^T
 
 (the discrete counterpart of (18)), ``A_k = dF/dq``, ``B_k = dF/du`` with ``T``,
-``S_k = dsat/dz`` and ``D_k = dphi/dq`` at ``s_k``.
+``S_k = dsat/dz`` and ``D_k = dphi/dq`` at ``s_k``. A rollout's numbers do not depend on
+the batch it is computed in. The vectorised NumPy adjoint of the test suite
+(``test/numpy_oracle.py``, a second derivation) is held to these to round-off.
 
-The function is compiled on first use (a few seconds) and cached beside this file, so
-later processes load it in a fraction of a second.
+Each loop is compiled once per feature map on first use (a few seconds) and cached beside
+this file. numba's cache checks only this file's time stamp, not the model's, so the key
+of every loop also holds :data:`MODEL_VERSION`, the hash of the model's source: a changed
+model is compiled again, never loaded stale.
 """
 from __future__ import annotations
 
-import math
+import hashlib
+import inspect
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
-# |x| below which d sigma / d d uses its series: the model's own threshold
-from .model import _SERIES_THRESHOLD
+from . import step_model as sm
+from .features import MAPS
 
-#: Feature-map codes of the kernel, by :data:`features.FEATURE_KINDS` name.
-KIND_CODES = {"pose": 0, "pose_affine": 1, "tracking_error": 2, "tracking_error_kanayama": 3}
+for _function in (sm.wrap, sm.sinc_half, sm.sinc_half_derivative, sm.arc_step, sm.arc_jacobian,
+                  sm.saturate, sm.wheels_to_twist, sm.wheels_to_twist_by, sm.law_input,
+                  *(m.function for m in MAPS.values())):
+    register_jitable(_function)
 
-
-@numba.njit(cache=True, error_model="numpy")
-def _wrap(angle):
-    """:func:`model.wrap_angle` of one angle [rad]: in (-pi, pi], unchanged when inside."""
-    if angle > -math.pi and angle <= math.pi:
-        return angle
-    wrapped = (angle + math.pi) % (2.0 * math.pi) - math.pi
-    return math.pi if wrapped == -math.pi else wrapped
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _features(kind, index, s0, s1, s2, rows, k, phi, D):
-    """
-    Write ``phi[k] = phi(s, r_k)`` (m,) and ``D[k] = dphi/dq`` (m, 3) (:mod:`features`).
-
-    Arrays are indexed in place, with no views (a view costs a reference count here).
-    The pose maps leave ``D`` alone: it is the constant selection ``C`` (, 0), which the
-    backward pass applies through ``index``.
-    """
-    if kind <= 1:  # pose, pose_affine: phi = C s (, 1)
-        for j in range(index.shape[0]):
-            c = index[j]
-            phi[k, j] = s0 if c == 0 else (s1 if c == 1 else s2)
-        if kind == 1:
-            phi[k, index.shape[0]] = 1.0
-        return
-    for j in range(phi.shape[1]):
-        for i in range(3):
-            D[k, j, i] = 0.0
-    dx = rows[k, 0] - s0
-    dy = rows[k, 1] - s1
-    c = math.cos(s2)
-    sn = math.sin(s2)
-    e_x = c * dx + sn * dy
-    e_y = -sn * dx + c * dy
-    e_th = _wrap(rows[k, 2] - s2)
-    phi[k, 0], phi[k, 1], phi[k, 2] = e_x, e_y, e_th
-    D[k, 0, 0], D[k, 0, 1], D[k, 0, 2] = -c, -sn, e_y
-    D[k, 1, 0], D[k, 1, 1], D[k, 1, 2] = sn, -c, -e_x
-    D[k, 2, 2] = -1.0
-    if kind == 3:  # Kanayama's terms
-        v_r = rows[k, 3]
-        phi[k, 3] = v_r * e_y
-        phi[k, 4] = v_r * math.sin(e_th)
-        phi[k, 5] = v_r * (math.cos(e_th) - 1.0)
-        for i in range(3):
-            D[k, 3, i] = v_r * D[k, 1, i]
-        D[k, 4, 2] = -v_r * math.cos(e_th)
-        D[k, 5, 2] = v_r * math.sin(e_th)
+#: Hash of the per-step model's source (and of the registered maps' functions), part of
+#: every compiled loop's cache key; a map's loop adds its own function's source.
+MODEL_VERSION = hashlib.sha256(
+    (inspect.getsource(sm) + "".join(inspect.getsource(m.function) for m in MAPS.values())
+     ).encode()).hexdigest()
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _saturate(z0, z1, umax, scale, U, S, k):
-    """Write ``U[k] = sat(z)`` and ``S[k] = dsat/dz`` (:func:`model.saturate_with_jacobian`)."""
-    if not scale:
-        U[k, 0] = min(max(z0, -umax), umax)
-        U[k, 1] = min(max(z1, -umax), umax)
-        S[k, 0, 0] = 1.0 if abs(z0) < umax else 0.0
-        S[k, 1, 1] = 1.0 if abs(z1) < umax else 0.0
-        S[k, 0, 1] = S[k, 1, 0] = 0.0
-        return
-    peak = max(abs(z0), abs(z1))
-    if not peak > umax:
-        U[k, 0], U[k, 1] = min(max(z0, -umax), umax), min(max(z1, -umax), umax)
-        S[k, 0, 0], S[k, 0, 1], S[k, 1, 0], S[k, 1, 1] = 1.0, 0.0, 0.0, 1.0
-        return
-    factor = umax / peak
-    U[k, 0] = min(max(z0 * factor, -umax), umax)
-    U[k, 1] = min(max(z1 * factor, -umax), umax)
-    # (umax / |z_j|) (I - z e_j^T / z_j), j the larger wheel (the first on a tie, as argmax)
-    if abs(z0) >= abs(z1):
-        S[k, 0, 0], S[k, 0, 1] = 0.0, 0.0
-        S[k, 1, 0], S[k, 1, 1] = factor * -(z1 / z0), factor
-    else:
-        S[k, 0, 0], S[k, 0, 1] = factor, factor * -(z0 / z1)
-        S[k, 1, 0], S[k, 1, 1] = 0.0, 0.0
+def loop_version(feature) -> str:
+    """Return the cache-key part of a map's loop: the model's hash and its function's source."""
+    return hashlib.sha256((MODEL_VERSION + inspect.getsource(feature)).encode()).hexdigest()
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _value_and_grad(K, kind, index, q0, T, nominal, noisy, noise, rows, u_ff, w, Q, P, h, umax,
-                    scale, J, G):
-    """Fill ``J`` (B,) and ``G`` (B, 2, m) for the gains ``K`` (B, 2, m); see the module doc."""
-    B, m = K.shape[0], K.shape[2]
-    N = rows.shape[0] - 1
-    states = np.empty((N + 1, 3))
-    phis = np.empty((N, m))
-    Ds = np.empty((N, m, 3))
-    Ss = np.empty((N, 2, 2))
-    U = np.empty((N, 2))
-    vw = np.empty((N, 2))
-    arcs = np.empty((N, 3))  # sigma, cos m, sin m
-    e = np.empty((N + 1, 3))
-    for b in range(B):
-        for i in range(3):
-            states[0, i] = q0[b, i]
-        for k in range(N):  # forward: the loop of rollout.closed_loop
-            if noisy:  # the pose the law sees, s_k = q_k + n_k
-                _features(kind, index, states[k, 0] + noise[b, k, 0],
-                          states[k, 1] + noise[b, k, 1], states[k, 2] + noise[b, k, 2],
-                          rows, k, phis, Ds)
-            else:
-                _features(kind, index, states[k, 0], states[k, 1], states[k, 2], rows, k, phis,
-                          Ds)
-            z0 = K[b, 0, 0] * phis[k, 0]  # K phi in the feature order of lti_law
-            z1 = K[b, 1, 0] * phis[k, 0]
-            for j in range(1, m):
-                z0 += K[b, 0, j] * phis[k, j]
-                z1 += K[b, 1, j] * phis[k, j]
-            _saturate(z0 + u_ff[k, 0], z1 + u_ff[k, 1], umax, scale, U, Ss, k)
-            u0, u1 = U[k, 0], U[k, 1]
-            if nominal:  # model.wheels_to_twist
-                v = T[b, 0, 0] * (u0 + u1)
-                omega = T[b, 1, 0] * (u0 - u1)
-            else:  # model.wheels_to_twist_by
-                v = T[b, 0, 0] * u0 + T[b, 0, 1] * u1
-                omega = T[b, 1, 0] * u0 + T[b, 1, 1] * u1
-            vw[k, 0], vw[k, 1] = v, omega
-            d = omega * h  # model.arc_step_into
-            x = 0.5 * d
-            sigma = 1.0 if x == 0.0 else math.sin(x) / x
-            mid = states[k, 2] + x
-            cm, sm = math.cos(mid), math.sin(mid)
-            arcs[k, 0], arcs[k, 1], arcs[k, 2] = sigma, cm, sm
-            chord = v * h * sigma
-            states[k + 1, 0] = states[k, 0] + chord * cm
-            states[k + 1, 1] = states[k, 1] + chord * sm
-            states[k + 1, 2] = states[k, 2] + d
-        cost = 0.0  # rollout.cost
-        for k in range(N + 1):
+def _closed_loop_kernel(feature):
+    """Compile the closed loop of one feature map ``feature`` (a :mod:`step_model` function)."""
+    version = loop_version(feature)  # the map's function may live outside step_model
+
+    def closed_loop(K, index, q0, T, nominal, r, base, noisy, noise, rows, u_ff, w, Q, P, h,
+                    umax, scale, gradient, store, J, G, states_out, inputs_out, raw_out):
+        if len(version) == 0:  # the model's hash, in the cache key
+            return
+        B, m = K.shape[0], K.shape[2]
+        N = rows.shape[0] - 1
+        states = np.empty((N + 1, 3))
+        phis = np.empty((N, m))
+        Ds = np.empty((N, m, 3))
+        Ss = np.empty((N, 4))
+        vw = np.empty((N, 2))
+        arcs = np.empty((N, 3))  # sigma, cos m, sin m
+        e = np.empty((N + 1, 3))
+        for b in range(B):
             for i in range(3):
-                e[k, i] = states[k, i] - rows[k, i]
-            e[k, 2] = _wrap(e[k, 2])
-            cost += 0.5 * w[k] * ((e[k, 0] * e[k, 0]) * Q[0] + (e[k, 1] * e[k, 1]) * Q[1]
-                                  + (e[k, 2] * e[k, 2]) * Q[2])
-        J[b] = cost + 0.5 * (e[N, 0] * e[N, 0] * P[0] + e[N, 1] * e[N, 1] * P[1]
-                             + e[N, 2] * e[N, 2] * P[2])
-        lam0 = w[N] * Q[0] * e[N, 0] + P[0] * e[N, 0]  # lambda_N = (w_N Q + P) e_N
-        lam1 = w[N] * Q[1] * e[N, 1] + P[1] * e[N, 1]
-        lam2 = w[N] * Q[2] * e[N, 2] + P[2] * e[N, 2]
-        G[b, :, :] = 0.0
-        for k in range(N - 1, -1, -1):  # backward: adjoint.backward_pass
-            v, omega = vw[k, 0], vw[k, 1]
-            sigma, cm, sm = arcs[k, 0], arcs[k, 1], arcs[k, 2]
-            d = omega * h  # model.arc_jacobians
-            x = 0.5 * d
-            if abs(x) < _SERIES_THRESHOLD:
-                x2 = x * x
-                series = -1.0 / 3.0 + x2 * (1.0 / 30.0 - x2 * (1.0 / 840.0 - x2 / 45360.0))
-                dsigma = 0.5 * (x * series)
-            else:
-                dsigma = 0.5 * ((math.cos(x) - sigma) / x)
-            chord = v * h * sigma
-            dx, dy = chord * cm, chord * sm  # A_k = I + (-dy) e0 e2^T + dx e1 e2^T
-            hs = h * sigma
-            dchord = v * h * h * dsigma
-            bv0, bv1 = hs * cm, hs * sm  # d q' / d v
-            bw0 = dchord * cm - (0.5 * h) * dy  # d q' / d omega
-            bw1 = dchord * sm + (0.5 * h) * dx
-            # B_k^T lambda_{k+1} in wheel speeds: (d q'/d [v, omega] T)^T lambda
-            pv = bv0 * lam0 + bv1 * lam1
-            pw = bw0 * lam0 + bw1 * lam1 + h * lam2
-            t0 = pv * T[b, 0, 0] + pw * T[b, 1, 0]
-            t1 = pv * T[b, 0, 1] + pw * T[b, 1, 1]
-            g0 = Ss[k, 0, 0] * t0 + Ss[k, 1, 0] * t1  # g_k = S_k^T B_k^T lambda_{k+1}
-            g1 = Ss[k, 0, 1] * t0 + Ss[k, 1, 1] * t1
-            n0 = w[k] * Q[0] * e[k, 0] + lam0
-            n1 = w[k] * Q[1] * e[k, 1] + lam1
-            n2 = w[k] * Q[2] * e[k, 2] + lam2 - dy * lam0 + dx * lam1
-            for j in range(m):
-                G[b, 0, j] += g0 * phis[k, j]  # dJ/dK = sum_k g_k phi_k^T
-                G[b, 1, j] += g1 * phis[k, j]
-                c = K[b, 0, j] * g0 + K[b, 1, j] * g1  # (K^T g_k)_j, then D_k^T
-                if kind <= 1:  # D = C (, 0): feature j is pose component index[j]
-                    if j < index.shape[0]:
-                        col = index[j]
-                        if col == 0:
-                            n0 += c
-                        elif col == 1:
-                            n1 += c
-                        else:
-                            n2 += c
+                states[0, i] = q0[b, i]
+            for k in range(N):
+                s0, s1, s2 = states[k, 0], states[k, 1], states[k, 2]
+                if noisy:  # the pose the law sees, s_k = q_k + n_k
+                    s0, s1, s2 = s0 + noise[b, k, 0], s1 + noise[b, k, 1], s2 + noise[b, k, 2]
+                feature(s0, s1, s2, rows[k], index, phis[k], Ds[k])
+                z0, z1 = sm.law_input(K[b], phis[k], u_ff[k, 0], u_ff[k, 1])
+                u0, u1, Ss[k, 0], Ss[k, 1], Ss[k, 2], Ss[k, 3] = sm.saturate(z0, z1, umax, scale)
+                if nominal:
+                    v, omega = sm.wheels_to_twist(u0, u1, r, base)
                 else:
+                    v, omega = sm.wheels_to_twist_by(u0, u1, T[b, 0, 0], T[b, 0, 1], T[b, 1, 0],
+                                                     T[b, 1, 1])
+                vw[k, 0], vw[k, 1] = v, omega
+                (states[k + 1, 0], states[k + 1, 1], states[k + 1, 2], arcs[k, 0], arcs[k, 1],
+                 arcs[k, 2]) = sm.arc_step(states[k, 0], states[k, 1], states[k, 2], v, omega, h)
+                if store:
+                    inputs_out[b, k, 0], inputs_out[b, k, 1] = u0, u1
+                    raw_out[b, k, 0], raw_out[b, k, 1] = z0, z1
+            if store:
+                for k in range(N + 1):
+                    for i in range(3):
+                        states_out[b, k, i] = states[k, i]
+            cost = 0.0  # rollout.cost
+            for k in range(N + 1):
+                for i in range(3):
+                    e[k, i] = states[k, i] - rows[k, i]
+                e[k, 2] = sm.wrap(e[k, 2])
+                cost += 0.5 * w[k] * ((e[k, 0] * e[k, 0]) * Q[0] + (e[k, 1] * e[k, 1]) * Q[1]
+                                      + (e[k, 2] * e[k, 2]) * Q[2])
+            J[b] = cost + 0.5 * (e[N, 0] * e[N, 0] * P[0] + e[N, 1] * e[N, 1] * P[1]
+                                 + e[N, 2] * e[N, 2] * P[2])
+            if not gradient:
+                continue
+            lam0 = w[N] * Q[0] * e[N, 0] + P[0] * e[N, 0]  # lambda_N = (w_N Q + P) e_N
+            lam1 = w[N] * Q[1] * e[N, 1] + P[1] * e[N, 1]
+            lam2 = w[N] * Q[2] * e[N, 2] + P[2] * e[N, 2]
+            for i in range(2):
+                for j in range(m):
+                    G[b, i, j] = 0.0
+            for k in range(N - 1, -1, -1):
+                a02, a12, bv0, bv1, bw0, bw1 = sm.arc_jacobian(vw[k, 0], vw[k, 1], h, arcs[k, 0],
+                                                               arcs[k, 1], arcs[k, 2])
+                # B_k^T lambda_{k+1} in wheel speeds: (d q'/d [v, omega] T)^T lambda
+                pv = bv0 * lam0 + bv1 * lam1
+                pw = bw0 * lam0 + bw1 * lam1 + h * lam2
+                t0 = pv * T[b, 0, 0] + pw * T[b, 1, 0]
+                t1 = pv * T[b, 0, 1] + pw * T[b, 1, 1]
+                g0 = Ss[k, 0] * t0 + Ss[k, 2] * t1  # g_k = S_k^T B_k^T lambda_{k+1}
+                g1 = Ss[k, 1] * t0 + Ss[k, 3] * t1
+                n0 = w[k] * Q[0] * e[k, 0] + lam0  # A_k^T lambda: only row theta mixes
+                n1 = w[k] * Q[1] * e[k, 1] + lam1
+                n2 = w[k] * Q[2] * e[k, 2] + lam2 + a02 * lam0 + a12 * lam1
+                for j in range(m):
+                    G[b, 0, j] += g0 * phis[k, j]  # dJ/dK = sum_k g_k phi_k^T
+                    G[b, 1, j] += g1 * phis[k, j]
+                    c = K[b, 0, j] * g0 + K[b, 1, j] * g1  # (K^T g_k)_j, then D_k^T
                     n0 += Ds[k, j, 0] * c
                     n1 += Ds[k, j, 1] * c
                     n2 += Ds[k, j, 2] * c
-            lam0, lam1, lam2 = n0, n1, n2
+                lam0, lam1, lam2 = n0, n1, n2
+
+    return numba.njit(cache=True, error_model="numpy")(closed_loop)
+
+
+def _open_loop_kernel():
+    """Compile J and ``dJ/dU`` of open-loop input sequences (no feedback, no saturation)."""
+    version = MODEL_VERSION
+
+    def open_loop(U, q0, T, r, base, rows, w, Q, P, h, J, G, states_out):
+        if len(version) == 0:  # the model's hash, in the cache key
+            return
+        B, N = U.shape[0], U.shape[1]
+        states = np.empty((N + 1, 3))
+        vw = np.empty((N, 2))
+        arcs = np.empty((N, 3))
+        e = np.empty((N + 1, 3))
+        for b in range(B):
+            for i in range(3):
+                states[0, i] = q0[i]
+            for k in range(N):
+                v, omega = sm.wheels_to_twist(U[b, k, 0], U[b, k, 1], r, base)
+                vw[k, 0], vw[k, 1] = v, omega
+                (states[k + 1, 0], states[k + 1, 1], states[k + 1, 2], arcs[k, 0], arcs[k, 1],
+                 arcs[k, 2]) = sm.arc_step(states[k, 0], states[k, 1], states[k, 2], v, omega, h)
+            cost = 0.0
+            for k in range(N + 1):
+                for i in range(3):
+                    states_out[b, k, i] = states[k, i]
+                    e[k, i] = states[k, i] - rows[k, i]
+                e[k, 2] = sm.wrap(e[k, 2])
+                cost += 0.5 * w[k] * ((e[k, 0] * e[k, 0]) * Q[0] + (e[k, 1] * e[k, 1]) * Q[1]
+                                      + (e[k, 2] * e[k, 2]) * Q[2])
+            J[b] = cost + 0.5 * (e[N, 0] * e[N, 0] * P[0] + e[N, 1] * e[N, 1] * P[1]
+                                 + e[N, 2] * e[N, 2] * P[2])
+            lam0 = w[N] * Q[0] * e[N, 0] + P[0] * e[N, 0]
+            lam1 = w[N] * Q[1] * e[N, 1] + P[1] * e[N, 1]
+            lam2 = w[N] * Q[2] * e[N, 2] + P[2] * e[N, 2]
+            for k in range(N - 1, -1, -1):
+                a02, a12, bv0, bv1, bw0, bw1 = sm.arc_jacobian(vw[k, 0], vw[k, 1], h, arcs[k, 0],
+                                                               arcs[k, 1], arcs[k, 2])
+                pv = bv0 * lam0 + bv1 * lam1
+                pw = bw0 * lam0 + bw1 * lam1 + h * lam2
+                G[b, k, 0] = pv * T[0, 0] + pw * T[1, 0]  # dJ/du_k = B_k^T lambda_{k+1}
+                G[b, k, 1] = pv * T[0, 1] + pw * T[1, 1]
+                n2 = w[k] * Q[2] * e[k, 2] + lam2 + a02 * lam0 + a12 * lam1
+                lam0 = w[k] * Q[0] * e[k, 0] + lam0
+                lam1 = w[k] * Q[1] * e[k, 1] + lam1
+                lam2 = n2
+
+    return numba.njit(cache=True, error_model="numpy")(open_loop)
+
+
+def _wrap_kernel():
+    """Compile :func:`step_model.wrap` over a flat array."""
+    version = MODEL_VERSION
+
+    def wrap_flat(a, out):
+        if len(version) == 0:  # the model's hash, in the cache key
+            return
+        for i in range(a.shape[0]):
+            out[i] = sm.wrap(a[i])
+
+    return numba.njit(cache=True, error_model="numpy")(wrap_flat)
+
+
+_CLOSED_LOOPS = {}
+_OPEN_LOOP = []
+_WRAP = []
+
+
+def closed_loop_kernel(kind: str):
+    """Return the compiled closed loop of the feature map ``kind`` (compiled on first use)."""
+    if kind not in _CLOSED_LOOPS:
+        _CLOSED_LOOPS[kind] = _closed_loop_kernel(MAPS[kind].function)
+    return _CLOSED_LOOPS[kind]
+
+
+def wrap_array(angle) -> np.ndarray:
+    """:func:`step_model.wrap` of every entry of an array [rad], same shape."""
+    a = np.asarray(angle, dtype=float)
+    out = np.empty(a.size)
+    if not _WRAP:
+        _WRAP.append(_wrap_kernel())
+    _WRAP[0](np.ascontiguousarray(a).reshape(-1), out)
+    return out.reshape(a.shape)
+
+
+def run_closed_loop(problem, K, plant=None, gradient: bool = True, store: bool = False):
+    """
+    Run the compiled closed loop for a batch of gains.
+
+    ``K`` (2, m) or (B, 2, m), an optional :class:`rollout.Plant`. Returns ``J`` (B,),
+    ``dJ/dK`` (B, 2, m) (None without ``gradient``) and, with ``store``, the states
+    (B, N+1, 3), inputs (B, N, 2) and raw inputs (B, N, 2) (else None).
+    """
+    from .model import SATURATION_MODES  # noqa: PLC0415
+    from .rollout import Plant, as_batch, total_noise  # noqa: PLC0415
+
+    feats = problem.features
+    if problem.saturation not in SATURATION_MODES:
+        raise ValueError(f"saturation must be one of {SATURATION_MODES}, got "
+                         f"{problem.saturation!r}")
+    K = _array(as_batch(K, feats))
+    B, N, m = K.shape[0], problem.n_steps, K.shape[2]
+    plant = Plant.of_batch(plant, B)
+    robot = problem.robot
+    nominal = plant.wheel_to_twist is None
+    # the adjoint's B_k uses T; the forward step of the nominal robot is model (1) itself
+    T = np.broadcast_to(robot.wheel_to_twist, (B, 2, 2)) if nominal else plant.wheel_to_twist
+    noise = total_noise(None, plant, B, N)
+    noisy = noise is not None
+    J = np.empty(B)
+    G = np.empty(K.shape) if gradient else np.empty((1, 2, m))
+    shapes = ((B, N + 1, 3), (B, N, 2), (B, N, 2)) if store else ((1, 1, 3), (1, 1, 2), (1, 1, 2))
+    states, inputs, raw = (np.empty(s) for s in shapes)
+    closed_loop_kernel(feats.kind)(
+        K, np.asarray(feats.observed_index, dtype=np.int64),
+        _array(np.broadcast_to(problem.q0 if plant.q0 is None else plant.q0, (B, 3))),
+        _array(T), nominal, float(robot.wheel_radius), float(robot.wheel_base), noisy,
+        _array(noise) if noisy else np.zeros((1, 1, 3)),
+        _array(problem.reference_rows), _array(problem.u_ff), _array(problem.weights),
+        _array(problem.Q), _array(problem.P), float(problem.h),
+        float(robot.max_wheel_speed), problem.saturation == "scale", gradient, store,
+        J, G, states, inputs, raw)
+    return J, (G if gradient else None), *((states, inputs, raw) if store else (None,) * 3)
 
 
 def value_and_grad(problem, K, plant=None):
     """
     J and its exact gradient for a batch of gains, compiled (module docstring).
 
-    The same arguments and results as :func:`adjoint.numpy_value_and_grad`: ``K``
-    (2, m) or (B, 2, m), an optional :class:`rollout.Plant`; returns ``J`` (B,) and
+    ``K`` (2, m) or (B, 2, m), an optional :class:`rollout.Plant`; returns ``J`` (B,) and
     ``dJ/dK`` (B, 2, m).
     """
-    from .model import SATURATION_MODES  # noqa: PLC0415
-    from .rollout import Plant, _total_noise, as_batch  # noqa: PLC0415
-
-    feats = problem.features
-    if feats.kind not in KIND_CODES:
-        raise ValueError(f"features {feats.kind} have no compiled kernel (kernel.KIND_CODES)")
-    if problem.saturation not in SATURATION_MODES:
-        raise ValueError(f"saturation must be one of {SATURATION_MODES}, got "
-                         f"{problem.saturation!r}")
-    K = _array(as_batch(K, feats))
-    B, N = K.shape[0], problem.n_steps
-    plant = Plant.of_batch(plant, B)
-    robot = problem.robot
-    nominal = plant.wheel_to_twist is None
-    # nominal: v = (r/2)(u_R + u_L), omega = (r/l)(u_R - u_L), as model.wheels_to_twist
-    T = np.broadcast_to(robot.wheel_to_twist, (B, 2, 2)) if nominal else plant.wheel_to_twist
-    noise = _total_noise(None, plant, B, N)
-    noisy = noise is not None
-    u_ff = problem.u_ff if problem.feedforward != "none" else np.zeros((N, 2))
-    J = np.empty(B)
-    G = np.empty(K.shape)
-    _value_and_grad(K, KIND_CODES[feats.kind], np.arange(3)[feats.index].astype(np.int64),
-                    _array(np.broadcast_to(problem.q0 if plant.q0 is None else plant.q0, (B, 3))),
-                    _array(T), nominal, noisy, _array(noise) if noisy else np.zeros((1, 1, 3)),
-                    _array(problem.reference_rows), _array(u_ff), _array(problem.weights),
-                    _array(problem.Q), _array(problem.P), float(problem.h),
-                    float(robot.max_wheel_speed), problem.saturation == "scale", J, G)
+    J, G, *_ = run_closed_loop(problem, K, plant)
     return J, G
+
+
+def open_loop_value_and_grad(problem, U):
+    """
+    J, ``dJ/dU`` and the states of open-loop wheel-speed sequences ``U`` (B, N, 2).
+
+    ``q_{k+1} = F(q_k, T u_k)`` from ``problem.q0``; ``U`` is applied as given (no
+    saturation). The adjoint with ``K = 0``: ``dJ/du_k = B_k^T lambda_{k+1}``.
+    """
+    if not _OPEN_LOOP:
+        _OPEN_LOOP.append(_open_loop_kernel())
+    U = _array(U)
+    B, N = U.shape[0], U.shape[1]
+    J, G, states = np.empty(B), np.empty((B, N, 2)), np.empty((B, N + 1, 3))
+    robot = problem.robot
+    _OPEN_LOOP[0](U, _array(problem.q0), _array(robot.wheel_to_twist), float(robot.wheel_radius),
+                  float(robot.wheel_base),
+                  _array(problem.reference_rows), _array(problem.weights), _array(problem.Q),
+                  _array(problem.P), float(problem.h), J, G, states)
+    return J, G, states
 
 
 def _array(a) -> np.ndarray:
     """
-    Return ``a`` as the C-contiguous, writeable float64 array the kernel is compiled for.
+    Return ``a`` as the C-contiguous, writeable float64 array the loops are compiled for.
 
     numba types a read-only array (e.g. a ``np.broadcast_to`` view) apart from a writeable
-    one, and would compile the kernel once more for it; a copy is made only then.
+    one, and would compile the loop once more for it; a copy is made only then.
     """
     return np.require(a, dtype=np.float64, requirements=["C", "W"])

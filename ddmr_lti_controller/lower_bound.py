@@ -7,10 +7,10 @@ Open-loop optimum J*
 
     .. math::  J^* = \min_{U \in [-u_{max}, u_{max}]^{2N}} J(U),
 
-    with the exact gradient of the discrete adjoint (:func:`adjoint.backward_pass`
-    with ``K = None``, ``S = I``). The inputs of any feedback law (saturated) are
-    feasible for this problem, so the *global* J* is below the J of every
-    controller on the same scenario. The problem is not convex; the optimiser
+    with the exact gradient of the discrete adjoint
+    (:func:`kernel.open_loop_value_and_grad`: ``K = 0``, ``S = I``). The inputs of
+    any feedback law (saturated) are feasible for this problem, so the *global* J* is
+    below the J of every controller on the same scenario. The problem is not convex; the optimiser
     is a local one, so the J* returned is guaranteed below the J of each warm
     start given (L-BFGS-B only accepts decreasing steps) and below any other
     controller only as far as the local optimum found is the global one.
@@ -28,76 +28,42 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
-from . import model
-from .adjoint import backward_pass
-from .kanayama import reference_twist, scenario_textbook_gains, simulate_kanayama
-from .rollout import Problem, Rollout, cost, step_jacobians, tracking_error
+from .feedforward import twists_to_wheels
+from .kanayama import kanayama_gain_matrix, kanayama_problem, textbook_gains_of
+from .rollout import Problem, Rollout, closed_loop_step, simulate
 
 
 # --------------------------------------------------------------------------- open-loop optimum
 
-def simulate_open_loop(problem: Problem, U, with_jacobians: bool = False) -> Rollout:
+def simulate_open_loop(problem: Problem, U) -> Rollout:
     """
-    Rollout of an open-loop wheel-speed sequence, ``q_{k+1} = F(q_k, u_k)``.
+    Rollout of open-loop wheel-speed sequences, ``q_{k+1} = F(q_k, T u_k)``.
 
-    The same plant as :func:`rollout.simulate` (``[v, omega] = T u_k`` held over
-    ``h``, exact arc of :func:`model.arc_step`), but with no feedback the
-    recursion is explicit: ``theta_k = theta_0 + sum_{j<k} omega_j h`` and
-    ``p_k = p_0 + sum_{j<k} Delta p_j(theta_j)``, so it is evaluated for all k
-    at once (``np.cumsum`` accumulates in the loop's order). ``U`` is applied as
-    given: it must already satisfy ``|u| <= u_max`` (no saturation, ``S = I``).
-
-    Parameters
-    ----------
-    problem : Problem
-        The compiled scenario (:meth:`rollout.Problem.from_scenario`).
-    U : array_like, shape (N, 2) or (B, N, 2)
-        Wheel speeds [rad/s].
-    with_jacobians : bool
-        Also return ``jac`` of :func:`rollout.step_jacobians` (no saturation), for
-        :func:`adjoint.backward_pass` with ``K = None``.
-
+    The same plant as :func:`rollout.simulate` (the exact arc of
+    :func:`step_model.arc_step`, in the compiled kernel), with no feedback and no
+    saturation: ``U`` (N, 2) or (B, N, 2) [rad/s] must already satisfy ``|u| <= u_max``.
     """
+    J, _, states = open_loop_value_and_grad(problem, U)
+    U = np.asarray(U, dtype=float).reshape(states.shape[0], -1, 2)
+    return Rollout(states, U, U, J)
+
+
+def open_loop_value_and_grad(problem: Problem, U):
+    """
+    J(U) (B,), its exact gradient ``dJ/du_k`` (B, N, 2) and the states (B, N+1, 3).
+
+    ``lambda_N = (w_N Q + P) e_N``, ``lambda_k = w_k Q e_k + A_k^T lambda_{k+1}``,
+    ``dJ/du_k = B_k^T lambda_{k+1}`` (:func:`kernel.open_loop_value_and_grad`).
+    """
+    from .kernel import open_loop_value_and_grad as compiled  # noqa: PLC0415
+
     U = np.asarray(U, dtype=float)
     if U.ndim == 2:
         U = U[None]
     N = problem.n_steps
     if U.ndim != 3 or U.shape[1:] != (N, 2):
         raise ValueError(f"U must have shape (N, 2) or (B, N, 2) with N = {N}, got {U.shape}")
-    B, h = U.shape[0], problem.h
-    T = problem.robot.wheel_to_twist
-    vw = U @ T.T  # (B, N, 2): [v, omega]
-    states = np.empty((B, N + 1, 3))
-    q0 = np.asarray(problem.q0, float)
-    theta = np.empty((B, N + 1))
-    theta[:, 0] = q0[2]
-    theta[:, 1:] = vw[..., 1] * h
-    np.cumsum(theta, axis=1, out=theta)
-    origin = np.zeros((B, N, 3))
-    origin[..., 2] = theta[:, :-1]
-    disp = model.arc_step(origin, vw[..., 0], vw[..., 1], h)  # chord from the origin [m]
-    for i in range(2):
-        col = np.empty((B, N + 1))
-        col[:, 0] = q0[i]
-        col[:, 1:] = disp[..., i]
-        states[..., i] = np.cumsum(col, axis=1)
-    states[..., 2] = theta
-    ro = Rollout(states, U, U)
-    if with_jacobians:
-        ro.jac = step_jacobians(problem, states, U)  # no saturation: C = B
-    return ro
-
-
-def open_loop_value_and_grad(problem: Problem, U):
-    """
-    J(U) and its exact gradient ``dJ/du_k`` (B, N, 2) by the discrete adjoint.
-
-    ``lambda_N = (w_N Q + P) e_N``, ``lambda_k = w_k Q e_k + A_k^T lambda_{k+1}``,
-    ``dJ/du_k = B_k^T lambda_{k+1}`` (:func:`adjoint.backward_pass`, ``K = None``).
-    """
-    ro = simulate_open_loop(problem, U, with_jacobians=True)
-    e = tracking_error(problem, ro.states)
-    return cost(problem, ro.states, e), backward_pass(problem, ro.jac, e, None), ro
+    return compiled(problem, U)
 
 
 @dataclass
@@ -171,8 +137,8 @@ def optimal_lower_bound(scenario, U0=None, max_iterations: int = 20000, ftol: fl
     problem = Problem.from_scenario(scenario) if problem is None else problem
     N, umax = problem.n_steps, problem.robot.max_wheel_speed
     if U0 is None:
-        v_ref, w_ref = reference_twist(scenario)
-        U0 = simulate_kanayama(problem, v_ref, w_ref, scenario_textbook_gains(scenario)).inputs
+        U0 = simulate(kanayama_problem(problem),
+                      kanayama_gain_matrix(textbook_gains_of(problem), problem.robot)).inputs
     starts = np.asarray(U0, dtype=float)
     if starts.ndim == 2:
         starts = starts[None]
@@ -204,7 +170,7 @@ def optimal_lower_bound(scenario, U0=None, max_iterations: int = 20000, ftol: fl
             best, converged = (x, J), bool(res.success)
     U_star = np.clip(best[0].reshape(N, 2), -umax, umax)
     ro = simulate_open_loop(problem, U_star)
-    J_star = float(cost(problem, ro.states)[0])
+    J_star = float(ro.J[0])
     return OpenLoopOptimum(J_star=J_star, inputs=U_star, states=ro.states[0],
                            iterations=iterations, wall_s=time.perf_counter() - t0,
                            evaluations=evals[0], initial_J=initial,
@@ -303,8 +269,9 @@ def feedforward_residual(scenario, features, feedforward: str | None = None) -> 
     sc = scenario.with_changes(features=features, feedforward=feedforward)
     pb = Problem.from_scenario(sc)
     rows = pb.reference_rows[:-1]
-    U = model.twist_to_wheels(rows[:, 3], rows[:, 4], sc.robot) - pb.u_ff  # (N, 2) [rad/s]
-    den = float(np.sum(model.twist_to_wheels(rows[:, 3], rows[:, 4], sc.robot) ** 2))
+    u_ref = twists_to_wheels(rows[:, 3], rows[:, 4], sc.robot)  # (N, 2) [rad/s]
+    U = u_ref - pb.u_ff
+    den = float(np.sum(u_ref ** 2))
     if den == 0.0:
         return 0.0
     Phi = features.value(rows[:, :3], rows)  # (N, m)
@@ -312,12 +279,13 @@ def feedforward_residual(scenario, features, feedforward: str | None = None) -> 
     return float(np.sum((U - Phi @ X) ** 2) / den)
 
 
-def linearised_spectral_radius(problem: Problem, law, k: int = 10, eps: float = 1e-7) -> float:
+def linearised_spectral_radius(problem: Problem, K, k: int = 10, eps: float = 1e-7) -> float:
     r"""
     Spectral radius of a sampled closed loop linearised on the reference at step k.
 
-    ``M = d/dq F(q, sat(law(k, q)))`` by central differences at ``q = q^d(t_k)``, taken
-    in the reference's frame: with ``R_k = diag(Rot(-theta^d_k), 1)`` the error
+    ``M = d/dq F(q, sat(u_ff,k + K phi(q, r_k)))`` by central differences of one period of
+    the model (:func:`rollout.closed_loop_step`) at ``q = q^d(t_k)``, taken in the
+    reference's frame: with ``R_k = diag(Rot(-theta^d_k), 1)`` the error
     ``e_k = R_k (q_k - q^d_k)`` evolves by ``R_{k+1} M R_k^T`` to first order, whose
     eigenvalues are those of ``R_k^T R_{k+1} M``. On a line the two frames agree; on a
     circle this matrix is the same at every k (the error dynamics are time-invariant
@@ -328,22 +296,20 @@ def linearised_spectral_radius(problem: Problem, law, k: int = 10, eps: float = 
     Parameters
     ----------
     problem : Problem
-        The compiled scenario (:meth:`rollout.Problem.from_scenario`).
-    law : callable
-        ``law(k, q) -> z``, ``q`` (B, 3), ``z`` (B, 2) wheel speeds before saturation
-        (e.g. :func:`kanayama.kanayama_law`).
+        The compiled scenario with the law's features and feed-forward (for Kanayama's
+        law: :func:`kanayama.kanayama_problem`).
+    K : array_like (2, m)
+        The gain.
     k : int
         Step whose reference pose ``q^d(t_k)`` is linearised on (``0 <= k < N``).
     eps : float
         Central-difference step of the pose.
 
     """
-    robot, ref = problem.robot, problem.reference[k]
+    ref = problem.reference[k]
 
     def step(q):
-        u = model.saturate(law(k, q[None]), robot.max_wheel_speed, problem.saturation)
-        vw = u @ robot.wheel_to_twist.T
-        return model.arc_step(q[None], vw[:, 0], vw[:, 1], problem.h)[0]
+        return closed_loop_step(problem, K, k, q)[0]
 
     M = np.column_stack([(step(ref + eps * e) - step(ref - eps * e)) / (2 * eps)
                          for e in np.eye(3)])
@@ -353,7 +319,7 @@ def linearised_spectral_radius(problem: Problem, law, k: int = 10, eps: float = 
     return float(np.max(np.abs(np.linalg.eigvals(frame @ M))))
 
 
-def largest_linearised_spectral_radius(problem: Problem, law, samples: int = 100) -> float:
+def largest_linearised_spectral_radius(problem: Problem, K, samples: int = 100) -> float:
     """
     Largest :func:`linearised_spectral_radius` over about ``samples`` steps of the run.
 
@@ -365,4 +331,4 @@ def largest_linearised_spectral_radius(problem: Problem, law, samples: int = 100
     """
     N = problem.n_steps
     steps = np.unique(np.linspace(0, N - 1, min(samples, N)).round().astype(int))
-    return max(linearised_spectral_radius(problem, law, k=int(k)) for k in steps)
+    return max(linearised_spectral_radius(problem, K, k=int(k)) for k in steps)

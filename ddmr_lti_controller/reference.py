@@ -5,6 +5,14 @@ A reference gives, at the stamp of an odometry message [ns], the reference row
 ``[x_d, y_d, theta_d, v_r, omega_r]`` and the feed-forward wheel speeds
 (:mod:`ddmr_lti_controller.feedforward`) over the control period that starts there.
 
+One definition of the row, for every source: the pose is the reference's ``q_d(t)``, and
+``(v_r, omega_r)`` is the twist of the exact arc from ``q_d(t)`` to ``q_d(t + h)``
+(:func:`step_model.arc_twist`, ``h`` the control period). It depends only on the
+reference at those two instants (on a circle it is ``(R omega, omega)``), so a trajectory
+given by a scenario file and the same trajectory published as a Path sampled on the
+control grid give the same row, and so the same command; the synthesis
+(:class:`rollout.Problem`) defines its rows the same way.
+
 :class:`ScenarioReference` (parameter ``scenario_file``)
     The scenario's trajectory, timed from the first odometry the controller accepts
     (``t = 0`` there), over the scenario's ``duration``; after it the pose at ``duration``
@@ -13,11 +21,11 @@ A reference gives, at the stamp of an odometry message [ns], the reference row
     is not kept across restarts.
 :class:`TimedReference` (topic ``~/reference``, nav_msgs/Path)
     Poses with **absolute** stamps, interpolated as :class:`trajectory.Samples` does
-    (positions linearly, headings linearly between vertex headings, the twist of the
-    interpolation). Before the first stamp the robot holds still (no reference yet); after
-    the last stamp the last pose is a point to stabilise at (zero twist and feed-forward).
-    A restarted controller that receives the same Path (it is latched) while it has not
-    ended tracks it at the same times; once it has ended, it is refused as one in the
+    (positions linearly, headings linearly between vertex headings). Before the first
+    stamp the robot holds still (no reference yet); after the last stamp the last pose is
+    a point to stabilise at (zero twist and feed-forward). A restarted controller that
+    receives the same Path (it is latched) while it has not ended tracks it at the same
+    times; once it has ended, it is refused as one in the
     past and the restarted controller holds still.
 
 Both are plain numpy; nothing here imports ROS.
@@ -26,8 +34,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import step_model as sm
 from .constants import NS_PER_S
-from .feedforward import feedforward
+from .feedforward import twists_to_wheels
 from .trajectory import Samples
 from .validation import MAX_MAGNITUDE
 
@@ -43,9 +52,24 @@ class Reference:
     ``row(stamp_ns)`` is None before the reference starts (the controller then holds).
     """
 
-    def row(self, stamp_ns: int, first_stamp_ns: int):
-        """Return ``[x_d, y_d, theta_d, v_r, omega_r]`` at ``stamp_ns`` (None before it starts)."""
+    def pose(self, stamp_ns: int, first_stamp_ns: int):
+        """Return ``q_d`` (3,) at ``stamp_ns``: None before it starts, the last pose after it."""
         raise NotImplementedError
+
+    def row(self, stamp_ns: int, first_stamp_ns: int, h: float):
+        """
+        Return ``[x_d, y_d, theta_d, v_r, omega_r]`` at ``stamp_ns`` (None before it starts).
+
+        ``(v_r, omega_r)`` is the twist of the arc from ``q_d(t)`` to ``q_d(t + h)``
+        (module docstring); after the end both poses are the last one and the twist is 0.
+        """
+        q0 = self.pose(stamp_ns, first_stamp_ns)
+        if q0 is None:
+            return None
+        q1 = self.pose(int(stamp_ns) + round(h * NS_PER_S), first_stamp_ns)
+        v, omega = sm.arc_twist(float(q0[0]), float(q0[1]), float(q0[2]), float(q1[0]),
+                                float(q1[1]), float(q1[2]), h)
+        return np.array([q0[0], q0[1], q0[2], v, omega])
 
     def time(self, stamp_ns: int, first_stamp_ns: int) -> float:
         """Return the reference time [s] of a stamp (for logs and the tracking output)."""
@@ -57,14 +81,11 @@ class Reference:
 
     def feedforward(self, mode: str, stamp_ns: int, first_stamp_ns: int, h: float,
                     robot) -> np.ndarray:
-        """Return ``u_ff`` [rad/s] (2,) over ``[t, t + h)``: rows at ``t`` and ``t + h``."""
-        if mode == "none":
+        """Return ``u_ff`` [rad/s] (2,) over ``[t, t + h)``: ``T^-1 [v_r, omega_r]`` of the row."""
+        row = None if mode == "none" else self.row(stamp_ns, first_stamp_ns, h)
+        if row is None:
             return np.zeros(2)
-        rows = [self.row(stamp_ns, first_stamp_ns),
-                self.row(stamp_ns + round(h * NS_PER_S), first_stamp_ns)]
-        if rows[0] is None:
-            return np.zeros(2)
-        return feedforward(mode, np.vstack(rows), h, robot)[0]
+        return twists_to_wheels(row[3], row[4], robot)
 
 
 class ScenarioReference(Reference):
@@ -99,13 +120,11 @@ class ScenarioReference(Reference):
     def time(self, stamp_ns, first_stamp_ns):
         return (int(stamp_ns) - int(first_stamp_ns)) / NS_PER_S
 
-    def row(self, stamp_ns, first_stamp_ns):
+    def pose(self, stamp_ns, first_stamp_ns):
         t = self.time(stamp_ns, first_stamp_ns)
         if self.duration is not None and t > self.duration:
-            q = self.trajectory.pose(np.array([self.duration]))[0]
-            return np.array([q[0], q[1], q[2], 0.0, 0.0])
-        q, v, w = self.trajectory.at(t)
-        return np.array([q[0], q[1], q[2], v, w])
+            t = self.duration
+        return self.trajectory.pose(np.array([t]))[0]
 
 
 class TimedReference(Reference):
@@ -151,8 +170,7 @@ class TimedReference(Reference):
         t = (stamps - stamps[0]) / NS_PER_S  # [s] from the first stamp, exact offsets
         self.samples = Samples(tuple(t.tolist()), tuple(poses[:, 0].tolist()),
                                tuple(poses[:, 1].tolist()), tuple(np.unwrap(poses[:, 2]).tolist()))
-        self._last = np.array([poses[-1, 0], poses[-1, 1], self.samples.pose(t[-1])[0, 2],
-                               0.0, 0.0])
+        self._last = np.array([poses[-1, 0], poses[-1, 1], self.samples.pose(t[-1])[0, 2]])
 
     def time(self, stamp_ns, first_stamp_ns):
         return (int(stamp_ns) - self.start_ns) / NS_PER_S
@@ -160,13 +178,12 @@ class TimedReference(Reference):
     def samples_ns(self, first_stamp_ns):
         return self.stamps_ns.copy(), self.samples.pose(self.samples._arrays[0])
 
-    def row(self, stamp_ns, first_stamp_ns):
+    def pose(self, stamp_ns, first_stamp_ns):
         if int(stamp_ns) < self.start_ns:
             return None
         if int(stamp_ns) >= self.end_ns:
             return self._last.copy()
-        q, v, w = self.samples.at(self.time(stamp_ns, first_stamp_ns))
-        return np.array([q[0], q[1], q[2], v, w])
+        return self.samples.pose(np.array([self.time(stamp_ns, first_stamp_ns)]))[0]
 
     def ends_before(self, now_ns: int) -> bool:
         """Tell whether the last stamp is before ``now_ns`` (a reference wholly in the past)."""

@@ -37,7 +37,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from . import kanayama, model
+from . import kanayama
+from . import step_model as sm
 from .feedforward import feedforward
 
 #: Input weights rho of the LQR starts, relative to the largest entry of h Q.
@@ -78,13 +79,14 @@ def error_dynamics(problem, eps: float = 1e-6):
     """
     robot, h = problem.robot, problem.h
     twist = problem.reference_rows[:-1, 3:5]
-    v, omega = np.mean(twist, axis=0)
-    u_ref = model.twist_to_wheels(v, omega, robot)
-    ref_next = model.arc_step(np.zeros(3), v, omega, h)
+    v, omega = (float(x) for x in np.mean(twist, axis=0))
+    u_ref = np.array(sm.twist_to_wheels(v, omega, robot.wheel_radius, robot.wheel_base))
+    ref_next = np.array(sm.arc_step(0.0, 0.0, 0.0, v, omega, h)[:3])
 
     def error_after(e0, du):
-        q = model.step(e0, u_ref + du, robot, h)  # the reference frame is the world frame at k
-        d = q - ref_next
+        u = u_ref + du  # the reference frame is the world frame at k
+        vw = sm.wheels_to_twist(u[0], u[1], robot.wheel_radius, robot.wheel_base)
+        d = np.array(sm.arc_step(e0[0], e0[1], e0[2], *vw, h)[:3]) - ref_next
         c, s = np.cos(ref_next[2]), np.sin(ref_next[2])
         return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
 
@@ -148,7 +150,7 @@ def principled_starts(scenario, textbook=None, tuned=None, problem=None,
         The scenario whose synthesis starts from these gains.
     textbook, tuned : array_like (3,), optional
         Kanayama gains ``(k_x, k_y, k_theta)`` already known for this scenario (computed
-        when not given: :func:`kanayama.scenario_textbook_gains`, :func:`kanayama.tune_kanayama`).
+        when not given: :func:`kanayama.textbook_gains_of`, :func:`kanayama.tune_kanayama`).
     problem : rollout.Problem, optional
         The compiled scenario, when the caller has it.
     warm_start : array_like (2, m), optional
@@ -174,14 +176,14 @@ def principled_starts(scenario, textbook=None, tuned=None, problem=None,
     if kind not in ("tracking_error", "tracking_error_kanayama"):
         return out
     if textbook is None:
-        textbook = kanayama.scenario_textbook_gains(scenario, standstill=True)
+        textbook = kanayama.textbook_gains_of(problem, standstill=True)
     if tuned is None:
-        tuned = kanayama.tune_kanayama(scenario, textbook=textbook, problem=problem).gains
+        tuned = kanayama.tune_kanayama(problem, textbook=textbook).gains
     laws = (("kanayama_textbook", textbook), ("kanayama_tuned", tuned))
     if kind == "tracking_error_kanayama":
         return out + [(label, kanayama.kanayama_gain_matrix(g, scenario.robot))
                       for label, g in laws]
-    v_bar = float(np.mean(problem.reference_rows[:, 3]))  # v_r at t_k
+    v_bar = float(np.mean(problem.reference_rows[:-1, 3]))  # v_r at t_0 .. t_{N-1}
     return out + [(f"{label}_linearised",
                    kanayama.linearised_kanayama_matrix(g, v_bar, scenario.robot))
                   for label, g in laws]

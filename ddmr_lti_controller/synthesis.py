@@ -34,12 +34,12 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
-from .adjoint import value_and_grad
+from .kernel import value_and_grad
 from .ensemble import EnsembleObjective, held_out_report, member_problems
 from .gains import Gains, write_gains
 from .optim import NonFiniteError, batched_projected_lbfgs
 from .paper_method import PAPER_GD_STEP, default_step, paper_gradient_descent  # noqa: F401
-from .rollout import Problem, cost, metrics, simulate
+from .rollout import Problem, metrics, simulate
 from .starts import principled_starts
 from .synthesis_result import SynthesisError, SynthesisResult  # noqa: F401
 
@@ -174,7 +174,7 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
         # gains file, the controller and the DDS loop reproduce; the compiled evaluation
         # the search ran on agrees with them to round-off
         pair = np.stack([np.reshape(K, shape), np.reshape(X0[0], shape)])
-        J, J_initial = (float(v) for v in cost(problem, simulate(problem, pair).states))
+        J, J_initial = (float(v) for v in simulate(problem, pair).J)
     stuck = bool(J >= J_initial and np.array_equal(np.ravel(K), X0[0]))
     if stuck:
         # a stationary point that is no solution: e.g. every observed feature is zero at the
@@ -196,15 +196,16 @@ def _kanayama_comparison(scenario, problem: Problem, starts) -> float | None:
     """
     Return the J of tuned Kanayama's own law, for ``tracking_error_kanayama`` (or None).
 
-    Under the ``twist`` feed-forward the tuned start *is* Kanayama's law, so J is at most
-    its J and nothing is computed. Under another feed-forward that start is a different
-    law; then Kanayama's own J (the same K under ``twist``) is computed, and the caller
-    reports a J above it as a warning.
+    Under the ``twist`` or the ``arc`` feed-forward (the same wheel speeds: the row's twist
+    is the arc's) the tuned start *is* Kanayama's law, so J is at most its J and nothing is
+    computed. Without feed-forward that start is a different law; then Kanayama's own J
+    (the same K under ``twist``) is computed, and the caller reports a J above it as a
+    warning.
     """
     tuned = dict(starts).get("kanayama_tuned")
     if scenario.features.kind != "tracking_error_kanayama" or tuned is None:
         return None
-    if scenario.feedforward_mode == "twist":
+    if scenario.feedforward_mode in ("twist", "arc"):
         return None
     twist = dataclasses.replace(problem, feedforward="twist")  # u_ff follows (Problem)
     return float(metrics(twist, tuned)["J"])

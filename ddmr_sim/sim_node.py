@@ -30,7 +30,6 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from ddmr_lti_controller.constants import NS_PER_S
-from ddmr_lti_controller.model import wheels_to_twist
 from ddmr_lti_controller.ros import conversions as cv
 from ddmr_lti_controller.ros.params import SIMULATOR
 from ddmr_lti_controller.ros.qos import reliable_qos
@@ -233,7 +232,7 @@ class EpuckSimNode(GuardedNode):
 
     def _publish_odom(self, stamp_ns: int, u) -> Odometry:
         """Publish the measured pose and the body twist applied with ``u``."""
-        v, omega = wheels_to_twist(u, self.sim.robot)
+        v, omega = self.sim.reported_twist(u)
         msg = cv.odometry_msg(self.sim.measured_pose(), stamp_ns, float(v), float(omega),
                               self._odom_frame, self._base_frame, self.sim.odom_noise)
         self._odom_pub.publish(msg)

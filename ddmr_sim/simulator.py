@@ -32,11 +32,19 @@ from typing import Optional
 import numpy as np
 
 from ddmr_lti_controller import model
+from ddmr_lti_controller import step_model as sm
 from ddmr_lti_controller.constants import NS_PER_S
 
 #: Largest disagreement [s] of the stamps' and the steady clock's differences over one
 #: real-time tick for which the stamps' is integrated (module docstring).
 CLOCK_AGREEMENT = 1e-3
+
+
+def _checked_saturation(mode) -> str:
+    """Return ``mode`` if it is one of :data:`model.SATURATION_MODES`, else raise ValueError."""
+    if mode not in model.SATURATION_MODES:
+        raise ValueError(f"saturation must be one of {model.SATURATION_MODES}, got {mode!r}")
+    return str(mode)
 
 
 @dataclass
@@ -121,7 +129,7 @@ class Simulator:
         if self.wheel_radius_scale != (1.0, 1.0) or self.wheel_base_scale != 1.0:
             self.plant = model.mismatched_wheel_to_twist(robot, self.wheel_radius_scale,
                                                          self.wheel_base_scale)
-        self.saturation = saturation
+        self.saturation = _checked_saturation(saturation)
         self.initial_pose = np.array(initial_pose, dtype=float)  # [m, m, rad]
         self.control_period = float(control_period)  # [s]
         self.period = 1.0 / float(rate)  # [s] real-time tick period
@@ -172,7 +180,7 @@ class Simulator:
             self.robot = dataclasses.replace(self.robot,
                                              max_wheel_speed=float(changes["max_wheel_speed"]))
         if "saturation" in changes:
-            self.saturation = str(changes["saturation"])
+            self.saturation = _checked_saturation(changes["saturation"])
         if "initial_pose" in changes:  # takes effect at the next reset
             self.initial_pose = np.array(changes["initial_pose"], dtype=float)
         if "odom_noise" in changes:
@@ -184,11 +192,34 @@ class Simulator:
 
     def wheels_for(self, v: float, omega: float) -> Optional[np.ndarray]:
         """Saturated wheel speeds [rad/s] of a twist command, or None when it is not finite."""
-        with np.errstate(all="ignore"):
-            u = model.twist_to_wheels(v, omega, self.robot)
+        v, omega = float(v), float(omega)
+        u = sm.twist_to_wheels(v, omega, self.robot.wheel_radius, self.robot.wheel_base)
         if not (np.isfinite(v) and np.isfinite(omega) and np.all(np.isfinite(u))):
             return None
-        return model.saturate(u, self.robot.max_wheel_speed, self.saturation)
+        u0, u1, *_ = sm.saturate(u[0], u[1], self.robot.max_wheel_speed,
+                                 self.saturation == "scale")
+        return np.array([u0, u1])
+
+    def reported_twist(self, u) -> tuple:
+        """Return the twist ``(v [m/s], omega [rad/s])`` of the wheel speeds ``u`` by (1)."""
+        return sm.wheels_to_twist(float(u[0]), float(u[1]), self.robot.wheel_radius,
+                                  self.robot.wheel_base)
+
+    def move(self, q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """
+        Pose after ``dt`` [s] with the wheel speeds ``u`` [rad/s] held: the model's exact arc.
+
+        ``[v, omega] = T u`` of the robot that moves (the mismatched one when set), then
+        :func:`step_model.arc_step`, the function the synthesis compiles.
+        """
+        u0, u1 = float(u[0]), float(u[1])
+        if self.plant is None:
+            v, omega = sm.wheels_to_twist(u0, u1, self.robot.wheel_radius, self.robot.wheel_base)
+        else:
+            T = self.plant
+            v, omega = sm.wheels_to_twist_by(u0, u1, T[0, 0], T[0, 1], T[1, 0], T[1, 1])
+        x, y, theta, *_ = sm.arc_step(float(q[0]), float(q[1]), float(q[2]), v, omega, dt)
+        return np.array([x, y, theta])
 
     def set_command(self, v: float, omega: float, now: float) -> bool:
         """
@@ -235,7 +266,7 @@ class Simulator:
         """
         u = self.wheels_for(v, omega)
         self.u = np.zeros(2) if u is None else u
-        self.q = model.step(self.q, self.u, self.robot, self.control_period, self.plant)
+        self.q = self.move(self.q, self.u, self.control_period)
         self.steps += 1
         return u is not None
 
@@ -276,7 +307,7 @@ class Simulator:
             tick.u = np.zeros(2)
             tick.went_stale = not self.stale
             self.stale = True
-        self.q = model.step(self.q, tick.u, self.robot, dt, self.plant)
+        self.q = self.move(self.q, tick.u, dt)
         return tick
 
     def tick_warnings(self, tick: Tick) -> list:

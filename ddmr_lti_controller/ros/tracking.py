@@ -58,6 +58,6 @@ class TrackingOutput:
         # the whole path is serialised at every publish: skip it when nobody listens
         if self._driven_pub.get_subscription_count() > 0:
             self._driven_pub.publish(self._driven)
-        row = None if reference is None else reference.row(stamp_ns, first_stamp_ns)
-        if row is not None:
-            self._error_pub.publish(Float64(data=float(np.hypot(*(pose[:2] - row[:2])))))
+        desired = None if reference is None else reference.pose(stamp_ns, first_stamp_ns)
+        if desired is not None:
+            self._error_pub.publish(Float64(data=float(np.hypot(*(pose[:2] - desired[:2])))))

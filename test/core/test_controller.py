@@ -13,7 +13,6 @@ from ddmr_lti_controller.controller import (CONTROL_LAWS, SPEED_ANCHOR_SPAN, Con
                                             SettingError)
 from ddmr_lti_controller.features import FEATURE_KINDS, Features
 from ddmr_lti_controller.feedforward import FEEDFORWARD_MODES
-from ddmr_lti_controller.kanayama import kanayama_wheels
 from ddmr_lti_controller.odometry import ODOMETRY_FIELDS, planar_pose
 from ddmr_lti_controller.reference import ScenarioReference
 from ddmr_lti_controller.trajectory import Line
@@ -22,6 +21,42 @@ ROBOT = model.RobotParams()
 K_A = np.array([[-1.0, 0.5, -0.3], [-0.8, 0.4, 0.6]])
 NAN, INF = float("nan"), float("inf")
 LINE = Line((-1.0, 0.0), (1 / 30, 1 / 30))
+
+
+def saturate(z, umax, saturation="clip"):
+    """Return ``sat(z)``: each wheel clipped, or both scaled by ``max(1, max |z_i| / umax)``."""
+    z = np.asarray(z, float)
+    if saturation == "clip":
+        return np.clip(z, -umax, umax)
+    return z / max(1.0, float(np.max(np.abs(z))) / umax)
+
+
+def twist_of(u, robot=ROBOT):
+    """Return ``(v, omega) = ((r/2)(u_R + u_L), (r/l)(u_R - u_L))`` of wheel speeds."""
+    r, base = robot.wheel_radius, robot.wheel_base
+    return 0.5 * r * (u[0] + u[1]), r / base * (u[0] - u[1])
+
+
+def wheels_of(v, w, robot=ROBOT):
+    """Return the wheel speeds ``((v + w l/2) / r, (v - w l/2) / r)`` of a twist."""
+    r, base = robot.wheel_radius, robot.wheel_base
+    return np.array([(v + 0.5 * base * w) / r, (v - 0.5 * base * w) / r])
+
+
+def kanayama_closed_form(q, q_ref, v_r, w_r, gains, robot=ROBOT, saturation="clip"):
+    """
+    Return Kanayama's wheel speeds ``sat(T^-1 [v, omega])`` by his formula (1990).
+
+    ``e_x = c dx + s dy``, ``e_y = -s dx + c dy``, ``e_theta = theta_r - theta``;
+    ``v = v_r cos e_theta + k_x e_x``, ``omega = omega_r + v_r (k_y e_y + k_theta sin e_theta)``.
+    """
+    k_x, k_y, k_th = gains
+    dx, dy = q_ref[0] - q[0], q_ref[1] - q[1]
+    c, s = math.cos(q[2]), math.sin(q[2])
+    e_x, e_y, e_th = c * dx + s * dy, -s * dx + c * dy, q_ref[2] - q[2]
+    v = v_r * math.cos(e_th) + k_x * e_x
+    w = w_r + v_r * (k_y * e_y + k_th * math.sin(e_th))
+    return saturate(wheels_of(v, w, robot), robot.max_wheel_speed, saturation)
 
 
 def values(x, y, yaw, quaternion=None, v=0.0, w=0.0) -> np.ndarray:
@@ -40,9 +75,9 @@ def test_law_is_the_saturated_feature_map():
     c = core()
     for q in [(0.3, -0.2, 0.5), (1.2, 0.4, -1.0), (-8.0, 3.0, 0.1)]:
         cmd = c.command(values(*q), 0)
-        expected = model.saturate(K_A @ np.array(q), ROBOT.max_wheel_speed, "clip")
+        expected = saturate(K_A @ np.array(q), ROBOT.max_wheel_speed, "clip")
         np.testing.assert_allclose(cmd.u, expected, rtol=0, atol=1e-12)
-        v, w = model.wheels_to_twist(expected, ROBOT)
+        v, w = twist_of(expected)
         assert (cmd.v, cmd.omega) == pytest.approx((float(v), float(w)), abs=1e-12)
         c.clear_jump_reference()
     assert np.max(np.abs(cmd.u)) == ROBOT.max_wheel_speed  # the last one saturates
@@ -169,16 +204,39 @@ def test_stamps_ahead_of_the_clock_are_refused_and_do_not_become_the_time_base()
                                         Features()).speed_limit is None
 
 
-def test_kanayama_law_uses_the_reference_at_the_odometry_time():
+@pytest.mark.parametrize("saturation", model.SATURATION_MODES)
+def test_kanayama_law_uses_the_reference_at_the_odometry_time(saturation):
+    """
+    ``controller_mode: kanayama`` is Kanayama's closed-form law on the reference at the stamp.
+
+    The core runs the LTI law with Kanayama's K (``law_in_force``); each command equals his
+    formula to round-off, unsaturated and saturated.
+    """
     gains = (1.4, 450.0, 29.7)
-    c = core(mode="kanayama", reference=ScenarioReference(LINE), kanayama_gains=gains)
-    for k, q in enumerate([(-1.5, 0.0, 0.0), (-1.45, 0.02, 0.3), (-1.2, 0.1, 0.7)]):
+    c = core(mode="kanayama", reference=ScenarioReference(LINE), kanayama_gains=gains,
+             saturation=saturation)
+    K, feats, ff = c.law_in_force()
+    assert (feats.kind, ff) == ("tracking_error_kanayama", "twist") and K.shape == (2, 6)
+    saturated = 0
+    offsets = [(-0.5, 0.0, -0.785), (-0.45, 0.02, -0.485), (0.001, -0.0005, 0.01),
+               (0.0, 0.0005, -0.02 + 4 * math.pi), (0.2, -0.3, 2.5)]  # from the reference
+    for k, offset in enumerate(offsets):
+        q_ref, v_r, w_r = LINE.at(0.4 * k)  # a line: its twist is the arc's of one period
+        q = tuple(np.asarray(q_ref) + offset)
         cmd = c.command(values(*q), 5_000_000_000 + k * 400_000_000)
-        q_ref, v_r, w_r = LINE.at(0.4 * k)
-        expected = kanayama_wheels(np.array(q), q_ref, v_r, w_r, gains, ROBOT, "clip")
-        np.testing.assert_allclose(cmd.u, expected, atol=1e-12)
+        expected = kanayama_closed_form(q, q_ref, v_r, w_r, gains, ROBOT, saturation)
+        np.testing.assert_allclose(cmd.u, expected, rtol=0, atol=1e-12)
+        assert cmd.valid and (cmd.v, cmd.omega) == pytest.approx(twist_of(cmd.u), abs=1e-12)
+        saturated += np.max(np.abs(cmd.u)) == ROBOT.max_wheel_speed
         c.clear_jump_reference()
-    assert np.any(cmd.u != 0.0)
+    assert 1 <= saturated < 5  # some commands saturate, some do not
+    # a runtime change of the gains changes Kanayama's K of the next command
+    c.update(kanayama_gains=[0.5, 20.0, 4.0])
+    q = (-0.3, 0.05, 0.4)
+    cmd = c.command(values(*q), 7_400_000_000)
+    q_ref, v_r, w_r = LINE.at(2.4)
+    np.testing.assert_allclose(cmd.u, kanayama_closed_form(q, q_ref, v_r, w_r, [0.5, 20.0, 4.0],
+                                                           ROBOT, saturation), rtol=0, atol=1e-12)
 
 
 def test_runtime_updates_by_name():
@@ -245,7 +303,7 @@ def assert_safe(cmd, umax):
     assert cmd.u.shape == (2,)
     assert np.all(np.isfinite(cmd.u)) and np.all(np.abs(cmd.u) <= umax), (cmd.u, umax)
     assert math.isfinite(cmd.v) and math.isfinite(cmd.omega)
-    back = model.twist_to_wheels(cmd.v, cmd.omega, ROBOT)  # what a receiver reconstructs
+    back = wheels_of(cmd.v, cmd.omega)  # what a receiver reconstructs
     assert np.all(np.abs(back) <= umax * (1.0 + 1e-12)), (back, umax)
     if not cmd.valid:
         assert np.all(cmd.u == 0.0)

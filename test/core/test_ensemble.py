@@ -12,10 +12,11 @@ import pytest
 import yaml
 
 from ddmr_lti_controller import model
-from ddmr_lti_controller.adjoint import value_and_grad
+from ddmr_lti_controller import step_model as sm
 from ddmr_lti_controller.ensemble import (EnsembleObjective, draw_members, evaluate_members,
                                           held_out_report, member_problems, risk_weights)
 from ddmr_lti_controller.features import Features
+from ddmr_lti_controller.kernel import value_and_grad
 from ddmr_lti_controller.rollout import Plant, Problem, cost, simulate
 from ddmr_lti_controller.scenario import ScenarioError, load_scenario, loads_scenario
 from ddmr_lti_controller.scenario_file import parse_ensemble
@@ -33,6 +34,12 @@ def short_paper(duration=20.0, **changes):
     return load_scenario(PAPER).with_changes(duration=duration, **changes)
 
 
+def move(q, u, T, h):
+    """Return the pose after ``h`` [s] with the wheel speeds ``u`` held, on the robot ``T``."""
+    v, omega = sm.wheels_to_twist_by(u[0], u[1], T[0, 0], T[0, 1], T[1, 0], T[1, 1])
+    return np.array(sm.arc_step(q[0], q[1], q[2], v, omega, h)[:3])
+
+
 # ------------------------------------------------------------------ the mismatched robot
 
 def test_unit_scales_are_the_nominal_robot():
@@ -43,14 +50,14 @@ def test_equal_radius_scale_speeds_up_a_straight_run():
     # both wheels 5 % larger: the same wheel speeds drive 5 % farther, still straight
     T = model.mismatched_wheel_to_twist(ROBOT, (1.05, 1.05), 1.0)
     u = np.array([5.0, 5.0])
-    q = model.step(np.zeros(3), u, ROBOT, 2.0, plant=T)
+    q = move(np.zeros(3), u, T, 2.0)
     np.testing.assert_allclose(q, [1.05 * ROBOT.wheel_radius * 5.0 * 2.0, 0.0, 0.0], atol=1e-15)
 
 
 def test_wider_base_turns_slower_on_the_spot():
     T = model.mismatched_wheel_to_twist(ROBOT, (1.0, 1.0), 1.1)
     u = np.array([3.0, -3.0])
-    q = model.step(np.zeros(3), u, ROBOT, 1.0, plant=T)
+    q = move(np.zeros(3), u, T, 1.0)
     omega_nominal = ROBOT.wheel_radius / ROBOT.wheel_base * 6.0
     np.testing.assert_allclose(q, [0.0, 0.0, omega_nominal / 1.1], atol=1e-15)
 
@@ -58,9 +65,22 @@ def test_wider_base_turns_slower_on_the_spot():
 def test_unequal_wheels_drift_towards_the_smaller_one():
     # right wheel larger: equal wheel speeds make the robot turn left (omega > 0)
     T = model.mismatched_wheel_to_twist(ROBOT, (1.02, 0.98), 1.0)
-    v, omega = model.wheels_to_twist_by(np.array([4.0, 4.0]), T)
+    v, omega = sm.wheels_to_twist_by(4.0, 4.0, T[0, 0], T[0, 1], T[1, 0], T[1, 1])
     assert v == pytest.approx(ROBOT.wheel_radius * 4.0)
     assert omega == pytest.approx(ROBOT.wheel_radius / ROBOT.wheel_base * 0.04 * 4.0)
+
+
+def test_the_rollout_moves_the_robot_of_the_plant():
+    """A constant input (pose_affine, bias only) on wider wheels: 5 % farther, straight."""
+    pb = Problem.from_scenario(short_paper(features=Features("pose_affine"),
+                                           synthesis={"initial_gain": None}))
+    K = np.zeros((2, 4))
+    K[:, 3] = 5.0  # [rad/s] on both wheels, whatever the pose
+    T = model.mismatched_wheel_to_twist(ROBOT, (1.05, 1.05), 1.0)
+    ro = simulate(pb, K, plant=Plant(q0=np.zeros((1, 3)), wheel_to_twist=T[None]))
+    distance = 1.05 * ROBOT.wheel_radius * 5.0 * pb.h * np.arange(pb.n_steps + 1)
+    np.testing.assert_allclose(ro.states[0], np.column_stack(
+        [distance, np.zeros((pb.n_steps + 1, 2))]), rtol=1e-14, atol=1e-15)
 
 
 @pytest.mark.parametrize("scales", [((0.0, 1.0), 1.0), ((1.0, 1.0), -1.0),

@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+import numpy_oracle as oracle
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.trajectory import Circle, FigureEight, Line, Point, Samples
 
@@ -26,6 +27,9 @@ def test_feature_values_and_jacobians(kind, observed, dim):
                                    atol=1e-9)
     if f.affine:
         np.testing.assert_array_equal(phi[:, -1], 1.0)
+    phi_oracle, J_oracle = oracle.feature_value_and_jacobian(f, q, None)
+    np.testing.assert_array_equal(phi, phi_oracle)
+    np.testing.assert_array_equal(J, J_oracle)
 
 
 def test_features_reject_bad_observation():
@@ -37,7 +41,10 @@ def test_features_reject_bad_observation():
         Features("pose", ["y", "y"])
     with pytest.raises(ValueError, match="features"):
         Features("polar")
-    assert Features("pose", ("theta", "x")).observed == ("x", "theta")
+    f = Features("pose", ("theta", "x"))
+    assert f.observed == ("x", "theta")
+    assert f.observed_index.dtype == np.int64 and f.observed_index.tolist() == [0, 2]
+    np.testing.assert_array_equal(f.selection, [[1, 0, 0], [0, 0, 1]])
 
 
 def test_paper_line():

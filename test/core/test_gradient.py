@@ -2,12 +2,13 @@
 import numpy as np
 import pytest
 
-from ddmr_lti_controller.adjoint import numpy_value_and_grad, value_and_grad
 from ddmr_lti_controller.costate import costate_gradient
 from ddmr_lti_controller.features import Features
+from ddmr_lti_controller.kernel import value_and_grad
 from ddmr_lti_controller.rollout import Problem, cost, simulate
 from ddmr_lti_controller.scenario import load_scenario
 from helpers import PAPER
+from numpy_oracle import numpy_value_and_grad
 
 CONFIG = PAPER
 
@@ -33,7 +34,7 @@ def _saturated_fraction(problem, K):
     return float(np.mean(np.abs(ro.raw_inputs) > problem.robot.max_wheel_speed))
 
 
-#: the compiled evaluation the synthesis runs on, and its NumPy reference
+#: the compiled evaluation the synthesis runs on, and the NumPy oracle of the tests
 IMPLEMENTATIONS = pytest.mark.parametrize("evaluate", [value_and_grad, numpy_value_and_grad],
                                           ids=["compiled", "numpy"])
 
@@ -69,16 +70,31 @@ def test_adjoint_at_paper_start_and_at_optimum(evaluate):
         assert np.max(np.abs(G[0] - fd)) / np.max(np.abs(fd)) < 1e-6
 
 
-@IMPLEMENTATIONS
-def test_batched_gradient_equals_one_by_one(evaluate):
-    """A gain's J and gradient are the same numbers in any batch (both implementations)."""
+def test_batched_gradient_equals_one_by_one():
+    """
+    A gain's J and gradient are the same numbers in any batch (the kernel's rollouts).
+
+    The synthesis compares starts evaluated in different batches; the NumPy oracle's
+    einsums make no such promise (its last bit may depend on the batch).
+    """
     problem = paper_problem()
     K = np.random.default_rng(2).uniform(-3, 3, (5, 2, 3))
-    J, G = evaluate(problem, K)
+    J, G = value_and_grad(problem, K)
     for b in range(5):
-        Jb, Gb = evaluate(problem, K[b])
+        Jb, Gb = value_and_grad(problem, K[b])
         np.testing.assert_array_equal(Jb[0], J[b])
         np.testing.assert_array_equal(Gb[0], G[b])
+
+
+@pytest.mark.parametrize("features", ["pose", "tracking_error_kanayama"])
+def test_cost_of_the_loop_is_the_cost_of_its_states(features):
+    """The J the kernel sums in its loop is :func:`rollout.cost` of the states it returns."""
+    problem = paper_problem(features=Features(features), control_period=0.8)
+    K = np.random.default_rng(5).uniform(-3, 3, (3, 2, problem.features.dim))
+    ro = simulate(problem, K)
+    J, _ = value_and_grad(problem, K)
+    np.testing.assert_array_equal(ro.J, J)
+    np.testing.assert_allclose(ro.J, cost(problem, ro.states), rtol=1e-13)
 
 
 def test_paper_costate_approaches_exact_gradient_as_h_shrinks():
@@ -120,31 +136,3 @@ def test_measurement_noise_enters_only_the_feedback():
     np.testing.assert_array_equal(noisy.states[0, 0], problem.q0)
     np.testing.assert_allclose(noisy.raw_inputs[0, 0] - clean.raw_inputs[0, 0], K @ noise[0],
                                atol=1e-12)
-
-
-@pytest.mark.parametrize("features", ["pose", "tracking_error_kanayama"])
-def test_block_size_of_the_adjoint_changes_no_number(features, monkeypatch):
-    """
-    The NumPy adjoint forms the Jacobians block by block, every entry elementwise.
-
-    So J and dJ/dK are bit for bit the same for any block size, down to one step a block.
-    """
-    from ddmr_lti_controller import rollout
-    problem = paper_problem(features=Features(features), control_period=0.8)
-    K = np.random.default_rng(5).uniform(-3, 3, (3, 2, problem.features.dim))
-    results = []
-    for elements in (1, 7, 10**9):
-        monkeypatch.setattr(rollout, "JACOBIAN_BLOCK_ELEMENTS", elements)
-        results.append(numpy_value_and_grad(problem, K))
-    assert rollout.block_steps(3) == max(1, 10**9 // 3)
-    for J, G in results[1:]:
-        np.testing.assert_array_equal(J, results[0][0])
-        np.testing.assert_array_equal(G, results[0][1])
-
-
-def test_sum_of_outer_products_matches_einsum():
-    from ddmr_lti_controller.rollout import sum_of_outer_products
-    rng = np.random.default_rng(6)
-    g, phi = rng.normal(size=(4, 37, 2)), rng.normal(size=(4, 37, 6))
-    np.testing.assert_allclose(sum_of_outer_products(g, phi), np.einsum("bki,bkj->bij", g, phi),
-                               rtol=1e-13, atol=1e-13)

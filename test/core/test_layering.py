@@ -33,7 +33,7 @@ def modules_loaded_by(statement: str) -> set:
 
 
 def test_the_core_is_every_module_outside_ros_and_tools():
-    assert {"model", "features", "rollout", "adjoint", "controller", "synthesis",
+    assert {"model", "step_model", "features", "rollout", "kernel", "controller", "synthesis",
             "gains", "kanayama", "lower_bound", "optim"} <= set(CORE)
 
 
@@ -44,7 +44,8 @@ def test_the_simulator_core_imports_no_ros():
 
 #: The project modules each node loads, exactly: a new import into a node is a decision.
 CORE_OF = {"constants", "controller", "features", "feedforward", "gains", "kanayama", "model",
-           "odometry", "reference", "rollout", "scenario", "trajectory", "validation"}
+           "odometry", "reference", "rollout", "scenario", "step_model", "trajectory",
+           "validation"}
 ROS_OF = {"ros", "ros.conversions", "ros.param_table", "ros.parameter_service", "ros.params",
           "ros.path_message", "ros.qos", "ros.run", "ros.throttle"}
 NODE_MODULES = {
@@ -54,7 +55,7 @@ NODE_MODULES = {
     "ddmr_sim.sim_node": CORE_OF | ROS_OF,
     # the offline layer: the synthesis and what it needs, and the node's plumbing only
     "ddmr_lti_controller.ros.synthesis_node": CORE_OF | {
-        "adjoint", "costate", "ensemble", "optim", "paper_method", "resources", "starts",
+        "costate", "ensemble", "kernel", "optim", "paper_method", "resources", "starts",
         "synthesis", "synthesis_result", "ros", "ros.param_table", "ros.parameter_service",
         "ros.params", "ros.run", "ros.synthesis_node", "ros.throttle"},
 }
@@ -84,8 +85,7 @@ def test_runtime_nodes_import_no_optimiser(node):
     loaded = modules_loaded_by(f"import {node}")
     assert "scipy.optimize" not in loaded
     offline = {f"ddmr_lti_controller.{m}" for m in (
-        "synthesis", "lower_bound", "adjoint", "ensemble", "optim", "kernel", "starts",
-        "costate")}
+        "synthesis", "lower_bound", "ensemble", "optim", "kernel", "starts", "costate")}
     assert not offline & loaded, sorted(offline & loaded)
     assert "numba" not in loaded  # no JIT compiler, no compile time at a node's start
 
@@ -117,3 +117,13 @@ def test_no_test_or_benchmark_edits_the_import_path():
                 if name.endswith(".py"):
                     with open(os.path.join(base, name), encoding="utf-8") as fh:
                         assert edit not in fh.read(), os.path.join(base, name)
+
+
+def test_the_per_step_model_is_plain_python():
+    """step_model imports only the standard library's math: the nodes run it uncompiled."""
+    tree = ast.parse(open(os.path.join(REPO, "ddmr_lti_controller", "step_model.py"),
+                          encoding="utf-8").read())
+    imported = {a.name for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for a in node.names}
+    imported |= {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+    assert imported == {"math", "__future__"}

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import numpy_oracle as oracle
 from ddmr_lti_controller import kanayama as bl
 from ddmr_lti_controller import lower_bound as lb
 from ddmr_lti_controller import model
@@ -66,10 +67,11 @@ def test_open_loop_replays_closed_loops(short_line):
     The inputs of any controller are feasible for the J* problem.
     """
     pb = Problem.from_scenario(short_line)
-    v_r, w_r = bl.reference_twist(short_line)
-    kan = bl.simulate_kanayama(pb, v_r, w_r, np.array([[0.3, 100.0, 50.0], [1.4, 450.0, 29.7]]))
+    kan = simulate(bl.kanayama_problem(pb), [bl.kanayama_gain_matrix(g, ROBOT) for g in
+                                             ([0.3, 100.0, 50.0], [1.4, 450.0, 29.7])])
     rep = lb.simulate_open_loop(pb, kan.inputs)
     np.testing.assert_allclose(rep.states, kan.states, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rep.J, kan.J, rtol=1e-12)
     K = np.array([[-5.0, 5.0, -4.0], [-4.5, 4.4, -3.3]])
     lti = simulate(pb, K)
     rep = lb.simulate_open_loop(pb, lti.inputs[0])
@@ -86,7 +88,7 @@ def test_lower_bound_from_a_cold_start_is_below_lti_and_kanayama_on_line(short_l
     """
     pb = Problem.from_scenario(short_line)
     lti = lbfgs_synthesis(pb, short_line.initial_gain(), n_starts=4, seed=0, max_iterations=100)
-    kan = bl.tune_kanayama(short_line, n_starts=4, seed=0, max_iterations=100)
+    kan = bl.tune_kanayama(pb, n_starts=4, seed=0, max_iterations=100)
     opt = lb.optimal_lower_bound(short_line, max_iterations=3000)  # default: textbook inputs
     print(f"\n20 s line: LTI J = {lti.J:.4f}, Kanayama J = {kan.J:.4f}, J* = {opt.J_star:.4f} "
           f"({opt.iterations} it, {opt.wall_s:.2f} s)")
@@ -97,7 +99,7 @@ def test_lower_bound_from_a_cold_start_is_below_lti_and_kanayama_on_line(short_l
 
 
 def test_lower_bound_from_a_cold_start_is_below_kanayama_on_circle(circle):
-    kan = bl.tune_kanayama(circle, n_starts=4, seed=0, max_iterations=100)
+    kan = bl.tune_kanayama(Problem.from_scenario(circle), n_starts=4, seed=0, max_iterations=100)
     opt = lb.optimal_lower_bound(circle, max_iterations=3000)
     print(f"\ncircle: Kanayama {kan.gains} J = {kan.J:.4f} (textbook {kan.textbook_J:.4f}), "
           f"J* = {opt.J_star:.4f} ({opt.wall_s:.2f} s)")
@@ -123,3 +125,54 @@ def test_lower_bound_default_start_and_shapes(short_line):
     assert opt_fine.J_star <= opt_fine.initial_J[0]
     with pytest.raises(ValueError):
         lb.optimal_lower_bound(fine, U0=np.zeros((7, 2)))
+
+
+# --------------------------------------------------------------------------- loop analysis
+
+def linearised_radius_by_jacobians(problem, K, k):
+    """
+    Spectral radius of the loop linearised on the reference at step k, from Jacobians.
+
+    ``M = A_k + B_k T S_k K D_k`` at ``q = q^d(t_k)`` (the NumPy oracle's arc and feature
+    Jacobians), in the reference's frame: eigenvalues of ``R_{k+1} R_k^T M``.
+    """
+    ref, row = problem.reference[k], problem.reference_rows[k]
+    phi, D = oracle.feature_value_and_jacobian(problem.features, ref, row)
+    z = problem.u_ff[k] + K @ phi
+    u, S = oracle.saturate_with_jacobian(z, problem.robot.max_wheel_speed, problem.saturation)
+    T = problem.robot.wheel_to_twist
+    vw = T @ u
+    _, A, B = oracle.arc_step_with_jacobians(ref, vw[0], vw[1], problem.h)
+    M = A + B @ T @ S @ K @ D
+    turn = problem.reference[k + 1, 2] - ref[2]
+    c, s = np.cos(turn), np.sin(turn)
+    frame = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    return float(np.max(np.abs(np.linalg.eigvals(frame @ M))))
+
+
+def test_linearised_spectral_radius_of_a_gain_equals_the_jacobians(circle):
+    """
+    The radius of a gain K: central differences of one period equal the loop's Jacobians.
+
+    Kanayama's K on :func:`kanayama.kanayama_problem` (a circle: the same radius at every
+    step, the error dynamics being time-invariant there) and an LTI K on the pose.
+    """
+    pb = Problem.from_scenario(circle)
+    kpb = bl.kanayama_problem(pb)
+    radii = {}
+    for name, gains in (("textbook", bl.textbook_gains_of(pb)), ("high", [20.0, 4000.0, 400.0])):
+        K = bl.kanayama_gain_matrix(gains, ROBOT)
+        rho = [lb.linearised_spectral_radius(kpb, K, k=k) for k in (0, 10, 30)]
+        for k, value in zip((0, 10, 30), rho):
+            assert value == pytest.approx(linearised_radius_by_jacobians(kpb, K, k), abs=1e-7)
+        np.testing.assert_allclose(rho, rho[0], rtol=0, atol=1e-6)
+        assert lb.largest_linearised_spectral_radius(kpb, K, samples=5) == pytest.approx(
+            max(lb.linearised_spectral_radius(kpb, K, k=k) for k in (0, 12, 24, 37, 49)),
+            abs=1e-12)
+        radii[name] = rho[0]
+    assert radii["textbook"] < 1.0 < radii["high"], radii  # k_x h = 8: beyond the sampled limit
+    K = np.array([[-5.0, 5.0, -4.0], [-4.5, 4.4, -3.3]])
+    assert lb.linearised_spectral_radius(pb, K, k=5) == pytest.approx(
+        linearised_radius_by_jacobians(pb, K, 5), abs=1e-7)
+    with pytest.raises(ValueError):
+        lb.linearised_spectral_radius(kpb, np.zeros((2, 3)), k=0)

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from ddmr_lti_controller import model
+from ddmr_lti_controller import step_model as sm
 from ddmr_sim.simulator import Simulator
 
 ROBOT = model.RobotParams()
@@ -13,7 +14,15 @@ H = 0.4
 
 
 def applied(v, w, mode="clip"):
-    return model.saturate(model.twist_to_wheels(v, w, ROBOT), ROBOT.max_wheel_speed, mode)
+    """Saturated wheel speeds [rad/s] of a twist: ``sat(T^-1 [v, w])`` of the model."""
+    uR, uL = sm.twist_to_wheels(v, w, ROBOT.wheel_radius, ROBOT.wheel_base)
+    return np.array(sm.saturate(uR, uL, ROBOT.max_wheel_speed, mode == "scale")[:2])
+
+
+def step(q, u, dt):
+    """Pose after ``dt`` [s] with the wheel speeds ``u`` held: the twist of (1), the exact arc."""
+    v, w = sm.wheels_to_twist(u[0], u[1], ROBOT.wheel_radius, ROBOT.wheel_base)
+    return np.array(sm.arc_step(q[0], q[1], q[2], v, w, dt)[:3])
 
 
 def test_lockstep_steps_are_the_model_and_stamps_are_k_h():
@@ -23,7 +32,7 @@ def test_lockstep_steps_are_the_model_and_stamps_are_k_h():
         assert sim.answers_current_step(round((k - 1) * H * 1e9))
         assert not sim.answers_current_step(round((k - 2) * H * 1e9))  # an older odometry
         assert sim.lockstep_step(v, w)
-        q = model.step(q, applied(v, w), ROBOT, H)
+        q = step(q, applied(v, w), H)
         np.testing.assert_allclose(sim.q, q, rtol=0, atol=1e-15)
         assert sim.stamp_ns == round(k * H * 1e9) and sim.sim_time == pytest.approx(k * H)
     assert np.max(np.abs(sim.u)) == ROBOT.max_wheel_speed  # (0.2, 1.0) saturates
@@ -52,13 +61,13 @@ def test_realtime_tick_integrates_the_elapsed_time_within_the_cap():
     clock = Clock()
     v, w = 0.05, 0.4
     assert sim.set_command(v, w, clock.t)
-    expected = model.step(START, applied(v, w), ROBOT, 0.02)
+    expected = step(START, applied(v, w), 0.02)
     tick = sim.realtime_tick(clock.t)  # the first tick: one nominal period
     assert tick.dt == pytest.approx(0.02) and not tick.late
     for dt in (0.02, 0.037, 0.02, 0.09, 0.25, 0.02):  # on time, late, within the cap, beyond it
         clock.t += dt
         tick = sim.realtime_tick(clock.t)
-        expected = model.step(expected, applied(v, w), ROBOT, min(dt, 0.1))
+        expected = step(expected, applied(v, w), min(dt, 0.1))
         assert tick.late == (dt > 0.04)
     # (tick durations are differences of clock readings near 1000 s: round-off ~1e-13 s)
     np.testing.assert_allclose(sim.q, expected, rtol=0, atol=1e-12)
@@ -77,7 +86,7 @@ def test_realtime_tick_with_stamps_integrates_their_difference_while_the_clocks_
     assert sim.set_command(v, w, 0.0)
     stamp, now = 1_700_000_000_000_000_000, 0.0  # [ns], [s]
     sim.realtime_tick(now, stamp)  # the first tick: one nominal period
-    expected = model.step(START, applied(v, w), ROBOT, 0.02)
+    expected = step(START, applied(v, w), 0.02)
     # (stamp step [ns], steady step [s], integrated [s], jump reported [s] or None)
     for d_ns, d_s, integrated, jump in ((20_000_400, 0.02, 0.0200004, None),
                                         (19_999_100, 0.02, 0.0199991, None),
@@ -89,7 +98,7 @@ def test_realtime_tick_with_stamps_integrates_their_difference_while_the_clocks_
         assert (tick.clock_jump is None) == (jump is None)
         if jump is not None:
             assert tick.clock_jump == pytest.approx(jump, abs=1e-9)
-        expected = model.step(expected, applied(v, w), ROBOT, tick.dt)
+        expected = step(expected, applied(v, w), tick.dt)
     np.testing.assert_array_equal(sim.q, expected)
     assert sim.late_ticks == 0
 

@@ -3,7 +3,7 @@ Features on the tracking error, the feed-forward, and Kanayama's law as one cons
 
 * closed forms: the error in the robot frame, an on-reference start that stays on the
   reference exactly (arc feed-forward on a line and a circle, any K), Kanayama's law as
-  the K of ``tracking_error_kanayama`` reproducing ``simulate_kanayama`` to round-off;
+  the K of ``tracking_error_kanayama`` reproducing his closed-form formula to round-off;
 * the exact adjoint against central differences for every map and feed-forward, with and
   without active saturation; the paper's costate (16)/(18) generalised to these maps;
 * the synthesis: never above its principled starts, the tuned Kanayama law among them;
@@ -18,10 +18,11 @@ import pytest
 
 from ddmr_lti_controller import kanayama as kan
 from ddmr_lti_controller import model
-from ddmr_lti_controller.adjoint import value_and_grad
+from ddmr_lti_controller import step_model as sm
 from ddmr_lti_controller.costate import costate_gradient
-from ddmr_lti_controller.features import FEATURE_KINDS, MAPS, Features, tracking_errors
-from ddmr_lti_controller.feedforward import FEEDFORWARD_MODES, arc_twist, feedforward
+from ddmr_lti_controller.features import FEATURE_KINDS, MAPS, Features
+from ddmr_lti_controller.feedforward import FEEDFORWARD_MODES, arc_twists, feedforward
+from ddmr_lti_controller.kernel import value_and_grad
 from ddmr_lti_controller.reference import ReferenceError, ScenarioReference, TimedReference
 from ddmr_lti_controller.rollout import Problem, cost, simulate
 from ddmr_lti_controller.scenario import ScenarioError, load_scenario, parse_scenario
@@ -45,12 +46,41 @@ def central_differences(problem, K, eps):
     return ((J[:n] - J[n:]) / (2 * eps)).reshape(K.shape)
 
 
+def mean_speed(sc) -> float:
+    """Return the mean reference speed ``v_r`` [m/s] at the sample times ``t_k``."""
+    return float(np.mean(Problem.from_scenario(sc).reference_rows[:, 3]))
+
+
+def kanayama_closed_form(q, row, gains, robot, saturation="clip"):
+    """
+    Return Kanayama's wheel speeds ``sat(T^-1 [v, omega])`` by his formula (1990).
+
+    ``v = v_r cos e_theta + k_x e_x``, ``omega = omega_r + v_r (k_y e_y + k_theta sin
+    e_theta)``, the errors in the robot frame; ``q`` (..., 3), ``row`` (..., 5).
+    """
+    q, row = np.asarray(q, float), np.asarray(row, float)
+    k_x, k_y, k_th = (float(g) for g in gains)
+    dx, dy = row[..., 0] - q[..., 0], row[..., 1] - q[..., 1]
+    c, s = np.cos(q[..., 2]), np.sin(q[..., 2])
+    e_x, e_y = c * dx + s * dy, -s * dx + c * dy
+    e_th = row[..., 2] - q[..., 2]  # only its sine and cosine enter
+    v_r, w_r = row[..., 3], row[..., 4]
+    v = v_r * np.cos(e_th) + k_x * e_x
+    w = w_r + v_r * (k_y * e_y + k_th * np.sin(e_th))
+    r, base = robot.wheel_radius, robot.wheel_base
+    z = np.stack([(v + 0.5 * base * w) / r, (v - 0.5 * base * w) / r], axis=-1)
+    umax = robot.max_wheel_speed
+    if saturation == "clip":
+        return np.clip(z, -umax, umax), z
+    return z / np.maximum(1.0, np.max(np.abs(z), axis=-1, keepdims=True) / umax), z
+
+
 # ------------------------------------------------------------------------- the maps
 
 def test_tracking_error_is_the_reference_in_the_robot_frame():
     q = np.array([1.0, 2.0, np.pi / 2])  # facing +y
     ref = np.array([1.0, 2.5, np.pi / 2 + 0.3, 0.05, 0.0])  # 0.5 m ahead
-    e_x, e_y, e_th = tracking_errors(q, ref)
+    e_x, e_y, e_th = Features("tracking_error").value(q, ref)
     assert (e_x, e_y, e_th) == pytest.approx((0.5, 0.0, 0.3), abs=1e-15)
     ref_left = np.array([0.8, 2.0, np.pi / 2 - 2 * np.pi, 0.05, 0.0])  # 0.2 m to -x: left
     e = Features("tracking_error").value(q, ref_left)
@@ -125,23 +155,29 @@ def test_arc_feedforward_keeps_a_robot_on_an_arc_reference_exactly(name, kind):
                                rtol=0, atol=1e-12)
 
 
-def test_arc_feedforward_beats_the_twist_on_a_curved_reference():
+def test_row_twist_is_the_arc_and_beats_the_instantaneous_twist_on_a_curved_reference():
     """
-    Land nearer the next reference pose with the arc than with the twist.
+    Land nearer the next reference pose with the arc than with the instantaneous twist.
 
-    The figure-eight is no arc per period: the arc's chord still ends nearer q_d(t_k+1)
-    than the twist at t_k does.
+    The row's ``(v_r, omega_r)`` is the arc's twist, so ``twist`` and ``arc`` feed forward
+    the same wheel speeds. The figure-eight is no arc per period: the arc's chord still
+    ends nearer q_d(t_k+1) than the trajectory's own twist at t_k does.
     """
     sc = scenario("figure_eight", features=Features("tracking_error"))
     pb = Problem.from_scenario(sc)
     rows = pb.reference_rows
+    np.testing.assert_array_equal(feedforward("twist", rows, pb.h, ROBOT),
+                                  feedforward("arc", rows, pb.h, ROBOT))
+    np.testing.assert_array_equal(rows[-1, 3:5], 0.0)  # the reference ends at t_N
+    instantaneous = np.column_stack(sc.trajectory.twist(sc.times))[:-1]
     ends = {}
-    for mode in ("twist", "arc"):
-        vw = feedforward(mode, rows, pb.h, ROBOT) @ ROBOT.wheel_to_twist.T
-        nxt = model.arc_step(rows[:-1, :3], vw[:, 0], vw[:, 1], pb.h)
+    for mode, vw in (("instantaneous", instantaneous),
+                     ("arc", feedforward("arc", rows, pb.h, ROBOT) @ ROBOT.wheel_to_twist.T)):
+        nxt = np.array([sm.arc_step(*rows[k, :3], vw[k, 0], vw[k, 1], pb.h)[:3]
+                        for k in range(pb.n_steps)])
         ends[mode] = np.max(np.linalg.norm(nxt[:, :2] - rows[1:, :2], axis=1))
-    assert ends["arc"] < 0.1 * ends["twist"], ends
-    v, w = arc_twist(rows[:-1, :3], rows[1:, :3], pb.h)
+    assert ends["arc"] < 0.1 * ends["instantaneous"], ends
+    v, w = arc_twists(rows[:-1, :3], rows[1:, :3], pb.h)
     np.testing.assert_allclose(w, np.diff(rows[:, 2]) / pb.h)
     np.testing.assert_array_equal(feedforward("none", rows, pb.h, ROBOT), 0.0)
     with pytest.raises(ValueError, match="feedforward must be one of"):
@@ -155,23 +191,30 @@ def test_kanayama_law_is_one_K_of_the_kanayama_features(name):
     """
     Reproduce Kanayama's law with one constant K.
 
-    With the twist feed-forward, sat(u_ff + K phi) with K = T^-1 G is Kanayama's law: the
-    two rollouts agree to round-off, from an offset start and with saturation.
+    With the twist feed-forward, sat(u_ff + K phi) with K = T^-1 G is Kanayama's law: every
+    input of the rollout is his formula at the state it was computed from, to round-off,
+    from an offset start and with saturation; the states are the arcs of those inputs.
     """
     sc = scenario(name)
     sc = sc.with_changes(initial_pose=sc.reference()[0] + [-0.3, 0.2, 0.6], duration=30.0,
                          features=Features("tracking_error_kanayama"), feedforward="twist")
     pb = Problem.from_scenario(sc)
-    v_r, w_r = kan.reference_twist(sc)
+    kpb = kan.kanayama_problem(pb)
+    assert (kpb.features, kpb.feedforward) == (pb.features, pb.feedforward)
+    rows = pb.reference_rows[:-1]
     saturated = []
     for gains in ([1.4, 450.0, 29.7], [0.34, 127.6, 113.0], [1.0, 300.0, 20.0]):
         K = kan.kanayama_gain_matrix(gains, ROBOT)
         lti = simulate(pb, K)
-        ref = kan.simulate_kanayama(pb, v_r, w_r, np.asarray(gains))
-        np.testing.assert_allclose(lti.states, ref.states, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(lti.inputs, ref.inputs, rtol=0, atol=1e-11)
+        u, z = kanayama_closed_form(lti.states[0, :-1], rows, gains, ROBOT, pb.saturation)
+        np.testing.assert_allclose(lti.inputs[0], u, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(lti.raw_inputs[0], z, rtol=1e-12, atol=1e-11)
+        vw = lti.inputs[0] @ ROBOT.wheel_to_twist.T
+        nxt = np.array([sm.arc_step(*lti.states[0, k], vw[k, 0], vw[k, 1], pb.h)[:3]
+                        for k in range(pb.n_steps)])
+        np.testing.assert_allclose(lti.states[0, 1:], nxt, rtol=0, atol=1e-15)
         np.testing.assert_allclose(kan.kanayama_gains_from_matrix(K, ROBOT), gains, rtol=1e-12)
-        saturated.append(np.mean(np.abs(ref.raw_inputs) > ROBOT.max_wheel_speed))
+        saturated.append(np.mean(np.abs(z) > ROBOT.max_wheel_speed))
     assert min(saturated) > 0.05  # the wheels saturate on 5 % of the steps or more
     with pytest.raises(ValueError, match="not Kanayama's law"):
         kan.kanayama_gains_from_matrix(K + 1e-3, ROBOT)
@@ -206,7 +249,7 @@ def test_adjoint_matches_finite_differences_on_the_error_maps(kind, ff, saturati
     sc = scenario("circle", features=Features(kind), feedforward=ff, saturation=saturation,
                   duration=20.0, initial_pose=np.array([-0.4, -0.5, 0.3]))
     pb = Problem.from_scenario(sc)
-    v_bar = float(np.mean(kan.reference_twist(sc)[0]))
+    v_bar = mean_speed(sc)
     base = (kan.kanayama_gain_matrix([0.4, 50.0, 78.0], ROBOT) if kind.endswith("kanayama")
             else kan.linearised_kanayama_matrix([0.4, 50.0, 78.0], v_bar, ROBOT))
     rng = np.random.default_rng(7)
@@ -238,7 +281,7 @@ def test_paper_costate_generalises_to_the_error_maps(kind):
     """
     base = scenario("circle", features=Features(kind), duration=12.0,
                     initial_pose=np.array([-0.3, -0.5, 0.2]))
-    v_bar = float(np.mean(kan.reference_twist(base)[0]))
+    v_bar = mean_speed(base)
     K = (kan.kanayama_gain_matrix([0.4, 30.0, 40.0], ROBOT) if kind.endswith("kanayama")
          else kan.linearised_kanayama_matrix([0.4, 30.0, 40.0], v_bar, ROBOT))
     errors = []
@@ -263,7 +306,8 @@ def test_synthesis_on_kanayama_features_is_never_worse_than_tuned_kanayama():
     sc = scenario("circle", features=Features("tracking_error_kanayama"), feedforward="twist",
                   duration=20.0, initial_pose=np.array([-0.5, -0.5, 0.0]),
                   synthesis={"n_starts": 6, "max_iterations": 40})
-    tuned = kan.tune_kanayama(sc, textbook=kan.scenario_textbook_gains(sc, standstill=True))
+    pb = Problem.from_scenario(sc)
+    tuned = kan.tune_kanayama(pb, textbook=kan.textbook_gains_of(pb, standstill=True))
     res = synthesize(sc)
     pb = res.problem
     assert "kanayama_tuned" in res.report["initial_J_of_starts"]
@@ -274,19 +318,34 @@ def test_synthesis_on_kanayama_features_is_never_worse_than_tuned_kanayama():
     assert res.J == pytest.approx(float(cost(pb, simulate(pb, res.K).states)[0]), rel=1e-12)
 
 
-def test_synthesis_under_arc_reports_tuned_kanayamas_own_law():
-    """Under ``arc`` the tuned start is not Kanayama's law: its own J is computed and said."""
+def test_synthesis_under_arc_is_never_worse_than_tuned_kanayama():
+    """Under ``arc`` (the same wheel speeds as ``twist``) the tuned start is Kanayama's law."""
     sc = scenario("figure_eight", features=Features("tracking_error_kanayama"),
                   feedforward="arc", duration=20.0,
                   synthesis={"n_starts": 4, "max_iterations": 30})
-    tuned = kan.tune_kanayama(sc, textbook=kan.scenario_textbook_gains(sc, standstill=True))
+    pb = Problem.from_scenario(sc)
+    np.testing.assert_array_equal(pb.u_ff, kan.kanayama_problem(pb).u_ff)
+    tuned = kan.tune_kanayama(pb, textbook=kan.textbook_gains_of(pb, standstill=True))
+    res = synthesize(sc)
+    assert res.report["kanayama_twist_J"] is None and not res.report["above_kanayama"]
+    assert res.J <= tuned.J
+
+
+def test_synthesis_without_feedforward_reports_tuned_kanayamas_own_law():
+    """Without feed-forward the tuned start is not Kanayama's law: its own J is computed."""
+    sc = scenario("figure_eight", features=Features("tracking_error_kanayama"),
+                  feedforward="none", duration=20.0,
+                  synthesis={"n_starts": 4, "max_iterations": 30})
+    pb = Problem.from_scenario(sc)
+    tuned = kan.tune_kanayama(pb, textbook=kan.textbook_gains_of(pb, standstill=True))
     res = synthesize(sc)
     assert res.report["kanayama_twist_J"] == pytest.approx(tuned.J, rel=1e-9)
     assert "tuned Kanayama's law (twist feed-forward) J = " in res.message
     twist = Problem.from_scenario(sc.with_changes(feedforward="twist"))
-    J_kan = float(cost(twist, simulate(twist, kan.kanayama_gain_matrix(tuned.gains, ROBOT))
-                       .states)[0])
+    ro = simulate(twist, kan.kanayama_gain_matrix(tuned.gains, ROBOT))
+    J_kan = float(ro.J[0])  # the J the loop computes, as the synthesis reports it
     assert res.report["kanayama_twist_J"] == J_kan
+    assert J_kan == pytest.approx(float(cost(twist, ro.states)[0]), rel=1e-12)
     assert res.report["above_kanayama"] == (res.J > J_kan) == ("WARNING" in res.message)
 
 
@@ -317,16 +376,24 @@ def test_timed_reference_interpolates_holds_and_stabilises():
     poses = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.2], [0.2, 0.05, 0.4], [0.3, 0.1, 3.0],
                       [0.4, 0.2, -3.0]])  # a yaw crossing pi: unwrapped along the path
     ref = TimedReference(stamps, poses)
-    assert ref.row(t0 - 1, 0) is None  # before the first stamp: no reference, hold still
+    h = 0.4
+    assert ref.row(t0 - 1, 0, h) is None  # before the first stamp: no reference, hold still
     theta = np.unwrap(poses[:, 2])
     samples = Samples(tuple(np.arange(5) * 0.5), tuple(poses[:, 0]), tuple(poses[:, 1]),
                       tuple(theta))
-    for dt_ns in (0, 123_456_789, 1_000_000_000, 1_750_000_000):
-        q, v, w = samples.at(dt_ns / 1e9)
-        np.testing.assert_allclose(ref.row(t0 + dt_ns, 0), [*q, v, w], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(ref.row(stamps[-1] + 10**10, 0),
+    for dt_ns in (0, 123_456_789, 1_000_000_000, 1_750_000_000):  # the last one ends at 2 s
+        q0 = samples.pose(dt_ns / 1e9)[0]
+        q1 = samples.pose(min(dt_ns / 1e9 + h, 2.0))[0]  # the last pose after the last stamp
+        v, w = sm.arc_twist(*q0, *q1, h)  # the twist of the arc from q_d(t) to q_d(t + h)
+        row = ref.row(t0 + dt_ns, 0, h)
+        np.testing.assert_allclose(row, [*q0, v, w], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(ref.feedforward("arc", t0 + dt_ns, 0, h, ROBOT),
+                                   np.linalg.solve(ROBOT.wheel_to_twist, [v, w]), rtol=1e-14)
+        np.testing.assert_array_equal(ref.feedforward("twist", t0 + dt_ns, 0, h, ROBOT),
+                                      ref.feedforward("arc", t0 + dt_ns, 0, h, ROBOT))
+    np.testing.assert_allclose(ref.row(stamps[-1] + 10**10, 0, h),
                                [0.4, 0.2, theta[-1], 0.0, 0.0])  # a point to stabilise at
-    np.testing.assert_array_equal(ref.feedforward("arc", stamps[-1], 0, 0.4, ROBOT), 0.0)
+    np.testing.assert_array_equal(ref.feedforward("arc", stamps[-1], 0, h, ROBOT), 0.0)
     assert ref.ends_before(stamps[-1] + 1) and not ref.ends_before(stamps[-1])
     for stamps_, poses_, match in (([t0], poses[:1], "at least 2"),
                                    ([t0, t0], poses[:2], "stamps must increase"),
@@ -339,8 +406,9 @@ def test_scenario_reference_runs_from_the_first_odometry():
     sc = scenario("circle")
     ref = ScenarioReference(sc.trajectory)
     first = 5_000_000_000
-    q, v, w = sc.trajectory.at(2.0)
-    np.testing.assert_allclose(ref.row(first + 2_000_000_000, first), [*q, v, w], atol=1e-15)
+    q, v, w = sc.trajectory.at(2.0)  # a circle is an arc: the arc's twist is its own
+    np.testing.assert_allclose(ref.row(first + 2_000_000_000, first, 0.4), [*q, v, w],
+                               rtol=0, atol=1e-15)
     u_ff = ref.feedforward("arc", first, first, 0.4, ROBOT)
     np.testing.assert_allclose(u_ff, Problem.from_scenario(sc.with_changes(
         features=Features("tracking_error"))).u_ff[0], rtol=0, atol=1e-12)
@@ -352,11 +420,16 @@ def test_scenario_reference_stabilises_at_its_end_pose_after_the_duration():
     first = 1_000_000_000
     end = sc.trajectory.pose(np.array([sc.duration]))[0]
     for after in (0.001, 30.0):
-        row = ref.row(first + round((sc.duration + after) * 1e9), first)
+        row = ref.row(first + round((sc.duration + after) * 1e9), first, 0.4)
         np.testing.assert_allclose(row, [*end, 0.0, 0.0], rtol=0, atol=1e-15)
     q, v, w = sc.trajectory.at(sc.duration - 1.0)  # before the end: the trajectory itself
-    np.testing.assert_allclose(ref.row(first + round((sc.duration - 1.0) * 1e9), first),
+    np.testing.assert_allclose(ref.row(first + round((sc.duration - 1.0) * 1e9), first, 0.4),
                                [*q, v, w], rtol=0, atol=1e-12)
+    # the last period: from q_d(t) to the end pose, which the reference holds
+    t = sc.duration - 0.1
+    q0, q1 = sc.trajectory.pose(np.array([t, sc.duration]))
+    np.testing.assert_allclose(ref.row(first + round(t * 1e9), first, 0.4),
+                               [*q0, *sm.arc_twist(*q0, *q1, 0.4)], rtol=0, atol=1e-12)
     stamps, poses = ref.samples_ns(first)
     assert len(stamps) == sc.n_steps + 1 and stamps[0] == first
     np.testing.assert_allclose(poses, sc.reference(), rtol=0, atol=1e-15)
@@ -369,7 +442,7 @@ def test_samples_speed_is_signed_for_a_path_driven_backwards():
     v, w = backwards.twist(np.array([5.0, 15.0]))
     np.testing.assert_allclose(v, -0.05, rtol=0, atol=1e-15)
     np.testing.assert_allclose(w, 0.0, atol=1e-15)
-    v_arc, _ = arc_twist(backwards.pose(np.array([5.0])), backwards.pose(np.array([5.4])), 0.4)
+    v_arc, _ = arc_twists(backwards.pose(np.array([5.0])), backwards.pose(np.array([5.4])), 0.4)
     np.testing.assert_allclose(v_arc, -0.05, rtol=0, atol=1e-12)
     forwards = Samples(t, (0.0, 0.5, 1.0), (0.0, 0.2, 0.0))  # headings from the segments
     assert np.all(forwards.twist(np.linspace(0.0, 20.0, 41))[0] > 0.0)

@@ -47,8 +47,8 @@ def test_every_suite_scenario_loads_from_every_initial_pose(suite):
             np.testing.assert_array_equal(pb.q0, pose)
             if pose_name == "on_track":  # starts on the reference position
                 np.testing.assert_allclose(pose[:2], pb.reference[0, :2], atol=1e-9)
-        v, w = bl.reference_twist(sc)
-        assert np.all(np.isfinite(v)) and np.all(np.isfinite(w))
+        twist = Problem.from_scenario(sc).reference_rows[:, 3:5]  # (v_r, omega_r) at t_k
+        assert twist.shape == (sc.n_steps + 1, 2) and np.all(np.isfinite(twist))
     noise = suite["noise"]
     load_scenario(os.path.join(BENCH, noise["scenario"]))
     sigma = np.asarray(noise["odom_noise"], float)
@@ -70,7 +70,7 @@ def test_lower_bound_is_below_every_controller_on_a_short_circle(suite):
         ro = simulate(pb, res.K)
         J[name] = float(cost(pb, ro.states)[0])
         assert J[name] == pytest.approx(res.J, rel=1e-12)
-    tune = bl.tune_kanayama(sc, n_starts=4, max_iterations=60)
+    tune = bl.tune_kanayama(Problem.from_scenario(sc), n_starts=4, max_iterations=60)
     J["kanayama"] = tune.J
     # J* from its own cold start (the textbook Kanayama inputs), not from any controller
     # compared here, so that "no controller beats J*" is a claim that can fail

@@ -32,6 +32,7 @@ from ddmr_lti_controller.ros.controller_node import LtiControllerNode
 from ddmr_lti_controller.ros.qos import reliable_qos
 from ddmr_lti_controller.ros.run import default_sigint
 from helpers import REPO
+import numpy_oracle as oracle
 
 T = TypeVar("T")
 ROBOT = model.RobotParams()  # e-puck defaults, the nodes' defaults too
@@ -63,9 +64,9 @@ def odom_msg(x: float, y: float, yaw: float, t: float = 0.0, v: float = 0.0, w: 
 
 def expected_u(K, q, features: Features = Features(), umax: float = ROBOT.max_wheel_speed,
                mode: str = "clip") -> np.ndarray:
-    """``sat(K phi(q))`` [rad/s]."""
-    return model.saturate(np.asarray(K, float) @ features.value(np.asarray(q, float)), umax,
-                          mode)
+    """``sat(K phi(q))`` [rad/s], saturated by the test oracle's copy of the rule."""
+    z = np.asarray(K, float) @ features.value(np.asarray(q, float))
+    return oracle.saturate_with_jacobian(z, umax, mode, jacobian=False)[0]
 
 
 def gains_params(K) -> list:

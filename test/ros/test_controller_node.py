@@ -30,6 +30,29 @@ from ros_helpers import (K_A, K_B, ROBOT, TOL, WAIT, expected_u, gains_params,  
                          odom_msg, spin_until, twist_of)
 
 
+def body_twist(u) -> tuple:
+    """Return ``(v, omega) = ((r/2)(u_R + u_L), (r/l)(u_R - u_L))`` of wheel speeds."""
+    r, base = ROBOT.wheel_radius, ROBOT.wheel_base
+    return 0.5 * r * (u[0] + u[1]), r / base * (u[0] - u[1])
+
+
+def kanayama_closed_form(q, q_ref, v_r, w_r, gains) -> np.ndarray:
+    """
+    Return Kanayama's clipped wheel speeds by his formula (1990), on the e-puck.
+
+    ``v = v_r cos e_theta + k_x e_x``, ``omega = omega_r + v_r (k_y e_y + k_theta sin
+    e_theta)`` with the errors in the robot frame; ``u = clip(T^-1 [v, omega])``.
+    """
+    k_x, k_y, k_th = gains
+    dx, dy = q_ref[0] - q[0], q_ref[1] - q[1]
+    c, s = math.cos(q[2]), math.sin(q[2])
+    e_x, e_y, e_th = c * dx + s * dy, -s * dx + c * dy, q_ref[2] - q[2]
+    v = v_r * math.cos(e_th) + k_x * e_x
+    w = w_r + v_r * (k_y * e_y + k_th * math.sin(e_th))
+    r, base, umax = ROBOT.wheel_radius, ROBOT.wheel_base, ROBOT.max_wheel_speed
+    return np.clip([(v + 0.5 * base * w) / r, (v - 0.5 * base * w) / r], -umax, umax)
+
+
 # ------------------------------------------------------------------------- the law
 
 def test_command_is_saturated_law_and_twist_over_dds(harness):
@@ -40,7 +63,7 @@ def test_command_is_saturated_law_and_twist_over_dds(harness):
         u, cmd = harness.exchange(odom_msg(*q, t=0.4 * k))
         expected = expected_u(K_A, q)
         np.testing.assert_allclose(u, expected, rtol=0, atol=TOL)
-        v, w = model.wheels_to_twist(expected, ROBOT)
+        v, w = body_twist(expected)
         assert twist_of(cmd) == pytest.approx((float(v), float(w)), abs=TOL)
         assert isinstance(cmd, Twist)
     assert np.max(np.abs(u)) == ROBOT.max_wheel_speed
@@ -58,7 +81,7 @@ def test_use_stamped_publishes_twist_stamped(harness):
     u, cmd = harness.exchange(odom_msg(*q))
     assert isinstance(cmd, TwistStamped)
     assert cmd.header.frame_id == "base_footprint"
-    v, w = model.wheels_to_twist(expected_u(K_A, q), ROBOT)
+    v, w = body_twist(expected_u(K_A, q))
     assert twist_of(cmd) == pytest.approx((float(v), float(w)), abs=TOL)
 
 
@@ -186,7 +209,7 @@ def test_timer_trigger_commands_the_latest_odometry_and_keeps_it_alive(harness):
     harness.probe.destroy_timer(timer)
     for u in harness.wheels:  # every control update is the law on the latest pose
         np.testing.assert_allclose(u, expected_u(K_A, q), atol=TOL)
-    v, w = model.wheels_to_twist(expected_u(K_A, q), ROBOT)
+    v, w = body_twist(expected_u(K_A, q))
     for cmd in harness.cmds:  # control updates and keep-alives: the same command
         assert twist_of(cmd) == pytest.approx((float(v), float(w)), abs=TOL)
     # every cmd_vel message is one of the two (wheel_speeds carry the control updates only)
@@ -232,18 +255,22 @@ def test_scenario_file_publishes_paths_and_tracking_error(harness, tmp_path):
 
 
 def test_kanayama_mode_uses_reference_at_odometry_time(harness, tmp_path):
-    from ddmr_lti_controller.kanayama import kanayama_wheels
+    """``controller_mode: kanayama`` over DDS: Kanayama's formula on the reference at the stamp."""
     from ddmr_lti_controller.scenario import load_scenario
 
     scenario_file = write_scenario(tmp_path, duration=4.0)
-    traj = load_scenario(scenario_file).trajectory
+    traj = load_scenario(scenario_file).trajectory  # a line: its twist is its arc's
     gains = [1.4, 450.0, 29.7]
     harness.start(controller_mode="kanayama", scenario_file=scenario_file, kanayama_gains=gains)
-    for k, q in enumerate([(-1.5, 0.0, 0.0), (-1.45, 0.02, 0.3), (-1.2, 0.1, 0.7)]):
+    unsaturated = 0
+    for k, offset in enumerate([(-0.5, 0.0, -0.785), (-0.45, 0.02, -0.485),
+                                (0.001, -0.0005, 0.01)]):
         t = 0.4 * k
+        q_ref = traj.pose(np.array([t]))[0]
+        q = tuple(q_ref + offset)
         u, _ = harness.exchange(odom_msg(*q, t=5.0 + t))
         v_r, w_r = traj.twist(np.array([t]))
-        expected = kanayama_wheels(np.array(q), traj.pose(np.array([t]))[0], v_r[0], w_r[0], gains,
-                                   ROBOT, "clip")
-        np.testing.assert_allclose(u, expected, atol=TOL)
-    assert np.any(u != 0.0)
+        expected = kanayama_closed_form(q, q_ref, v_r[0], w_r[0], gains)
+        np.testing.assert_allclose(u, expected, rtol=0, atol=TOL)
+        unsaturated += np.max(np.abs(u)) < ROBOT.max_wheel_speed
+    assert np.any(u != 0.0) and unsaturated >= 1

@@ -26,6 +26,7 @@ from rclpy.exceptions import (InvalidParameterTypeException,  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from ddmr_lti_controller import model  # noqa: E402
+from ddmr_lti_controller import step_model as sm  # noqa: E402
 from ddmr_lti_controller.ros import conversions as cv  # noqa: E402
 from ddmr_lti_controller.ros.controller_node import LtiControllerNode  # noqa: E402
 from helpers import PAPER  # noqa: E402
@@ -47,7 +48,7 @@ def assert_safe(u, v, w, umax):
     assert np.all(np.isfinite(u)), u
     assert np.all(np.abs(u) <= umax), (u, umax)
     assert math.isfinite(v) and math.isfinite(w), (v, w)
-    back = model.twist_to_wheels(v, w, ROBOT)  # what a receiver reconstructs [rad/s]
+    back = np.array(sm.twist_to_wheels(v, w, ROBOT.wheel_radius, ROBOT.wheel_base))  # [rad/s]
     assert np.all(np.abs(back) <= umax * (1.0 + 1e-12)), (back, umax)
 
 
@@ -197,7 +198,7 @@ def test_dds_round_faulty_messages_never_give_unsafe_commands(harness):
     for msg in _faulty_messages():
         u, cmd = harness.exchange(msg)
         assert_safe(u, cmd.linear.x, cmd.angular.z, umax)
-        v, w = model.wheels_to_twist(u, ROBOT)
+        v, w = sm.wheels_to_twist(u[0], u[1], ROBOT.wheel_radius, ROBOT.wheel_base)
         assert (cmd.linear.x, cmd.angular.z) == pytest.approx((float(v), float(w)), abs=1e-12)
     assert ctrl.output.command_count == 10
     reasons = [ctrl.core.command(cv.odometry_values(m), cv.stamp_to_ns(m.header.stamp)).reason

@@ -24,7 +24,6 @@ from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from ddmr_lti_controller import kanayama as kan  # noqa: E402
-from ddmr_lti_controller import model  # noqa: E402
 from ddmr_lti_controller.features import Features  # noqa: E402
 from ddmr_lti_controller.gains import Gains, load_gains, write_gains  # noqa: E402
 from ddmr_lti_controller.reference import ReferenceError, TimedReference  # noqa: E402
@@ -35,6 +34,7 @@ from ddmr_lti_controller.scenario import load_scenario, loads_scenario  # noqa: 
 from ddmr_lti_controller.synthesis import run_synthesis  # noqa: E402
 from ddmr_sim.sim_node import EpuckSimNode  # noqa: E402
 from helpers import REPO  # noqa: E402
+import numpy_oracle as oracle  # noqa: E402
 from ros_helpers import (BIN, ROBOT, START_WAIT, WAIT, NodeProcess, odom_msg,  # noqa: E402
                          ros_env, spin_until)
 
@@ -169,7 +169,7 @@ def test_path_over_dds_is_tracked_as_the_offline_prediction(ros_context, kanayam
     offline = metrics(Problem.from_scenario(gains.apply_to(scenario)), gains.K)["states"]
     driven = np.array([h.odom[s] for s in stamps])
     np.testing.assert_allclose(driven[:, :2], offline[:, :2], rtol=0, atol=1e-6)
-    np.testing.assert_allclose(model.wrap_angle(driven[:, 2] - offline[:, 2]), 0.0, atol=1e-6)
+    np.testing.assert_allclose(oracle.wrap_angle(driven[:, 2] - offline[:, 2]), 0.0, atol=1e-6)
     assert np.linalg.norm(driven[-1, :2] - offline[0, :2]) > 0.5  # it went somewhere
 
 
@@ -250,8 +250,8 @@ def test_reference_tool_process_publishes_a_latched_scenario_path(ros_context, t
         expected = scenario.trajectory.pose(t)
         np.testing.assert_allclose(np.column_stack([ref.samples.x, ref.samples.y]),
                                    expected[:, :2], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(model.wrap_angle(np.asarray(ref.samples.theta)
-                                                    - expected[:, 2]), 0.0, atol=1e-9)
+        np.testing.assert_allclose(oracle.wrap_angle(np.asarray(ref.samples.theta)
+                                                     - expected[:, 2]), 0.0, atol=1e-9)
     finally:
         if h is not None:
             h.close()
@@ -339,7 +339,7 @@ def test_tracking_output_follows_the_path_in_force(ros_context, tmp_path):
             assert spin_until(h.executor, lambda: len(desired) >= n and len(errors) >= n, WAIT)
             assert len(desired[-1].poses) == len(msg.poses)
             assert desired[-1].poses[0].pose.position.y == pytest.approx(Y[0] + shift)
-            row = h.controller.core.reference.row(now, now)
+            row = h.controller.core.reference.pose(now, now)
             assert errors[-1] == pytest.approx(float(np.hypot(-1.0 - row[0], 0.0 - row[1])))
     finally:
         h.close()

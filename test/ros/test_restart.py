@@ -24,6 +24,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from ddmr_lti_controller import model  # noqa: E402
+from ddmr_lti_controller import step_model as sm  # noqa: E402
 from ddmr_lti_controller.gains import load_gains  # noqa: E402
 from ddmr_lti_controller.ros.controller_node import LtiControllerNode  # noqa: E402
 from ddmr_lti_controller.ros.conversions import stamp_to_ns  # noqa: E402
@@ -113,7 +114,7 @@ def law_twist(K, pose, features=None, umax=ROBOT.max_wheel_speed, saturation="cl
     """Body twist (v, omega) of sat(K phi(q))."""
     kwargs = {} if features is None else {"features": features}
     u = expected_u(K, pose, umax=umax, mode=saturation, **kwargs)
-    v, w = model.wheels_to_twist(u, robot)
+    v, w = sm.wheels_to_twist(u[0], u[1], robot.wheel_radius, robot.wheel_base)
     return float(v), float(w)
 
 

@@ -34,6 +34,7 @@ from ddmr_lti_controller.model import RobotParams  # noqa: E402
 from ddmr_lti_controller.rollout import Problem, metrics  # noqa: E402
 from ddmr_lti_controller.scenario import load_scenario  # noqa: E402
 from helpers import PAPER, PARAMS, REPO  # noqa: E402
+import numpy_oracle as oracle  # noqa: E402
 from ros_helpers import (K_A, SHIPPED_GAINS, START_WAIT, alive, exe,  # noqa: E402
                          parameters_over_dds, plain, rcl_parameters, ros_env, run_tool,
                          spin_until, start, stop_cleanly, write_shipped_gains, yaml_parameters)
@@ -247,7 +248,7 @@ def test_two_namespaced_robot_pairs_track_without_cross_talk(ros_context, tmp_pa
         offline = metrics(Problem.from_scenario(longer), g.K)["states"][steps]
         driven = np.array([seen[ns][k] for k in steps])
         np.testing.assert_allclose(driven[:, :2], offline[:, :2], rtol=0, atol=1e-9, err_msg=ns)
-        np.testing.assert_allclose(model.wrap_angle(driven[:, 2] - offline[:, 2]), 0.0, atol=1e-9)
+        np.testing.assert_allclose(oracle.wrap_angle(driven[:, 2] - offline[:, 2]), 0.0, atol=1e-9)
         assert steps[-1] >= N and np.linalg.norm(driven[-1, :2] - driven[0, :2]) > 0.5
     for p in procs:
         stop_cleanly(p)

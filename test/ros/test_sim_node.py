@@ -25,6 +25,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from ddmr_lti_controller import model  # noqa: E402
+from ddmr_lti_controller import step_model as sm  # noqa: E402
 from ddmr_sim.sim_node import EpuckSimNode  # noqa: E402
 from ros_helpers import spin_until  # noqa: E402
 
@@ -53,7 +54,19 @@ def twist(v: float, omega: float) -> Twist:
 
 def applied(v: float, omega: float, mode: str = "clip") -> np.ndarray:
     """Saturated wheel speeds the simulator should apply for a twist command."""
-    return model.saturate(model.twist_to_wheels(v, omega, ROBOT), ROBOT.max_wheel_speed, mode)
+    uR, uL = sm.twist_to_wheels(v, omega, ROBOT.wheel_radius, ROBOT.wheel_base)
+    return np.array(sm.saturate(uR, uL, ROBOT.max_wheel_speed, mode == "scale")[:2])
+
+
+def arc(q, v: float, omega: float, dt: float) -> np.ndarray:
+    """Pose after ``dt`` [s] on the model's exact arc with the twist ``(v, omega)`` held."""
+    return np.array(sm.arc_step(float(q[0]), float(q[1]), float(q[2]), v, omega, dt)[:3])
+
+
+def step(q, u, dt: float = H) -> np.ndarray:
+    """Pose after ``dt`` [s] with the wheel speeds ``u`` [rad/s] held: twist of (1), then arc."""
+    v, omega = sm.wheels_to_twist(float(u[0]), float(u[1]), ROBOT.wheel_radius, ROBOT.wheel_base)
+    return arc(q, v, omega, dt)
 
 
 class SimHarness:
@@ -149,7 +162,7 @@ def test_lockstep_one_odometry_per_command_matches_model(sim_harness):
     for k, (v, w) in enumerate(commands, start=1):
         msg = sim_harness.lockstep_send(v, w)
         u = applied(v, w)
-        q = model.step(q, u, ROBOT, H)
+        q = step(q, u)
         assert stamp_ns(msg) == round(k * H * 1e9)
         p = msg.pose.pose
         np.testing.assert_allclose([p.position.x, p.position.y], q[:2], rtol=0, atol=TOL)
@@ -157,7 +170,7 @@ def test_lockstep_one_odometry_per_command_matches_model(sim_harness):
         np.testing.assert_allclose(
             [p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w],
             [qx, qy, qz, qw], rtol=0, atol=TOL)
-        v_app, w_app = model.wheels_to_twist(u, ROBOT)
+        v_app, w_app = ROBOT.wheel_to_twist @ u
         assert msg.twist.twist.linear.x == pytest.approx(float(v_app), abs=TOL)
         assert msg.twist.twist.angular.z == pytest.approx(float(w_app), abs=TOL)
     np.testing.assert_allclose(sim_harness.sim.pose, q, rtol=0, atol=TOL)
@@ -188,7 +201,7 @@ def test_lockstep_pure_rotation_quaternion(sim_harness):
     assert o.x == 0.0 and o.y == 0.0
     assert math.isclose(o.z, math.sin(theta / 2), abs_tol=1e-12)
     assert math.isclose(model.yaw_from_quaternion(o.x, o.y, o.z, o.w),
-                        float(model.wrap_angle(theta)), abs_tol=1e-12)
+                        sm.wrap(theta), abs_tol=1e-12)
     p = msg.pose.pose.position
     assert p.x == pytest.approx(INITIAL[0], abs=1e-12) and p.y == pytest.approx(0.0, abs=1e-12)
 
@@ -198,11 +211,12 @@ def test_lockstep_saturation_reflected_in_odom_twist(sim_harness, mode):
     sim_harness.start(lockstep=True, saturation=mode)
     wait_initial_odom(sim_harness)
     v, w = 0.2, 1.0  # [m/s], [rad/s]: wheels ~11.0 and ~8.5 rad/s > 7 rad/s
-    assert np.max(np.abs(model.twist_to_wheels(v, w, ROBOT))) > ROBOT.max_wheel_speed
+    wheels = sm.twist_to_wheels(v, w, ROBOT.wheel_radius, ROBOT.wheel_base)
+    assert max(abs(wheels[0]), abs(wheels[1])) > ROBOT.max_wheel_speed
     msg = sim_harness.lockstep_send(v, w)
     u = applied(v, w, mode)
     assert np.max(np.abs(u)) == pytest.approx(ROBOT.max_wheel_speed)
-    v_app, w_app = model.wheels_to_twist(u, ROBOT)
+    v_app, w_app = ROBOT.wheel_to_twist @ u
     assert msg.twist.twist.linear.x == pytest.approx(float(v_app), abs=TOL)
     assert msg.twist.twist.angular.z == pytest.approx(float(w_app), abs=TOL)
     assert msg.twist.twist.linear.x < v
@@ -210,7 +224,7 @@ def test_lockstep_saturation_reflected_in_odom_twist(sim_harness, mode):
         assert msg.twist.twist.angular.z / msg.twist.twist.linear.x == pytest.approx(w / v)
     else:  # both wheels clipped to +u_max: straight line
         assert msg.twist.twist.angular.z == pytest.approx(0.0, abs=TOL)
-    np.testing.assert_allclose(sim_harness.sim.pose, model.step(INITIAL, u, ROBOT, H), atol=TOL)
+    np.testing.assert_allclose(sim_harness.sim.pose, step(INITIAL, u), atol=TOL)
 
 
 def test_lockstep_non_finite_command_is_ignored(sim_harness):
@@ -227,12 +241,12 @@ def test_lockstep_non_finite_command_is_ignored(sim_harness):
     sim_harness.lockstep_send(float("nan"), 0.0)
     sim_harness.lockstep_send(0.01, float("inf"))
     last = sim_harness.lockstep_send(float("-inf"), float("nan"))
-    q = model.step(INITIAL.copy(), applied(v, w), ROBOT, H)  # the only valid command moves it
+    q = step(INITIAL, applied(v, w))  # the only valid command moves it
     np.testing.assert_allclose(sim_harness.sim.pose, q, atol=TOL)
     np.testing.assert_allclose(pose_of(last), q, atol=TOL)
     assert last.twist.twist.linear.x == 0.0 and last.twist.twist.angular.z == 0.0
     after = sim_harness.lockstep_send(v, w)  # and a valid command afterwards applies again
-    np.testing.assert_allclose(pose_of(after), model.step(q, applied(v, w), ROBOT, H), atol=TOL)
+    np.testing.assert_allclose(pose_of(after), step(q, applied(v, w)), atol=TOL)
     for msg in sim_harness.odom:
         values = [msg.pose.pose.position.x, msg.pose.pose.position.y,
                   msg.pose.pose.orientation.z, msg.pose.pose.orientation.w,
@@ -245,7 +259,7 @@ def test_lockstep_twist_stamped_input(sim_harness):
     wait_initial_odom(sim_harness)
     msg = sim_harness.lockstep_send(0.04, -0.7)
     np.testing.assert_allclose(pose_of(msg),
-                               model.step(INITIAL, applied(0.04, -0.7), ROBOT, H), atol=TOL)
+                               step(INITIAL, applied(0.04, -0.7)), atol=TOL)
 
 
 def test_lockstep_stamped_drops_answers_to_stale_odometry(sim_harness):
@@ -264,8 +278,7 @@ def test_lockstep_stamped_drops_answers_to_stale_odometry(sim_harness):
     assert spin_until(sim_harness.executor, lambda: sim_harness.sim.stale_commands == 1, WAIT)
     second = sim_harness.lockstep_send(0.04, 0.3, stamp_ns=round(H * 1e9))
     assert len(sim_harness.moved()) == n_moved + 1  # the stale answer added no step
-    expected = model.step(model.step(INITIAL, applied(0.04, 0.3), ROBOT, H), applied(0.04, 0.3),
-                          ROBOT, H)
+    expected = step(step(INITIAL, applied(0.04, 0.3)), applied(0.04, 0.3))
     np.testing.assert_allclose(pose_of(second), expected, atol=TOL)
 
 
@@ -357,10 +370,10 @@ def test_realtime_odometry_is_the_pose_for_its_stamp(sim_harness):
     checked = 0
     for a, b in zip(msgs, msgs[1:]):
         dt = (stamp_ns(b) - stamp_ns(a)) / 1e9
-        predicted = model.arc_step(pose_of(a), b.twist.twist.linear.x, b.twist.twist.angular.z, dt)
+        predicted = arc(pose_of(a), b.twist.twist.linear.x, b.twist.twist.angular.z, dt)
         got = pose_of(b)
         assert np.hypot(*(got[:2] - predicted[:2])) < 1e-9, (dt, got, predicted)
-        assert abs(model.wrap_angle(got[2] - predicted[2])) < 1e-9
+        assert abs(sm.wrap(got[2] - predicted[2])) < 1e-9
         checked += 1
     assert checked >= 24
 
