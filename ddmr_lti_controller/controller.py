@@ -414,23 +414,28 @@ class ControllerCore:
                                f"the reference starts in {-t:.3f} s: holding still",
                                waiting=True)
         K, feats, ff = self.law_in_force()
-        umax = self.robot.max_wheel_speed
+        umax, r, base = self.robot.max_wheel_speed, self.robot.wheel_radius, self.robot.wheel_base
+        row = _NO_ROW if row is None else row
+        phi, D = np.empty(feats.dim), np.empty((feats.dim, 3))
         try:
             with np.errstate(all="ignore"):
-                phi, D = np.empty(feats.dim), np.empty((feats.dim, 3))
-                feats.map.function(float(pose[0]), float(pose[1]), float(pose[2]),
-                                   _NO_ROW if row is None else row, feats.observed_index, phi, D)
-                u_ff = (self.reference.feedforward(ff, stamp_ns, first, self.control_period,
-                                                   self.robot) if ff != "none" else _NO_ROW)
-                z0, z1 = sm.law_input(K, phi, float(u_ff[0]), float(u_ff[1]))
-                u0, u1, *_ = sm.saturate(z0, z1, umax, self.saturation == "scale")
-        except (ValueError, OverflowError):  # math's domain errors (a cos of inf)
-            u0 = u1 = float("nan")
+                feats.map.function(float(pose[0]), float(pose[1]), float(pose[2]), row,
+                                   feats.observed_index, phi, D)
+                # u_ff = T^-1 [v_r, omega_r] of the row (twist and arc: the same numbers)
+                ff0, ff1 = ((0.0, 0.0) if ff == "none"
+                            else sm.twist_to_wheels(float(row[3]), float(row[4]), r, base))
+                z0, z1 = sm.law_input(K, phi, ff0, ff1)
+        except (ValueError, OverflowError) as exc:  # math's domain errors (a cos of inf)
+            return Command(np.zeros(2), 0.0, 0.0, pose, t, f"the law failed: {exc}")
+        if not (np.isfinite(z0) and np.isfinite(z1)):
+            return Command(np.zeros(2), 0.0, 0.0, pose, t,
+                           f"non-finite command {[float(z0), float(z1)]} before saturation")
+        u0, u1, *_ = sm.saturate(z0, z1, umax, self.saturation == "scale")
         u = np.array([u0, u1])
         if not (np.all(np.isfinite(u)) and np.all(np.abs(u) <= umax)):
             return Command(np.zeros(2), 0.0, 0.0, pose, t,
                            f"non-finite or out-of-range command {u.tolist()}")
-        v, omega = sm.wheels_to_twist(u0, u1, self.robot.wheel_radius, self.robot.wheel_base)
+        v, omega = sm.wheels_to_twist(u0, u1, r, base)
         return Command(u, float(v), float(omega), pose, t, None)
 
     def command(self, values, stamp_ns: int, clock_ns: Optional[int] = None) -> Command:

@@ -32,7 +32,7 @@ where ``J_(1) >= J_(2) >= ...`` are the members' costs sorted down and
 empirical conditional value at risk; ``alpha = 1`` is the mean, ``alpha = 1/M`` the max).
 Each objective is a weighted sum ``sum_i c_i J_i`` with weights that are constant where
 the order of the ``J_i`` does not change, so its gradient ``sum_i c_i dJ_i/dK`` is exact
-there; every ``dJ_i/dK`` is the adjoint of :mod:`adjoint` with the member's fixed noise
+there; every ``dJ_i/dK`` is the adjoint of :mod:`kernel` with the member's fixed noise
 realisation (a fixed realisation keeps the loop a smooth map of K). Members times starts
 run in one batched rollout.
 

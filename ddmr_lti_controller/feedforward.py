@@ -71,10 +71,10 @@ def feedforward(mode: str, reference: np.ndarray, h: float, robot) -> np.ndarray
     Parameters
     ----------
     mode : {'none', 'twist', 'arc'}
-        ``none``: zero; ``twist``: the reference's own ``(v_r, omega_r)`` at ``t_k``;
-        ``arc``: the constant twist whose arc joins ``q_d(t_k)`` to ``q_d(t_k+1)``.
+        ``none``: zero; ``twist`` and ``arc``: ``T^-1 [v_r, omega_r]`` of the rows.
     reference : ndarray (N+1, 5)
-        Reference rows ``[x_d, y_d, theta_d, v_r, omega_r]`` at ``t_k = k h``.
+        Reference rows ``[x_d, y_d, theta_d, v_r, omega_r]`` at ``t_k = k h``, whose twist
+        is the arc's from ``q_d(t_k)`` to ``q_d(t_k+1)`` (:class:`rollout.Problem`).
     h : float
         Control period [s].
     robot : RobotParams
@@ -85,11 +85,7 @@ def feedforward(mode: str, reference: np.ndarray, h: float, robot) -> np.ndarray
     n = reference.shape[0] - 1
     if mode == "none":
         return np.zeros((n, 2))
-    if mode == "twist":
-        v, omega = reference[:-1, 3], reference[:-1, 4]
-    elif mode == "arc":
-        v, omega = arc_twists(reference[:-1, :3], reference[1:, :3], h)
-    else:
+    if mode not in FEEDFORWARD_MODES:
         raise ValueError(f"feedforward must be one of {', '.join(FEEDFORWARD_MODES)}, got "
                          f"{mode!r}")
-    return twists_to_wheels(v, omega, robot)
+    return twists_to_wheels(reference[:-1, 3], reference[:-1, 4], robot)

@@ -162,16 +162,20 @@ def kanayama_value_and_grad(problem: Problem, gains_batch):
     J (B,) and its exact gradient (B, 3) with respect to ``(k_x, k_y, k_theta)``.
 
     The kernel's ``J`` and ``dJ/dK`` of ``K(k)`` (:func:`kanayama_gain_matrix`) on
-    :func:`kanayama_problem`, then the chain rule ``dJ/dk_i = <dJ/dK, E_i>``
-    (:func:`gain_matrix_basis`).
+    :func:`kanayama_problem` (``problem`` itself when it is one already), then the chain
+    rule ``dJ/dk_i = <dJ/dK, E_i>`` (:func:`gain_matrix_basis`).
     """
     from .kernel import value_and_grad  # noqa: PLC0415 - offline: the compiler
 
-    pb = kanayama_problem(problem)
+    pb = problem if _is_kanayama_problem(problem) else kanayama_problem(problem)
     G = np.atleast_2d(np.asarray(gains_batch, dtype=float))
     E = gain_matrix_basis(problem.robot)
     J, dK = value_and_grad(pb, np.tensordot(G, E, axes=1) + _offset(problem.robot))
     return J, np.einsum("bij,kij->bk", dK, E)
+
+
+def _is_kanayama_problem(problem: Problem) -> bool:
+    return problem.features == KANAYAMA_FEATURES and problem.feedforward == "twist"
 
 
 def kanayama_metrics(problem: Problem, gains) -> dict:
@@ -268,7 +272,7 @@ class KanayamaTuning:
     gains : ndarray (3,)
         Tuned ``(k_x [1/s], k_y [1/m^2], k_theta [1/m])``.
     J : float
-        Cost of the tuned gains (:func:`rollout.cost`).
+        Cost (12) of the tuned gains, as the kernel's loop computes it.
     rollouts : int
         Closed-loop simulations run (one per gain triple per evaluation).
     wall_s : float
@@ -342,10 +346,11 @@ def tune_kanayama(problem: Problem, n_starts: int = 8, seed: int = 0, gain_upper
     upper = default_gain_upper(problem) if gain_upper is None else np.asarray(gain_upper, float)
     tb = textbook_gains_of(problem) if textbook is None else np.asarray(textbook, float)
     count = [0]
+    pb = kanayama_problem(problem)  # built once: its rows and u_ff are computed once
 
     def fun(X):
         count[0] += X.shape[0]
-        J, g = kanayama_value_and_grad(problem, upper * (1.0 + X) / 2.0)
+        J, g = kanayama_value_and_grad(pb, upper * (1.0 + X) / 2.0)
         return J, g * (upper / 2.0)
 
     rng = np.random.default_rng(seed)
@@ -355,7 +360,6 @@ def tune_kanayama(problem: Problem, n_starts: int = 8, seed: int = 0, gain_upper
     opt = batched_projected_lbfgs(fun, X0, 1.0, max_iterations=max_iterations, gtol=gtol,
                                   ftol=1e-12)
     gains = upper * (1.0 + opt.x[opt.best]) / 2.0
-    pb = kanayama_problem(problem)
     ro = simulate(pb, np.stack([kanayama_gain_matrix(g, problem.robot) for g in (gains, tb)]))
     count[0] += 2
     return KanayamaTuning(gains=gains, J=float(ro.J[0]), rollouts=count[0],

@@ -49,16 +49,43 @@ from numba.extending import register_jitable
 from . import step_model as sm
 from .features import MAPS
 
+
+def trajectory_cost(states, rows, w, Q, P, e):
+    r"""
+    Return the cost (12) of one trajectory and write its errors ``e`` (N+1, 3).
+
+    ``J = sum_k w_k 1/2 e_k^T Q e_k + 1/2 e_N^T P e_N`` with ``e_k = q_k - q^d(t_k)``, the
+    heading error wrapped (:func:`step_model.wrap`), ``w_k`` the trapezoid weights and
+    ``Q``, ``P`` diagonals. The one definition: every loop here, and
+    :func:`rollout.cost`, run it.
+    """
+    N = rows.shape[0] - 1
+    cost = 0.0
+    for k in range(N + 1):
+        for i in range(3):
+            e[k, i] = states[k, i] - rows[k, i]
+        e[k, 2] = sm.wrap(e[k, 2])
+        cost += 0.5 * w[k] * ((e[k, 0] * e[k, 0]) * Q[0] + (e[k, 1] * e[k, 1]) * Q[1]
+                              + (e[k, 2] * e[k, 2]) * Q[2])
+    return cost + 0.5 * (e[N, 0] * e[N, 0] * P[0] + e[N, 1] * e[N, 1] * P[1]
+                         + e[N, 2] * e[N, 2] * P[2])
+
+
 for _function in (sm.wrap, sm.sinc_half, sm.sinc_half_derivative, sm.arc_step, sm.arc_jacobian,
                   sm.saturate, sm.wheels_to_twist, sm.wheels_to_twist_by, sm.law_input,
-                  *(m.function for m in MAPS.values())):
+                  trajectory_cost, *(m.function for m in MAPS.values())):
     register_jitable(_function)
 
-#: Hash of the per-step model's source (and of the registered maps' functions), part of
-#: every compiled loop's cache key; a map's loop adds its own function's source.
-MODEL_VERSION = hashlib.sha256(
-    (inspect.getsource(sm) + "".join(inspect.getsource(m.function) for m in MAPS.values())
-     ).encode()).hexdigest()
+
+def model_source(maps=MAPS) -> str:
+    """Return the source the loops compile: step_model, the cost and every map's function."""
+    return (inspect.getsource(sm) + inspect.getsource(trajectory_cost)
+            + "".join(inspect.getsource(m.function) for m in maps.values()))
+
+
+#: Hash of :func:`model_source`, part of every compiled loop's cache key; a map's loop adds
+#: its own function's source (:func:`loop_version`).
+MODEL_VERSION = hashlib.sha256(model_source().encode()).hexdigest()
 
 
 def loop_version(feature) -> str:
@@ -108,15 +135,7 @@ def _closed_loop_kernel(feature):
                 for k in range(N + 1):
                     for i in range(3):
                         states_out[b, k, i] = states[k, i]
-            cost = 0.0  # rollout.cost
-            for k in range(N + 1):
-                for i in range(3):
-                    e[k, i] = states[k, i] - rows[k, i]
-                e[k, 2] = sm.wrap(e[k, 2])
-                cost += 0.5 * w[k] * ((e[k, 0] * e[k, 0]) * Q[0] + (e[k, 1] * e[k, 1]) * Q[1]
-                                      + (e[k, 2] * e[k, 2]) * Q[2])
-            J[b] = cost + 0.5 * (e[N, 0] * e[N, 0] * P[0] + e[N, 1] * e[N, 1] * P[1]
-                                 + e[N, 2] * e[N, 2] * P[2])
+            J[b] = trajectory_cost(states, rows, w, Q, P, e)
             if not gradient:
                 continue
             lam0 = w[N] * Q[0] * e[N, 0] + P[0] * e[N, 0]  # lambda_N = (w_N Q + P) e_N
@@ -170,16 +189,10 @@ def _open_loop_kernel():
                 vw[k, 0], vw[k, 1] = v, omega
                 (states[k + 1, 0], states[k + 1, 1], states[k + 1, 2], arcs[k, 0], arcs[k, 1],
                  arcs[k, 2]) = sm.arc_step(states[k, 0], states[k, 1], states[k, 2], v, omega, h)
-            cost = 0.0
             for k in range(N + 1):
                 for i in range(3):
                     states_out[b, k, i] = states[k, i]
-                    e[k, i] = states[k, i] - rows[k, i]
-                e[k, 2] = sm.wrap(e[k, 2])
-                cost += 0.5 * w[k] * ((e[k, 0] * e[k, 0]) * Q[0] + (e[k, 1] * e[k, 1]) * Q[1]
-                                      + (e[k, 2] * e[k, 2]) * Q[2])
-            J[b] = cost + 0.5 * (e[N, 0] * e[N, 0] * P[0] + e[N, 1] * e[N, 1] * P[1]
-                                 + e[N, 2] * e[N, 2] * P[2])
+            J[b] = trajectory_cost(states, rows, w, Q, P, e)
             lam0 = w[N] * Q[0] * e[N, 0] + P[0] * e[N, 0]
             lam1 = w[N] * Q[1] * e[N, 1] + P[1] * e[N, 1]
             lam2 = w[N] * Q[2] * e[N, 2] + P[2] * e[N, 2]
@@ -198,6 +211,20 @@ def _open_loop_kernel():
     return numba.njit(cache=True, error_model="numpy")(open_loop)
 
 
+def _cost_kernel():
+    """Compile :func:`trajectory_cost` over a batch of trajectories (B, N+1, 3)."""
+    version = MODEL_VERSION
+
+    def costs(states, rows, w, Q, P, J):
+        if len(version) == 0:  # the model's hash, in the cache key
+            return
+        e = np.empty((rows.shape[0], 3))
+        for b in range(states.shape[0]):
+            J[b] = trajectory_cost(states[b], rows, w, Q, P, e)
+
+    return numba.njit(cache=True, error_model="numpy")(costs)
+
+
 def _wrap_kernel():
     """Compile :func:`step_model.wrap` over a flat array."""
     version = MODEL_VERSION
@@ -214,6 +241,18 @@ def _wrap_kernel():
 _CLOSED_LOOPS = {}
 _OPEN_LOOP = []
 _WRAP = []
+_COST = []
+
+
+def cost_of_states(problem, states) -> np.ndarray:
+    """Return the cost (12) of trajectories ``states`` (B, N+1, 3), (B,): trajectory_cost."""
+    if not _COST:
+        _COST.append(_cost_kernel())
+    states = _array(states)
+    J = np.empty(states.shape[0])
+    _COST[0](states, _array(problem.reference_rows), _array(problem.weights), _array(problem.Q),
+             _array(problem.P), J)
+    return J
 
 
 def closed_loop_kernel(kind: str):

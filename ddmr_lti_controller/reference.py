@@ -67,8 +67,11 @@ class Reference:
         if q0 is None:
             return None
         q1 = self.pose(int(stamp_ns) + round(h * NS_PER_S), first_stamp_ns)
+        # the heading at t + h on the branch of the one at t: poses looked up one at a time
+        # need not share a branch (a trajectory's heading is unwrapped along a whole array)
+        theta1 = float(q0[2]) + sm.wrap(float(q1[2]) - float(q0[2]))
         v, omega = sm.arc_twist(float(q0[0]), float(q0[1]), float(q0[2]), float(q1[0]),
-                                float(q1[1]), float(q1[2]), h)
+                                float(q1[1]), theta1, h)
         return np.array([q0[0], q0[1], q0[2], v, omega])
 
     def time(self, stamp_ns: int, first_stamp_ns: int) -> float:

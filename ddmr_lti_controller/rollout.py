@@ -8,7 +8,7 @@ The closed loop is the sampled-data version of the paper's feedback model (7):
     u_k = \mathrm{sat}(u_{ff,k} + K \phi(q_k, r_k)), \qquad q_{k+1} = F(q_k, u_k),
     \qquad k = 0 .. N-1,
 
-where ``F`` is the exact arc of :mod:`ddmr_lti_controller.model` over one control
+where ``F`` is the exact arc of :mod:`ddmr_lti_controller.step_model` over one control
 period ``h``, ``r_k`` the reference row ``[x_d, y_d, theta_d, v_r, omega_r](t_k)`` and
 ``u_ff`` the feed-forward of :mod:`ddmr_lti_controller.feedforward` (zero for the
 paper's law ``u = sat(K q)``). The cost is the discrete form of (12), with trapezoid weights
@@ -273,24 +273,16 @@ def tracking_error(problem: Problem, states: np.ndarray) -> np.ndarray:
     return e
 
 
-def cost(problem: Problem, states: np.ndarray, e: np.ndarray | None = None) -> np.ndarray:
+def cost(problem: Problem, states: np.ndarray) -> np.ndarray:
     """
     Return the discrete cost J of (12) for each rollout, shape (B,).
 
-    ``e`` is :func:`tracking_error` of ``states`` when the caller has it already.
+    :func:`kernel.trajectory_cost`, the sum every compiled loop computes, so a trajectory
+    driven over DDS is scored exactly as its offline prediction.
     """
-    if e is None:
-        e = tracking_error(problem, states)
-    # e^T Q e component by component (Q is diagonal), then a sum along a C-contiguous
-    # last axis: each rollout's J is the same in any batch and any memory layout
-    per_step = np.empty(e.shape[:2])  # (B, N+1)
-    np.multiply(e[..., 0] * e[..., 0], problem.Q[0], out=per_step)
-    for i in (1, 2):
-        per_step += (e[..., i] * e[..., i]) * problem.Q[i]
-    per_step *= problem.weights
-    running = 0.5 * np.sum(per_step, axis=-1)
-    terminal = 0.5 * np.sum(e[:, -1] * e[:, -1] * problem.P, axis=-1)
-    return running + terminal
+    from .kernel import cost_of_states  # noqa: PLC0415 - the compiler only where it runs
+
+    return cost_of_states(problem, states)
 
 
 def position_error_integral(problem: Problem, states: np.ndarray) -> np.ndarray:

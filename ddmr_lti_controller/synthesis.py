@@ -14,7 +14,7 @@ Offline synthesis of the constant gain K (the paper's Sec. III), three ways.
     (The identity ``G K q = (q^T kron G) vec(K)`` holds for vec stacking
     *columns*; the paper says rows. Both give the same gradient entries.)
 ``lbfgs`` (default)
-    The exact gradient of the discrete J by the adjoint of :mod:`adjoint`, a
+    The exact gradient of the discrete J by the adjoint of :mod:`kernel`, a
     projected L-BFGS over the same box run for all starts at once (every
     function evaluation is one batched rollout of all active starts); optionally
     (``polish=True``) a final polish of the best start by SciPy's L-BFGS-B.
@@ -303,8 +303,8 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
                 result.message += f"; tuned Kanayama's law (twist feed-forward) J = {J_kan:.6g}"
                 if result.J > J_kan:
                     result.message += (f"; WARNING: J is above it by {result.J / J_kan - 1:.2%} "
-                                       "(with feedforward: twist the synthesis cannot end above "
-                                       "it)")
+                                       "(with feedforward twist or arc the synthesis cannot end "
+                                       "above it)")
         if objective is not None:
             spec = cfg.ensemble
             result.ensemble = {"objective": spec.objective, "alpha": spec.alpha,

@@ -1,11 +1,12 @@
 """
-Desired trajectories ``q^d(t) = [x^d, y^d, theta^d]`` and their feed-forward twist.
+Desired trajectories ``q^d(t) = [x^d, y^d, theta^d]`` and their analytic twist.
 
 Every trajectory gives, for an array of times ``t`` [s], the desired pose with
-a *continuous* heading (no jumps of 2 pi) and the reference body twist
-``(v_r, omega_r)`` that a unicycle needs to follow it exactly (used by the
-Kanayama baseline). Headings of a curve come from its velocity,
-``theta^d = atan2(dy/dt, dx/dt)``, unwrapped along the curve.
+a *continuous* heading (no jumps of 2 pi) and its analytic body twist
+``(v_r, omega_r)``, the one a unicycle needs to follow it exactly in continuous time
+(for the docs and the tests; the controller and the synthesis use the twist of the
+reference row, the arc between two samples, :func:`step_model.arc_twist`). Headings of
+a curve come from its velocity, ``theta^d = atan2(dy/dt, dx/dt)``, unwrapped along it.
 """
 from __future__ import annotations
 
@@ -171,7 +172,7 @@ class Samples(Trajectory):
     The heading is interpolated linearly in time between vertex headings: the given
     ``theta``, or, without it, the mean of the (unwrapped) directions of the two
     segments that meet at a sample (the segment direction at the ends). The
-    feed-forward twist is that of the interpolation itself: ``v_r`` the segment
+    analytic twist is that of the interpolation itself: ``v_r`` the segment
     speed, signed (negative where the segment runs against the interpolated heading, a
     robot driving backwards), ``omega_r`` the slope of the heading, so that pose and twist
     agree.

@@ -2,9 +2,9 @@
 The simulated e-puck without ROS: commands in, true and measured poses out.
 
 :class:`Simulator` is the plant of the ``epuck_sim`` node (the node only converts
-messages). It steps the shared model of :mod:`ddmr_lti_controller.model` (wheel
-speeds saturated as the robot would, exact arc for the held twist), so the DDS loop
-and the offline rollout integrate the same equations.
+messages). It steps the one model, :mod:`ddmr_lti_controller.step_model` (wheel
+speeds saturated as the robot would, exact arc for the held twist): the functions the
+synthesis compiles, so the DDS loop and the offline rollout integrate the same equations.
 
 Lockstep (simulated time)
     :meth:`lockstep_step` advances exactly one ``control_period`` per command; the

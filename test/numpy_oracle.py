@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ddmr_lti_controller.model import SATURATION_MODES
-from ddmr_lti_controller.rollout import Plant, as_batch, cost, total_noise, tracking_error
+from ddmr_lti_controller.rollout import Plant, as_batch, total_noise
 
 _SERIES_THRESHOLD = 1e-2
 
@@ -240,6 +240,14 @@ def feature_value_and_jacobian(features, q, reference):
 
 # --------------------------------------------------------------------------- the loop
 
+def cost(problem, states):
+    """J of (12) for each trajectory (B, N+1, 3), whole arrays: ``(B,)`` and the errors."""
+    e = states - problem.reference[None]
+    e[..., 2] = wrap_angle(e[..., 2])
+    per_step = np.einsum("bki,i->bk", e * e, problem.Q) * problem.weights
+    return 0.5 * per_step.sum(axis=1) + 0.5 * np.einsum("bi,i->b", e[:, -1] ** 2, problem.P), e
+
+
 def simulate(problem, K, plant=None):
     """
     Roll ``u_k = sat(u_ff,k + K phi(q_k + n_k, r_k))`` forward for every gain at once.
@@ -284,8 +292,7 @@ def numpy_value_and_grad(problem, K, plant=None):
     T = (np.broadcast_to(robot.wheel_to_twist, (B, 2, 2)) if plant.wheel_to_twist is None
          else plant.wheel_to_twist)
     states, inputs, raw, seen = simulate(problem, K, plant)
-    e = tracking_error(problem, states)
-    J = cost(problem, states, e)
+    J, e = cost(problem, states)
     rows = problem.reference_rows[None, :-1]
     phi, D = feature_value_and_jacobian(problem.features, seen, rows)  # (B, N, m), (B,N,m,3)
     _, S = saturate_with_jacobian(raw, robot.max_wheel_speed, problem.saturation)  # (B,N,2,2)

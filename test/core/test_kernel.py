@@ -414,14 +414,18 @@ def edit_threshold(source):
 
 
 def model_hash(step_model_source, maps):
-    """Hash the model's source and every map function's, as the kernel keys its loops."""
-    text = step_model_source + "".join(inspect.getsource(m.function) for m in maps.values())
+    """Hash the model's source with an edited step_model part, as the kernel keys its loops."""
+    text = kernel.model_source(maps).replace(inspect.getsource(sm), step_model_source, 1)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
 def test_model_version_is_the_hash_of_the_model_source():
     source = inspect.getsource(sm)
     assert kernel.MODEL_VERSION == model_hash(source, MAPS)
+    # what is hashed: the whole per-step model, the cost and every registered map's function
+    text = kernel.model_source()
+    assert source in text and inspect.getsource(kernel.trajectory_cost) in text
+    assert all(inspect.getsource(m.function) in text for m in MAPS.values())
     # any change of the model's source is a new version: a constant, or one sign
     for edited in (edit_threshold(source), source.replace(" + ", " - ", 1)):
         assert edited != source

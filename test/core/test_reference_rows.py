@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ddmr_lti_controller import step_model as sm
 from ddmr_lti_controller.controller import ControllerCore
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.reference import ScenarioReference, TimedReference
@@ -50,9 +51,11 @@ def test_the_row_twist_is_r_omega_on_a_circle():
                                               ("tracking_error_kanayama", "arc"),
                                               ("tracking_error", "arc"),
                                               ("tracking_error", "twist")])
-def test_every_source_gives_the_same_commands(kind, feedforward):
-    sc = circle().with_changes(features=Features(kind), feedforward=feedforward,
-                               synthesis={"initial_gain": None})
+@pytest.mark.parametrize("path", ["epuck_circle.yaml", "suite/figure_eight.yaml"])
+def test_every_source_gives_the_same_commands(kind, feedforward, path):
+    sc = load_scenario(f"{REPO}/config/scenarios/{path}")
+    sc = sc.with_changes(features=Features(kind), feedforward=feedforward,
+                         synthesis={"initial_gain": None})
     h = sc.control_period
     pb = Problem.from_scenario(sc)
     K = np.random.default_rng(1).uniform(-2.0, 2.0, (2, sc.features.dim))
@@ -84,3 +87,28 @@ def test_a_path_sampled_finer_than_h_changes_no_row_on_the_grid():
         a = refs["path_h"].row(stamp, T0_NS, h)
         b = refs["path_h/2"].row(stamp, T0_NS, h)
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", ["figure_eight", "sinusoid"])
+def test_on_a_curve_every_source_gives_the_synthesis_rows(name):
+    """
+    Where the arc twist differs from the analytic one, every source still gives the same row.
+
+    On a figure-eight or a sinusoid the curvature changes within a period, so the row's
+    twist (the arc between two samples) is not the trajectory's analytic twist at ``t_k``:
+    a source that fell back to the analytic twist would fail here. The heading is compared
+    modulo 2 pi (a pose looked up alone is on its own branch; the law wraps e_theta).
+    """
+    sc = load_scenario(f"{REPO}/config/scenarios/suite/{name}.yaml")
+    h = sc.control_period
+    pb = Problem.from_scenario(sc)
+    v, w = sc.trajectory.twist(pb.times[:-1])
+    assert np.max(np.abs(pb.reference_rows[:-1, 3] - v)) > 1e-9  # they differ here
+    refs = sources(sc)
+    for k in range(pb.n_steps + 1):
+        stamp = T0_NS + round(k * h * 1e9)
+        for which in ("scenario_file", "path_h", "path_h/2"):
+            row = refs[which].row(stamp, T0_NS, h)
+            row[2] = pb.reference_rows[k, 2] + sm.wrap(row[2] - pb.reference_rows[k, 2])
+            np.testing.assert_allclose(row, pb.reference_rows[k], rtol=0, atol=1e-12,
+                                       err_msg=f"{which} at step {k}")
