@@ -11,6 +11,9 @@ it was put down, and its odometry is noisy. An ensemble is a set of M *members*
   (:func:`model.mismatched_wheel_to_twist`);
 - one realisation ``n_k^i ~ N(0, diag(sigma_p^2, sigma_p^2, sigma_theta^2))`` of odometry
   noise per step;
+- its actuation latency ``tau^i`` in ``[0, h]`` (:class:`rollout.Plant`): each command
+  acts ``tau^i`` after the odometry it answers;
+- its wheel slip: per step and wheel a factor ``f = 1 - s``, ``s`` drawn in a range;
 - optionally its trajectory: with ``trajectories``, members are dealt in turn to the
   scenario's own trajectory and the listed ones (same duration, period, weights and
   features); a member on another trajectory starts from that trajectory's pose at t = 0
@@ -82,6 +85,10 @@ class EnsembleSpec:
         Range of the wheel-base scale, drawn uniformly.
     odometry_noise : (float, float) or None
         ``[sigma_position m, sigma_heading rad]`` of the odometry noise.
+    actuation_latency : (float, float) or None
+        Range [s] of the actuation latency, drawn uniformly, within ``[0, h]``.
+    wheel_slip : (float, float) or None
+        Range in ``[0, 1)`` of the slip ``s``, drawn per member, step and wheel.
     objective : {'mean', 'cvar', 'max'}
     alpha : float
         Level of ``cvar`` in (0, 1]: the fraction of worst members averaged.
@@ -101,6 +108,8 @@ class EnsembleSpec:
     wheel_radius_scale: tuple | None = None
     wheel_base_scale: tuple | None = None
     odometry_noise: tuple | None = None
+    actuation_latency: tuple | None = None
+    wheel_slip: tuple | None = None
     objective: str = "mean"
     alpha: float = 0.2
     held_out: int = 200
@@ -123,6 +132,10 @@ class Members:
         The members' robots (:func:`model.mismatched_wheel_to_twist`).
     trajectory : ndarray (M,) of int
         Index of each member's problem (0: the scenario's own trajectory).
+    actuation_latency : ndarray (M,) or None
+        ``tau`` [s] of each member (None: no latency).
+    wheel_slip : ndarray (M, N, 2) or None
+        Slip factors ``f = 1 - s`` of each member (None: no slip).
 
     """
 
@@ -132,6 +145,8 @@ class Members:
     noise: np.ndarray | None
     wheel_to_twist: np.ndarray
     trajectory: np.ndarray | None = None
+    actuation_latency: np.ndarray | None = None
+    wheel_slip: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -148,14 +163,19 @@ class Members:
                        wheel_base_scale=self.wheel_base_scale[idx],
                        noise=None if self.noise is None else self.noise[idx],
                        wheel_to_twist=self.wheel_to_twist[idx],
-                       trajectory=None if self.trajectory is None else self.trajectory[idx])
+                       trajectory=None if self.trajectory is None else self.trajectory[idx],
+                       actuation_latency=(None if self.actuation_latency is None
+                                          else self.actuation_latency[idx]),
+                       wheel_slip=None if self.wheel_slip is None else self.wheel_slip[idx])
 
     def plant(self, repeats: int = 1) -> Plant:
         """Return the members as a :class:`rollout.Plant`, the whole set ``repeats`` times over."""
         def tile(a):
             return None if a is None else np.tile(a, (repeats,) + (1,) * (a.ndim - 1))
         return Plant(q0=tile(self.q0), wheel_to_twist=tile(self.wheel_to_twist),
-                     measurement_noise=tile(self.noise))
+                     measurement_noise=tile(self.noise),
+                     actuation_latency=tile(self.actuation_latency),
+                     wheel_slip=tile(self.wheel_slip))
 
 
 def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int = 0,
@@ -198,6 +218,20 @@ def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int =
         if noise is not None:
             noise[0] = 0.0
     T = model.mismatched_wheel_to_twist(problem.robot, s, b)
+    latency = None
+    if spec.actuation_latency is not None:  # drawn last: the other draws stay as they were
+        low, high = spec.actuation_latency
+        if not 0.0 <= low <= high <= problem.h:
+            raise ValueError(f"actuation_latency [{low}, {high}] s must be within [0, h = "
+                             f"{problem.h}] s")
+        latency = rng.uniform(low, high, size=count)
+        if include_nominal:
+            latency[0] = 0.0
+    slip = None
+    if spec.wheel_slip is not None and spec.wheel_slip[1] > 0.0:  # drawn after the latency
+        slip = 1.0 - rng.uniform(*spec.wheel_slip, size=(count, N, 2))
+        if include_nominal:
+            slip[0] = 1.0
     trajectory = None
     if problems is not None and len(problems) > 1:
         trajectory = np.arange(count) % len(problems)
@@ -206,7 +240,8 @@ def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int =
             on = trajectory == g
             q0[on] = q0[on] - start + problems[g].reference[0]
     return Members(q0=q0, wheel_radius_scale=s, wheel_base_scale=b, noise=noise,
-                   wheel_to_twist=T, trajectory=trajectory)
+                   wheel_to_twist=T, trajectory=trajectory, actuation_latency=latency,
+                   wheel_slip=slip)
 
 
 def member_problems(scenario, problem: Problem | None = None) -> list:

@@ -97,8 +97,9 @@ def _closed_loop_kernel(feature):
     """Compile the closed loop of one feature map ``feature`` (a :mod:`step_model` function)."""
     version = loop_version(feature)  # the map's function may live outside step_model
 
-    def closed_loop(K, index, q0, T, nominal, r, base, noisy, noise, rows, u_ff, w, Q, P, h,
-                    umax, scale, gradient, store, J, G, states_out, inputs_out, raw_out):
+    def closed_loop(K, index, q0, T, nominal, r, base, noisy, noise, delayed, tau, slippy, slip,
+                    rows, u_ff, w, Q, P, h, umax, scale, gradient, store, J, G, states_out,
+                    inputs_out, raw_out):
         if len(version) == 0:  # the model's hash, in the cache key
             return
         B, m = K.shape[0], K.shape[2]
@@ -109,8 +110,12 @@ def _closed_loop_kernel(feature):
         Ss = np.empty((N, 4))
         vw = np.empty((N, 2))
         arcs = np.empty((N, 3))  # sigma, cos m, sin m
+        before = np.empty((N, 3))  # delayed: the parts of the arc of the previous command
+        vwp = np.empty((N, 2))  # delayed: the twist of the previous command in period k
+        prev = np.zeros(2)  # the previous saturated command [rad/s]
         e = np.empty((N + 1, 3))
         for b in range(B):
+            tb = tau[b] if delayed else 0.0  # actuation latency [s]
             for i in range(3):
                 states[0, i] = q0[b, i]
             for k in range(N):
@@ -120,14 +125,36 @@ def _closed_loop_kernel(feature):
                 feature(s0, s1, s2, rows[k], index, phis[k], Ds[k])
                 z0, z1 = sm.law_input(K[b], phis[k], u_ff[k, 0], u_ff[k, 1])
                 u0, u1, Ss[k, 0], Ss[k, 1], Ss[k, 2], Ss[k, 3] = sm.saturate(z0, z1, umax, scale)
+                f0, f1 = (slip[b, k, 0], slip[b, k, 1]) if slippy else (1.0, 1.0)
+                e0, e1 = (f0 * u0, f1 * u1) if slippy else (u0, u1)  # the wheels' effective
                 if nominal:
-                    v, omega = sm.wheels_to_twist(u0, u1, r, base)
+                    v, omega = sm.wheels_to_twist(e0, e1, r, base)
                 else:
-                    v, omega = sm.wheels_to_twist_by(u0, u1, T[b, 0, 0], T[b, 0, 1], T[b, 1, 0],
+                    v, omega = sm.wheels_to_twist_by(e0, e1, T[b, 0, 0], T[b, 0, 1], T[b, 1, 0],
                                                      T[b, 1, 1])
                 vw[k, 0], vw[k, 1] = v, omega
-                (states[k + 1, 0], states[k + 1, 1], states[k + 1, 2], arcs[k, 0], arcs[k, 1],
-                 arcs[k, 2]) = sm.arc_step(states[k, 0], states[k, 1], states[k, 2], v, omega, h)
+                if delayed:  # the previous command for tau (none before the first), this one after
+                    if k == 0:
+                        vp, wp = 0.0, 0.0
+                    elif slippy:  # the previous command, slipping as the wheels do now
+                        pu0, pu1 = f0 * prev[0], f1 * prev[1]
+                        if nominal:
+                            vp, wp = sm.wheels_to_twist(pu0, pu1, r, base)
+                        else:
+                            vp, wp = sm.wheels_to_twist_by(pu0, pu1, T[b, 0, 0], T[b, 0, 1],
+                                                           T[b, 1, 0], T[b, 1, 1])
+                    else:
+                        vp, wp = vw[k - 1, 0], vw[k - 1, 1]
+                    vwp[k, 0], vwp[k, 1] = vp, wp
+                    p0, p1, p2, before[k, 0], before[k, 1], before[k, 2] = sm.arc_step(
+                        states[k, 0], states[k, 1], states[k, 2], vp, wp, tb)
+                    (states[k + 1, 0], states[k + 1, 1], states[k + 1, 2], arcs[k, 0],
+                     arcs[k, 1], arcs[k, 2]) = sm.arc_step(p0, p1, p2, v, omega, h - tb)
+                else:
+                    (states[k + 1, 0], states[k + 1, 1], states[k + 1, 2], arcs[k, 0],
+                     arcs[k, 1], arcs[k, 2]) = sm.arc_step(states[k, 0], states[k, 1],
+                                                           states[k, 2], v, omega, h)
+                prev[0], prev[1] = u0, u1
                 if store:
                     inputs_out[b, k, 0], inputs_out[b, k, 1] = u0, u1
                     raw_out[b, k, 0], raw_out[b, k, 1] = z0, z1
@@ -144,19 +171,41 @@ def _closed_loop_kernel(feature):
             for i in range(2):
                 for j in range(m):
                     G[b, i, j] = 0.0
+            c0 = c1 = 0.0  # delayed: dJ/du_k through the next period's first arc
+            hk = h - tb  # the duration of this command's arc within its own period
             for k in range(N - 1, -1, -1):
-                a02, a12, bv0, bv1, bw0, bw1 = sm.arc_jacobian(vw[k, 0], vw[k, 1], h, arcs[k, 0],
-                                                               arcs[k, 1], arcs[k, 2])
+                a02, a12, bv0, bv1, bw0, bw1 = sm.arc_jacobian(vw[k, 0], vw[k, 1], hk,
+                                                               arcs[k, 0], arcs[k, 1], arcs[k, 2])
                 # B_k^T lambda_{k+1} in wheel speeds: (d q'/d [v, omega] T)^T lambda
                 pv = bv0 * lam0 + bv1 * lam1
-                pw = bw0 * lam0 + bw1 * lam1 + h * lam2
+                pw = bw0 * lam0 + bw1 * lam1 + hk * lam2
                 t0 = pv * T[b, 0, 0] + pw * T[b, 1, 0]
                 t1 = pv * T[b, 0, 1] + pw * T[b, 1, 1]
+                if slippy:  # d u_eff / d u = diag(f_k)
+                    t0 *= slip[b, k, 0]
+                    t1 *= slip[b, k, 1]
+                if delayed:
+                    t0 += c0
+                    t1 += c1
                 g0 = Ss[k, 0] * t0 + Ss[k, 2] * t1  # g_k = S_k^T B_k^T lambda_{k+1}
                 g1 = Ss[k, 1] * t0 + Ss[k, 3] * t1
                 n0 = w[k] * Q[0] * e[k, 0] + lam0  # A_k^T lambda: only row theta mixes
                 n1 = w[k] * Q[1] * e[k, 1] + lam1
                 n2 = w[k] * Q[2] * e[k, 2] + lam2 + a02 * lam0 + a12 * lam1
+                if delayed:  # back through the previous command's arc over tau
+                    m0, m1, m2 = lam0, lam1, lam2 + a02 * lam0 + a12 * lam1  # A_2^T lambda
+                    a02p, a12p, bv0p, bv1p, bw0p, bw1p = sm.arc_jacobian(
+                        vwp[k, 0], vwp[k, 1], tb, before[k, 0], before[k, 1], before[k, 2])
+                    pvp = bv0p * m0 + bv1p * m1
+                    pwp = bw0p * m0 + bw1p * m1 + tb * m2
+                    c0 = pvp * T[b, 0, 0] + pwp * T[b, 1, 0]  # dJ/du_{k-1} through period k
+                    c1 = pvp * T[b, 0, 1] + pwp * T[b, 1, 1]
+                    if slippy:
+                        c0 *= slip[b, k, 0]
+                        c1 *= slip[b, k, 1]
+                    n0 = w[k] * Q[0] * e[k, 0] + m0  # (A_2 A_1)^T lambda
+                    n1 = w[k] * Q[1] * e[k, 1] + m1
+                    n2 = w[k] * Q[2] * e[k, 2] + m2 + a02p * m0 + a12p * m1
                 for j in range(m):
                     G[b, 0, j] += g0 * phis[k, j]  # dJ/dK = sum_k g_k phi_k^T
                     G[b, 1, j] += g1 * phis[k, j]
@@ -296,6 +345,18 @@ def run_closed_loop(problem, K, plant=None, gradient: bool = True, store: bool =
     T = np.broadcast_to(robot.wheel_to_twist, (B, 2, 2)) if nominal else plant.wheel_to_twist
     noise = total_noise(None, plant, B, N)
     noisy = noise is not None
+    delayed = plant.actuation_latency is not None
+    tau = (np.broadcast_to(np.asarray(plant.actuation_latency, float), (B,)) if delayed
+           else np.zeros(1))
+    if delayed and not np.all((tau >= 0.0) & (tau <= problem.h)):
+        raise ValueError(f"actuation_latency must be in [0, h = {problem.h}] s, got "
+                         f"{np.asarray(tau).tolist()[:5]}")
+    slippy = plant.wheel_slip is not None
+    slip = (np.broadcast_to(np.asarray(plant.wheel_slip, float), (B, N, 2)) if slippy
+            else np.ones((1, 1, 2)))
+    if slippy and not np.all((slip > 0.0) & (slip <= 1.0)):
+        raise ValueError("wheel_slip factors must be in (0, 1] (the effective share of each "
+                         "wheel's speed)")
     J = np.empty(B)
     G = np.empty(K.shape) if gradient else np.empty((1, 2, m))
     shapes = ((B, N + 1, 3), (B, N, 2), (B, N, 2)) if store else ((1, 1, 3), (1, 1, 2), (1, 1, 2))
@@ -304,7 +365,8 @@ def run_closed_loop(problem, K, plant=None, gradient: bool = True, store: bool =
         K, np.asarray(feats.observed_index, dtype=np.int64),
         _array(np.broadcast_to(problem.q0 if plant.q0 is None else plant.q0, (B, 3))),
         _array(T), nominal, float(robot.wheel_radius), float(robot.wheel_base), noisy,
-        _array(noise) if noisy else np.zeros((1, 1, 3)),
+        _array(noise) if noisy else np.zeros((1, 1, 3)), delayed, _array(tau), slippy,
+        _array(slip),
         _array(problem.reference_rows), _array(problem.u_ff), _array(problem.weights),
         _array(problem.Q), _array(problem.P), float(problem.h),
         float(robot.max_wheel_speed), problem.saturation == "scale", gradient, store,

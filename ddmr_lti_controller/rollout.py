@@ -29,6 +29,7 @@ robot in :func:`closed_loop_step`, uncompiled.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -163,17 +164,27 @@ class Plant:
         (:func:`model.mismatched_wheel_to_twist`; None: the nominal robot).
     measurement_noise : ndarray (B, N, 3) or None
         Odometry noise ``n_k`` of each rollout (the law sees ``q_k + n_k``).
+    actuation_latency : ndarray (B,) or None
+        ``tau`` [s] in ``[0, h]`` of each rollout: the command computed from the odometry
+        at ``t_k`` acts from ``t_k + tau``, the previous one before that (none before the
+        first): two exact arcs per period. None: no latency.
+    wheel_slip : ndarray (B, N, 2) or None
+        Factors in ``(0, 1]`` of each rollout, step and wheel: over period k each wheel
+        turns at ``f_k,i`` times its commanded speed (slip). None: no slip.
 
     """
 
     q0: np.ndarray | None = None
     wheel_to_twist: np.ndarray | None = None
     measurement_noise: np.ndarray | None = None
+    actuation_latency: np.ndarray | None = None
+    wheel_slip: np.ndarray | None = None
 
     @property
     def size(self) -> int | None:
         """B when any field is set (they must agree), None for the nominal plant."""
-        sizes = {np.shape(a)[0] for a in (self.q0, self.wheel_to_twist, self.measurement_noise)
+        sizes = {np.shape(a)[0] for a in (self.q0, self.wheel_to_twist, self.measurement_noise,
+                                          self.actuation_latency, self.wheel_slip)
                  if a is not None}
         if len(sizes) > 1:
             raise ValueError(f"plant fields disagree on the batch size: {sorted(sizes)}")
@@ -232,8 +243,8 @@ def simulate(problem: Problem, K, measurement_noise=None, plant: Plant | None = 
     B = K.shape[0]
     plant = Plant.of_batch(plant, B)
     if measurement_noise is not None:
-        plant = Plant(plant.q0, plant.wheel_to_twist,
-                      total_noise(measurement_noise, plant, B, problem.n_steps))
+        plant = dataclasses.replace(
+            plant, measurement_noise=total_noise(measurement_noise, plant, B, problem.n_steps))
     J, _, states, inputs, raw = run_closed_loop(problem, K, plant, gradient=False, store=True)
     return Rollout(states, inputs, raw, J)
 

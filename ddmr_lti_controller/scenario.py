@@ -192,6 +192,11 @@ class Scenario:
         if self.feedforward is not None and self.feedforward not in FEEDFORWARD_MODES:
             _fail("feedback.feedforward", f"expected one of {', '.join(FEEDFORWARD_MODES)}, "
                                           f"got {self.feedforward!r}")
+        latency = getattr(self.synthesis.ensemble, "actuation_latency", None)
+        if latency is not None and latency[1] > self.control_period:
+            _fail("synthesis.ensemble.actuation_latency",
+                  f"must be within [0, control_period = {self.control_period}] s (a command acts "
+                  f"before the next one), got {list(latency)}")
         K0 = self.synthesis.initial_gain
         if K0 is not None:
             if np.shape(K0) != (2, self.features.dim):

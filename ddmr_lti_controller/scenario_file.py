@@ -229,7 +229,8 @@ def parse_ensemble(node, path="synthesis.ensemble", base_dir=".") -> EnsembleSpe
     from .ensemble import MAX_MEMBERS, OBJECTIVES, EnsembleSpec
     node = _mapping(node, path, ("members", "seed", "include_nominal", "initial_poses",
                                  "wheel_radius_scale", "wheel_base_scale", "odometry_noise",
-                                 "objective", "alpha", "held_out", "trajectories"))
+                                 "actuation_latency", "wheel_slip", "objective", "alpha",
+                                 "held_out", "trajectories"))
     d = EnsembleSpec()
     kw = {"members": _number(node.get("members", d.members), f"{path}.members", integer=True,
                              low=1, high=MAX_MEMBERS),
@@ -271,6 +272,19 @@ def parse_ensemble(node, path="synthesis.ensemble", base_dir=".") -> EnsembleSpe
     if node.get("odometry_noise") is not None:
         sp, sth = _vector(node["odometry_noise"], f"{path}.odometry_noise", 2, nonnegative=True)
         kw["odometry_noise"] = (float(sp), float(sth))
+    if node.get("actuation_latency") is not None:
+        lo, hi = _vector(node["actuation_latency"], f"{path}.actuation_latency", 2,
+                         nonnegative=True)
+        if lo > hi:
+            _fail(f"{path}.actuation_latency", f"expected [low, high] with low <= high, got "
+                                               f"{node['actuation_latency']!r}")
+        kw["actuation_latency"] = (float(lo), float(hi))
+    if node.get("wheel_slip") is not None:
+        lo, hi = _vector(node["wheel_slip"], f"{path}.wheel_slip", 2, nonnegative=True)
+        if not lo <= hi < 1.0:
+            _fail(f"{path}.wheel_slip", f"expected [low, high] with 0 <= low <= high < 1, got "
+                                        f"{node['wheel_slip']!r}")
+        kw["wheel_slip"] = (float(lo), float(hi))
     if node.get("trajectories") is not None:
         items = node["trajectories"]
         if not isinstance(items, list) or not items:

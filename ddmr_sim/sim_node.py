@@ -31,7 +31,7 @@ from std_srvs.srv import Trigger
 
 from ddmr_lti_controller.constants import NS_PER_S
 from ddmr_lti_controller.ros import conversions as cv
-from ddmr_lti_controller.ros.params import SIMULATOR
+from ddmr_lti_controller.ros.params import SIMULATOR, simulator_rule
 from ddmr_lti_controller.ros.qos import reliable_qos
 from ddmr_lti_controller.ros.run import GuardedNode, run_node, survive_fault
 from ddmr_lti_controller.ros.throttle import Throttled
@@ -61,8 +61,8 @@ class EpuckSimNode(GuardedNode):
         self._ticker, self._stamps = None, SteadyStamps()  # real time: ticks, their stamps
         self._warn_command = Throttled(self.get_logger(), WARN_THROTTLE)
         self._warn_late = Throttled(self.get_logger(), LATE_WARN_THROTTLE)
-        self.add_on_set_parameters_callback(
-            lambda params: SIMULATOR.validate(params, start=self._start_limits))
+        self.add_on_set_parameters_callback(lambda params: SIMULATOR.validate(
+            params, special=lambda p: simulator_rule(self, p), start=self._start_limits))
         try:
             SIMULATOR.declare(self)
         except Exception:

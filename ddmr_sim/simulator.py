@@ -38,6 +38,8 @@ from ddmr_lti_controller.constants import NS_PER_S
 #: Largest disagreement [s] of the stamps' and the steady clock's differences over one
 #: real-time tick for which the stamps' is integrated (module docstring).
 CLOCK_AGREEMENT = 1e-3
+#: Real time with latency: most commands waiting to act (one arrives per tick at most).
+MAX_PENDING = 1000
 
 
 def _checked_saturation(mode) -> str:
@@ -45,6 +47,21 @@ def _checked_saturation(mode) -> str:
     if mode not in model.SATURATION_MODES:
         raise ValueError(f"saturation must be one of {model.SATURATION_MODES}, got {mode!r}")
     return str(mode)
+
+
+def slip_generator(seed: int) -> np.random.Generator:
+    """Return the seeded generator of the slip factors (a stream apart from the noise's)."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), 1]))
+
+
+def slip_factors(seed: int, steps: int, low: float, high: float) -> np.ndarray:
+    """
+    Return the factors ``f = 1 - s`` (steps, 2) the simulator applies, step by step.
+
+    The same draws as :meth:`Simulator.draw_slip` from :func:`slip_generator`, so an
+    offline rollout (:class:`rollout.Plant` ``wheel_slip``) can replay a simulated run.
+    """
+    return 1.0 - slip_generator(seed).uniform(low, high, size=(steps, 2))
 
 
 @dataclass
@@ -111,6 +128,15 @@ class Simulator:
         speeds with the nominal ``r`` and ``l`` of ``robot`` (a motor driver knows only
         those); the robot then moves by :func:`model.mismatched_wheel_to_twist`. At the
         default 1 the plant is exactly the nominal model.
+    actuation_latency : float
+        ``tau`` [s] in ``[0, control_period]``: a command acts ``tau`` after it is
+        received, the previous one until then (lockstep: the command answering the
+        odometry of ``t_k`` acts from ``t_k + tau``; the first is preceded by none). The
+        plant effect of :class:`rollout.Plant` ``actuation_latency``. 0: none.
+    wheel_slip : array_like (2,)
+        ``[low, high]`` in ``[0, 1)``: at each step (lockstep) or tick (real time) each
+        wheel turns at ``f = 1 - s`` times its command, ``s`` drawn uniformly from the
+        range by :func:`slip_factors` (seeded with ``seed``). ``[0, 0]``: no slip.
 
     """
 
@@ -120,8 +146,17 @@ class Simulator:
     def __init__(self, robot: model.RobotParams, saturation: str = "clip",
                  initial_pose=(-1.5, 0.0, 0.0), control_period: float = 0.4, rate: float = 50.0,
                  max_time_step: float = 0.1, cmd_timeout: float = 0.5, odom_noise=(0.0, 0.0),
-                 seed: int = 0, wheel_radius_scale=(1.0, 1.0), wheel_base_scale: float = 1.0):
+                 seed: int = 0, wheel_radius_scale=(1.0, 1.0), wheel_base_scale: float = 1.0,
+                 actuation_latency: float = 0.0, wheel_slip=(0.0, 0.0)):
         self.robot = robot
+        self.wheel_slip = tuple(float(s) for s in wheel_slip)
+        if not 0.0 <= self.wheel_slip[0] <= self.wheel_slip[1] < 1.0:
+            raise ValueError(f"wheel_slip must be [low, high] with 0 <= low <= high < 1, got "
+                             f"{list(wheel_slip)}")
+        self.actuation_latency = float(actuation_latency)  # [s]
+        if not 0.0 <= self.actuation_latency <= float(control_period):
+            raise ValueError(f"actuation_latency must be in [0, control_period = "
+                             f"{control_period}] s, got {actuation_latency}")
         self.wheel_radius_scale = tuple(float(v) for v in wheel_radius_scale)
         self.wheel_base_scale = float(wheel_base_scale)
         #: wheel-to-twist matrix of the simulated robot; None: the nominal model
@@ -147,7 +182,8 @@ class Simulator:
         return cls(model.RobotParams(p["wheel_radius"], p["wheel_base"], p["max_wheel_speed"]),
                    p["saturation"], p["initial_pose"], p["control_period"], p["rate"],
                    p["max_time_step"], p["cmd_timeout"], p["odom_noise"], p["seed"],
-                   p["wheel_radius_scale"], p["wheel_base_scale"])
+                   p["wheel_radius_scale"], p["wheel_base_scale"], p["actuation_latency"],
+                   p["wheel_slip"])
 
     def describe(self) -> str:
         """One line: the robot, the saturation, the initial pose and any plant mismatch."""
@@ -156,7 +192,10 @@ class Simulator:
                 f"saturation={self.saturation}, initial pose={self.initial_pose.tolist()}"
                 + ("" if self.plant is None else
                    f"; plant mismatch: wheel radii x{list(self.wheel_radius_scale)}, wheel base "
-                   f"x{self.wheel_base_scale}"))
+                   f"x{self.wheel_base_scale}")
+                + (f"; actuation latency {self.actuation_latency} s"
+                   if self.actuation_latency > 0.0 else "")
+                + (f"; wheel slip {list(self.wheel_slip)}" if self.wheel_slip[1] > 0.0 else ""))
 
     # -------------------------------------------------------------- state
 
@@ -165,11 +204,14 @@ class Simulator:
         self.q = self.initial_pose.copy()  # true pose, continuous heading
         self.u = np.zeros(2)               # last valid saturated command [rad/s]
         self.command_time: Optional[float] = None  # steady-clock time of that command [s]
+        self.pending: list = []  # real time, latency: [(steady time it acts from [s], u)]
         self.stale = False                 # real time: the command timed out (reported)
         self.steps = 0                     # lockstep: steps since start or reset
         self.last_tick: Optional[float] = None
         self.last_stamp_ns: Optional[int] = None  # [ns] of the previous real-time tick
         self.rng = np.random.default_rng(self.seed)
+        self.slip_rng = slip_generator(self.seed)
+        self.slip: Optional[np.ndarray] = None  # this step's slip factors (None: no slip)
 
     def update(self, **changes) -> None:
         """Apply runtime changes by name (:attr:`RUNTIME`); the values must be valid."""
@@ -205,6 +247,11 @@ class Simulator:
         return sm.wheels_to_twist(float(u[0]), float(u[1]), self.robot.wheel_radius,
                                   self.robot.wheel_base)
 
+    def draw_slip(self) -> None:
+        """Draw the slip factors of the next step (or tick); none without ``wheel_slip``."""
+        low, high = self.wheel_slip
+        self.slip = None if high == 0.0 else 1.0 - self.slip_rng.uniform(low, high, size=2)
+
     def move(self, q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """
         Pose after ``dt`` [s] with the wheel speeds ``u`` [rad/s] held: the model's exact arc.
@@ -213,6 +260,8 @@ class Simulator:
         :func:`step_model.arc_step`, the function the synthesis compiles.
         """
         u0, u1 = float(u[0]), float(u[1])
+        if self.slip is not None:  # the wheels turn at f u over this step
+            u0, u1 = float(self.slip[0]) * u0, float(self.slip[1]) * u1
         if self.plant is None:
             v, omega = sm.wheels_to_twist(u0, u1, self.robot.wheel_radius, self.robot.wheel_base)
         else:
@@ -230,12 +279,18 @@ class Simulator:
         u = self.wheels_for(v, omega)
         if u is None:
             return False
-        self.u, self.command_time, self.stale = u, float(now), False
+        if self.actuation_latency > 0.0:  # it acts tau later; at most one per tick is kept
+            self.pending = self.pending[-MAX_PENDING:] + [(float(now) + self.actuation_latency,
+                                                          u)]
+        else:
+            self.u = u
+        self.command_time, self.stale = float(now), False
         return True
 
     def stop(self) -> None:
         """Stop the wheels now: the command in force becomes zero (a new one replaces it)."""
         self.u = np.zeros(2)
+        self.pending = []
 
     # -------------------------------------------------------------- lockstep
 
@@ -265,8 +320,13 @@ class Simulator:
         wheels stopped.
         """
         u = self.wheels_for(v, omega)
-        self.u = np.zeros(2) if u is None else u
-        self.q = self.move(self.q, self.u, self.control_period)
+        u = np.zeros(2) if u is None else u
+        self.draw_slip()
+        tau = self.actuation_latency
+        if tau > 0.0:  # the previous command until t_k + tau
+            self.q = self.move(self.q, self.u, tau)
+        self.u = u
+        self.q = self.move(self.q, self.u, self.control_period - tau)
         self.steps += 1
         return u is not None
 
@@ -301,13 +361,26 @@ class Simulator:
         if tick.late:
             self.late_ticks += 1
             self.lost_time += tick.lost
+        # delayed commands that act within this tick: the tick's time in pieces [s]
+        pieces, start = [], float(now) - steady
+        while self.pending and self.pending[0][0] <= now:
+            t_act, u = self.pending.pop(0)
+            pieces.append((self.u, max(0.0, t_act - start)))
+            start, self.u = max(start, t_act), u
         if self.command_time is None:
-            tick.u = np.zeros(2)
+            tick.u, pieces = np.zeros(2), []
         elif now - self.command_time > self.cmd_timeout:
-            tick.u = np.zeros(2)
+            tick.u, pieces = np.zeros(2), []
             tick.went_stale = not self.stale
             self.stale = True
-        self.q = self.move(self.q, tick.u, dt)
+        else:
+            tick.u = self.u
+        self.draw_slip()
+        scale = dt / steady if steady > 0.0 else 0.0  # steady time -> integrated time
+        for u, seconds in pieces:
+            self.q = self.move(self.q, u, seconds * scale)
+            dt -= seconds * scale
+        self.q = self.move(self.q, tick.u, max(dt, 0.0))
         return tick
 
     def tick_warnings(self, tick: Tick) -> list:

@@ -266,6 +266,11 @@ def simulate(problem, K, plant=None):
     inputs, raw, seen = np.empty((B, N, 2)), np.empty((B, N, 2)), np.empty((B, N, 3))
     states[:, 0] = problem.q0 if plant.q0 is None else plant.q0
     rows = problem.reference_rows
+    tau = (np.zeros(B) if plant.actuation_latency is None
+           else np.broadcast_to(np.asarray(plant.actuation_latency, float), (B,)))
+    u_before = np.zeros((B, 2))  # the command in force before the first: none
+    slip = (np.ones((B, N, 2)) if plant.wheel_slip is None
+            else np.broadcast_to(np.asarray(plant.wheel_slip, float), (B, N, 2)))
     for k in range(N):
         s = states[:, k] if noise is None else states[:, k] + noise[:, k]
         seen[:, k] = s
@@ -274,8 +279,14 @@ def simulate(problem, K, plant=None):
         raw[:, k] = z
         u, _ = saturate_with_jacobian(z, robot.max_wheel_speed, problem.saturation, False)
         inputs[:, k] = u
-        vw = np.einsum("bij,bj->bi", T, u)
-        states[:, k + 1] = arc_step(states[:, k], vw[:, 0], vw[:, 1], h)
+        vw = np.einsum("bij,bj->bi", T, slip[:, k] * u)  # the wheels turn at f_k u (slip)
+        if plant.actuation_latency is None:
+            states[:, k + 1] = arc_step(states[:, k], vw[:, 0], vw[:, 1], h)
+        else:  # the previous command for tau, then this one for h - tau
+            vw_before = np.einsum("bij,bj->bi", T, slip[:, k] * u_before)
+            mid = arc_step(states[:, k], vw_before[:, 0], vw_before[:, 1], tau)
+            states[:, k + 1] = arc_step(mid, vw[:, 0], vw[:, 1], h - tau)
+            u_before = u
     return states, inputs, raw, seen
 
 
@@ -283,11 +294,15 @@ def numpy_value_and_grad(problem, K, plant=None):
     """
     J (B,) and ``dJ/dK`` (B, 2, m) by the vectorised discrete adjoint (module docstring).
 
-    The same arguments and results as :func:`ddmr_lti_controller.kernel.value_and_grad`.
+    The same arguments and results as :func:`ddmr_lti_controller.kernel.value_and_grad`
+    (latency and slip: the rollout only, :func:`simulate`; their gradient is checked by
+    finite differences).
     """
     K = as_batch(K, problem.features)
     B, N, m = K.shape[0], problem.n_steps, K.shape[2]
     plant = Plant.of_batch(plant, B)
+    if plant.actuation_latency is not None or plant.wheel_slip is not None:
+        raise NotImplementedError("the oracle's adjoint has no latency or slip")
     robot, h = problem.robot, problem.h
     T = (np.broadcast_to(robot.wheel_to_twist, (B, 2, 2)) if plant.wheel_to_twist is None
          else plant.wheel_to_twist)

@@ -78,6 +78,13 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
     Param("wheel_base_scale", 1.0, "Plant mismatch: the simulated wheel base is this times "
           "wheel_base (the Webots e-puck needs 1.095 for its odometry).", True,
           range=(0.1, 10.0)),
+    Param("actuation_latency", 0.0, "Plant effect: a command acts this long [s] after it is "
+          "received, the previous one until then (lockstep: from t_k + latency within the "
+          "period); at most control_period. 0: none.", True, range=(0.0, 100.0)),
+    Param("wheel_slip", [0.0, 0.0], "Plant effect: [low, high] in [0, 1); each step (lockstep) "
+          "or tick (real time) each wheel turns at 1 - s times its command, s drawn uniformly "
+          "in the range from a generator seeded with seed. [0, 0]: no slip.", True, length=2,
+          range=(0.0, 0.999)),
     Param("cmd_timeout", 0.5, "Real time: a command older than this [s] stops the wheels.",
           True, range=(1e-3, 3600.0)),
     Param("use_stamped", False, "Subscribe geometry_msgs/TwistStamped instead of Twist on "
@@ -86,6 +93,27 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
     Param("base_frame", "base_link", "child_frame_id of the published odometry.",
           check=frame_name),
 ])
+
+
+def simulator_rule(node, param) -> str | None:
+    """
+    Judge what no single range can: actuation_latency <= control_period; slip low <= high.
+
+    None leaves the parameter to the table's rules (a reason refuses it).
+    """
+    if param.name not in ("actuation_latency", "wheel_slip"):
+        return None
+    if SIMULATOR[param.name].problem(param.value) is not None:
+        return None  # the table's own rule says why
+    if param.name == "wheel_slip" and param.value[0] > param.value[1]:
+        return f"wheel_slip must be [low, high] with low <= high, got {list(param.value)}"
+    if param.name == "actuation_latency" and node.has_parameter("control_period"):
+        h = node.get_parameter("control_period").value
+        if param.value > h:
+            return (f"actuation_latency must be at most control_period ({h} s): the command "
+                    f"of t_k acts before t_k+1, got {param.value}")
+    return None
+
 
 CONTROLLER = ParamTable("lti_controller", _robot() + [
     Param("gains_file", "", "Gains file (written by ddmr-synthesize or gain_synthesis; "

@@ -405,6 +405,10 @@ def test_realtime_stops_after_cmd_timeout(sim_harness):
     ("odom_noise", [0.1, -0.1]),
     ("wheel_radius", 0.0),
     ("cmd_timeout", 0.0),
+    ("actuation_latency", -0.1),
+    ("actuation_latency", 0.5),  # beyond control_period (0.4 s): the rule between the two
+    ("wheel_slip", [0.2, 0.1]),
+    ("wheel_slip", [0.0, 1.0]),
 ])
 def test_bad_parameter_at_start_raises_naming_it(ros_context, name, value):
     with pytest.raises(InvalidParameterValueException) as info:
