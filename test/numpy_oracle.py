@@ -248,6 +248,14 @@ def cost(problem, states):
     return 0.5 * per_step.sum(axis=1) + 0.5 * np.einsum("bi,i->b", e[:, -1] ** 2, problem.P), e
 
 
+def twist(T, u, nominal):
+    """``[v, omega] = T u`` (B, 2); for the nominal robot in the form of (1), r/2 (u_R + u_L)."""
+    if nominal:
+        return np.stack([T[:, 0, 0] * (u[:, 0] + u[:, 1]), T[:, 1, 0] * (u[:, 0] - u[:, 1])], -1)
+    return np.stack([T[:, 0, 0] * u[:, 0] + T[:, 0, 1] * u[:, 1],
+                     T[:, 1, 0] * u[:, 0] + T[:, 1, 1] * u[:, 1]], -1)
+
+
 def simulate(problem, K, plant=None):
     """
     Roll ``u_k = sat(u_ff,k + K phi(q_k + n_k, r_k))`` forward for every gain at once.
@@ -259,8 +267,8 @@ def simulate(problem, K, plant=None):
     B, N = K.shape[0], problem.n_steps
     plant = Plant.of_batch(plant, B)
     robot, h = problem.robot, problem.h
-    T = (np.broadcast_to(robot.wheel_to_twist, (B, 2, 2)) if plant.wheel_to_twist is None
-         else plant.wheel_to_twist)
+    nominal = plant.wheel_to_twist is None
+    T = np.broadcast_to(robot.wheel_to_twist, (B, 2, 2)) if nominal else plant.wheel_to_twist
     noise = total_noise(None, plant, B, N)
     states = np.empty((B, N + 1, 3))
     inputs, raw, seen = np.empty((B, N, 2)), np.empty((B, N, 2)), np.empty((B, N, 3))
@@ -275,15 +283,18 @@ def simulate(problem, K, plant=None):
         s = states[:, k] if noise is None else states[:, k] + noise[:, k]
         seen[:, k] = s
         phi, _ = feature_value_and_jacobian(problem.features, s, rows[k])
-        z = np.einsum("bij,bj->bi", K, phi) + problem.u_ff[k]
+        z = K[:, :, 0] * phi[:, 0:1]  # K phi summed over the features in their order
+        for j in range(1, K.shape[2]):
+            z = z + K[:, :, j] * phi[:, j:j + 1]
+        z = z + problem.u_ff[k]
         raw[:, k] = z
         u, _ = saturate_with_jacobian(z, robot.max_wheel_speed, problem.saturation, False)
         inputs[:, k] = u
-        vw = np.einsum("bij,bj->bi", T, slip[:, k] * u)  # the wheels turn at f_k u (slip)
+        vw = twist(T, slip[:, k] * u, nominal)  # the wheels turn at f_k u (slip)
         if plant.actuation_latency is None:
             states[:, k + 1] = arc_step(states[:, k], vw[:, 0], vw[:, 1], h)
         else:  # the previous command for tau, then this one for h - tau
-            vw_before = np.einsum("bij,bj->bi", T, slip[:, k] * u_before)
+            vw_before = twist(T, slip[:, k] * u_before, nominal)
             mid = arc_step(states[:, k], vw_before[:, 0], vw_before[:, 1], tau)
             states[:, k + 1] = arc_step(mid, vw[:, 0], vw[:, 1], h - tau)
             u_before = u
