@@ -320,15 +320,15 @@ class Simulator:
         wheels stopped.
         """
         u = self.wheels_for(v, omega)
-        u = np.zeros(2) if u is None else u
+        finite = u is not None
         self.draw_slip()
         tau = self.actuation_latency
         if tau > 0.0:  # the previous command until t_k + tau
             self.q = self.move(self.q, self.u, tau)
-        self.u = u
+        self.u = u if finite else np.zeros(2)
         self.q = self.move(self.q, self.u, self.control_period - tau)
         self.steps += 1
-        return u is not None
+        return finite
 
     # -------------------------------------------------------------- real time
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIOS = os.path.join(REPO, "config", "scenarios")
 PARAMS = os.path.join(REPO, "config", "params")
@@ -35,3 +37,30 @@ def write_scenario(folder, duration: float = 12.0, n_starts: int = 4,
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(SCENARIO_TEXT % {"duration": duration, "n_starts": n_starts})
     return path
+
+
+def kanayama_closed_form(q, row, gains, robot, saturation="clip"):
+    """
+    Return Kanayama's wheel speeds by his formula (1990): ``(sat(z), z)``, ``z = T^-1 [v, w]``.
+
+    ``e_x = c dx + s dy``, ``e_y = -s dx + c dy``, ``e_theta = theta_r - theta`` (only its
+    sine and cosine enter), ``v = v_r cos e_theta + k_x e_x``,
+    ``omega = omega_r + v_r (k_y e_y + k_theta sin e_theta)``. ``q`` (..., 3), ``row``
+    (..., 5) ``[x_r, y_r, theta_r, v_r, omega_r]``; both results (..., 2). The independent
+    check that the package's K-law (``kanayama.kanayama_gain_matrix``) is his law.
+    """
+    q, row = np.asarray(q, float), np.asarray(row, float)
+    k_x, k_y, k_th = (float(g) for g in gains)
+    dx, dy = row[..., 0] - q[..., 0], row[..., 1] - q[..., 1]
+    c, s = np.cos(q[..., 2]), np.sin(q[..., 2])
+    e_x, e_y = c * dx + s * dy, -s * dx + c * dy
+    e_th = row[..., 2] - q[..., 2]
+    v_r, w_r = row[..., 3], row[..., 4]
+    v = v_r * np.cos(e_th) + k_x * e_x
+    w = w_r + v_r * (k_y * e_y + k_th * np.sin(e_th))
+    r, base = robot.wheel_radius, robot.wheel_base
+    z = np.stack([(v + 0.5 * base * w) / r, (v - 0.5 * base * w) / r], axis=-1)
+    umax = robot.max_wheel_speed
+    if saturation == "clip":
+        return np.clip(z, -umax, umax), z
+    return z / np.maximum(1.0, np.max(np.abs(z), axis=-1, keepdims=True) / umax), z

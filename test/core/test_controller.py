@@ -16,6 +16,7 @@ from ddmr_lti_controller.feedforward import FEEDFORWARD_MODES
 from ddmr_lti_controller.odometry import ODOMETRY_FIELDS, planar_pose
 from ddmr_lti_controller.reference import ScenarioReference
 from ddmr_lti_controller.trajectory import Line
+from helpers import kanayama_closed_form
 
 ROBOT = model.RobotParams()
 K_A = np.array([[-1.0, 0.5, -0.3], [-0.8, 0.4, 0.6]])
@@ -41,22 +42,6 @@ def wheels_of(v, w, robot=ROBOT):
     """Return the wheel speeds ``((v + w l/2) / r, (v - w l/2) / r)`` of a twist."""
     r, base = robot.wheel_radius, robot.wheel_base
     return np.array([(v + 0.5 * base * w) / r, (v - 0.5 * base * w) / r])
-
-
-def kanayama_closed_form(q, q_ref, v_r, w_r, gains, robot=ROBOT, saturation="clip"):
-    """
-    Return Kanayama's wheel speeds ``sat(T^-1 [v, omega])`` by his formula (1990).
-
-    ``e_x = c dx + s dy``, ``e_y = -s dx + c dy``, ``e_theta = theta_r - theta``;
-    ``v = v_r cos e_theta + k_x e_x``, ``omega = omega_r + v_r (k_y e_y + k_theta sin e_theta)``.
-    """
-    k_x, k_y, k_th = gains
-    dx, dy = q_ref[0] - q[0], q_ref[1] - q[1]
-    c, s = math.cos(q[2]), math.sin(q[2])
-    e_x, e_y, e_th = c * dx + s * dy, -s * dx + c * dy, q_ref[2] - q[2]
-    v = v_r * math.cos(e_th) + k_x * e_x
-    w = w_r + v_r * (k_y * e_y + k_th * math.sin(e_th))
-    return saturate(wheels_of(v, w, robot), robot.max_wheel_speed, saturation)
 
 
 def values(x, y, yaw, quaternion=None, v=0.0, w=0.0) -> np.ndarray:
@@ -224,7 +209,7 @@ def test_kanayama_law_uses_the_reference_at_the_odometry_time(saturation):
         q_ref, v_r, w_r = LINE.at(0.4 * k)  # a line: its twist is the arc's of one period
         q = tuple(np.asarray(q_ref) + offset)
         cmd = c.command(values(*q), 5_000_000_000 + k * 400_000_000)
-        expected = kanayama_closed_form(q, q_ref, v_r, w_r, gains, ROBOT, saturation)
+        expected = kanayama_closed_form(q, [*q_ref, v_r, w_r], gains, ROBOT, saturation)[0]
         np.testing.assert_allclose(cmd.u, expected, rtol=0, atol=1e-12)
         assert cmd.valid and (cmd.v, cmd.omega) == pytest.approx(twist_of(cmd.u), abs=1e-12)
         saturated += np.max(np.abs(cmd.u)) == ROBOT.max_wheel_speed
@@ -235,8 +220,9 @@ def test_kanayama_law_uses_the_reference_at_the_odometry_time(saturation):
     q = (-0.3, 0.05, 0.4)
     cmd = c.command(values(*q), 7_400_000_000)
     q_ref, v_r, w_r = LINE.at(2.4)
-    np.testing.assert_allclose(cmd.u, kanayama_closed_form(q, q_ref, v_r, w_r, [0.5, 20.0, 4.0],
-                                                           ROBOT, saturation), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cmd.u, kanayama_closed_form(q, [*q_ref, v_r, w_r],
+                                                           [0.5, 20.0, 4.0], ROBOT, saturation)[0],
+                               rtol=0, atol=1e-12)
 
 
 def test_runtime_updates_by_name():

@@ -22,37 +22,11 @@ from ddmr_lti_controller.kernel import value_and_grad
 from ddmr_lti_controller.rollout import Problem, closed_loop_step, cost, simulate
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.trajectory import Circle
-from helpers import PAPER
+from helpers import PAPER, kanayama_closed_form
 
 LINE_YAML = PAPER
 ROBOT = model.RobotParams()
 GAINS = np.array([[0.3, 100.0, 50.0], [1.4, 450.0, 29.7]])
-
-
-def kanayama_closed_form(q, row, gains, robot, saturation="clip"):
-    """
-    Return Kanayama's wheel speeds ``sat(T^-1 [v, omega])`` by his formula (1990).
-
-    ``e_x = c dx + s dy``, ``e_y = -s dx + c dy``, ``e_theta = theta_r - theta`` (only its
-    sine and cosine enter), ``v = v_r cos e_theta + k_x e_x``,
-    ``omega = omega_r + v_r (k_y e_y + k_theta sin e_theta)``. ``q`` (..., 3), ``row``
-    (..., 5) ``[x_r, y_r, theta_r, v_r, omega_r]``; returns (..., 2).
-    """
-    q, row = np.asarray(q, float), np.asarray(row, float)
-    k_x, k_y, k_th = (float(g) for g in gains)
-    dx, dy = row[..., 0] - q[..., 0], row[..., 1] - q[..., 1]
-    c, s = np.cos(q[..., 2]), np.sin(q[..., 2])
-    e_x, e_y = c * dx + s * dy, -s * dx + c * dy
-    e_th = row[..., 2] - q[..., 2]
-    v_r, w_r = row[..., 3], row[..., 4]
-    v = v_r * np.cos(e_th) + k_x * e_x
-    w = w_r + v_r * (k_y * e_y + k_th * np.sin(e_th))
-    r, base = robot.wheel_radius, robot.wheel_base
-    z = np.stack([(v + 0.5 * base * w) / r, (v - 0.5 * base * w) / r], axis=-1)
-    umax = robot.max_wheel_speed
-    if saturation == "clip":
-        return np.clip(z, -umax, umax)
-    return z / np.maximum(1.0, np.max(np.abs(z), axis=-1, keepdims=True) / umax)
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +114,7 @@ def test_kanayama_K_law_equals_the_closed_form_formula(circle, saturation):
         K = bl.kanayama_gain_matrix(gains, ROBOT)
         for k in (0, 7, pb.n_steps - 1):
             q = rows[k, :3] + rng.uniform(-0.3, 0.3, 3) * [1.0, 1.0, 5.0]
-            expected = kanayama_closed_form(q, rows[k], gains, ROBOT, saturation)
+            expected = kanayama_closed_form(q, rows[k], gains, ROBOT, saturation)[0]
             q_next, u = closed_loop_step(pb, K, k, q)
             np.testing.assert_allclose(u, expected, rtol=0, atol=1e-12)
             assert np.max(np.abs(u)) <= ROBOT.max_wheel_speed
@@ -193,7 +167,7 @@ def test_kanayama_measurement_noise_is_seen_by_the_law_only(short_line):
     noise = np.random.default_rng(0).normal(0.0, 0.01, size=(pb.n_steps, 3))
     ro = simulate(pb, bl.kanayama_gain_matrix(gains, ROBOT), measurement_noise=noise)
     expected = kanayama_closed_form(ro.states[0, :-1] + noise, pb.reference_rows[:-1], gains,
-                                    pb.robot, pb.saturation)
+                                    pb.robot, pb.saturation)[0]
     np.testing.assert_allclose(ro.inputs[0], expected, rtol=0, atol=1e-12)
     # the robot itself moves from the true pose: the open-loop replay of the inputs
     np.testing.assert_allclose(lb.simulate_open_loop(pb, ro.inputs).states, ro.states, rtol=0,

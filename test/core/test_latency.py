@@ -26,6 +26,19 @@ from helpers import SUITE
 TAUS = np.array([0.0, 0.05, 0.2, 0.4])  # [s] on the suite's circle, h = 0.4 s
 
 
+def central_differences(pb, K, plant):
+    """``dJ/dK`` of the compiled loop by central differences, entry by entry."""
+    fd = np.zeros_like(K)
+    for i in range(2):
+        for j in range(K.shape[1]):
+            d = 1e-6 * max(1.0, abs(K[i, j]))
+            step = np.zeros_like(K)
+            step[i, j] = d
+            fd[i, j] = (kernel.value_and_grad(pb, K + step, plant=plant)[0][0]
+                        - kernel.value_and_grad(pb, K - step, plant=plant)[0][0]) / (2 * d)
+    return fd
+
+
 @pytest.fixture(scope="module")
 def circle():
     sc = load_scenario(f"{SUITE}/circle.yaml").with_changes(
@@ -57,14 +70,7 @@ def test_latency_gradient_matches_finite_differences(circle, tau):
     _, pb, K = circle
     plant = Plant(actuation_latency=np.array([tau]))
     J, G = kernel.value_and_grad(pb, K, plant=plant)
-    fd = np.zeros_like(K)
-    for i in range(2):
-        for j in range(K.shape[1]):
-            d = 1e-6 * max(1.0, abs(K[i, j]))
-            step = np.zeros_like(K)
-            step[i, j] = d
-            fd[i, j] = (kernel.value_and_grad(pb, K + step, plant=plant)[0][0]
-                        - kernel.value_and_grad(pb, K - step, plant=plant)[0][0]) / (2 * d)
+    fd = central_differences(pb, K, plant)
     assert np.max(np.abs(fd - G[0])) / np.max(np.abs(G[0])) < 1e-6
 
 
@@ -165,14 +171,7 @@ def test_slip_rollout_is_the_oracles_and_its_gradient_the_finite_differences(cir
     np.testing.assert_allclose(ro.states, states, rtol=0, atol=1e-12)
     assert np.max(np.abs(ro.states[0] - simulate(pb, K).states[0])) > 1e-3  # slip matters
     J, G = kernel.value_and_grad(pb, K, plant=plant)
-    fd = np.zeros_like(K)
-    for i in range(2):
-        for j in range(K.shape[1]):
-            d = 1e-6 * max(1.0, abs(K[i, j]))
-            step = np.zeros_like(K)
-            step[i, j] = d
-            fd[i, j] = (kernel.value_and_grad(pb, K + step, plant=plant)[0][0]
-                        - kernel.value_and_grad(pb, K - step, plant=plant)[0][0]) / (2 * d)
+    fd = central_differences(pb, K, plant)
     assert np.max(np.abs(fd - G[0])) / np.max(np.abs(G[0])) < 1e-6
 
 

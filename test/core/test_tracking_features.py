@@ -28,7 +28,7 @@ from ddmr_lti_controller.rollout import Problem, cost, simulate
 from ddmr_lti_controller.scenario import ScenarioError, load_scenario, parse_scenario
 from ddmr_lti_controller.synthesis import synthesize
 from ddmr_lti_controller.trajectory import Samples
-from helpers import PAPER, SUITE
+from helpers import PAPER, SUITE, kanayama_closed_form
 
 ROBOT = model.RobotParams()
 ERROR_MAPS = ("tracking_error", "tracking_error_kanayama")
@@ -49,30 +49,6 @@ def central_differences(problem, K, eps):
 def mean_speed(sc) -> float:
     """Return the mean reference speed ``v_r`` [m/s] at the sample times ``t_k``."""
     return float(np.mean(Problem.from_scenario(sc).reference_rows[:, 3]))
-
-
-def kanayama_closed_form(q, row, gains, robot, saturation="clip"):
-    """
-    Return Kanayama's wheel speeds ``sat(T^-1 [v, omega])`` by his formula (1990).
-
-    ``v = v_r cos e_theta + k_x e_x``, ``omega = omega_r + v_r (k_y e_y + k_theta sin
-    e_theta)``, the errors in the robot frame; ``q`` (..., 3), ``row`` (..., 5).
-    """
-    q, row = np.asarray(q, float), np.asarray(row, float)
-    k_x, k_y, k_th = (float(g) for g in gains)
-    dx, dy = row[..., 0] - q[..., 0], row[..., 1] - q[..., 1]
-    c, s = np.cos(q[..., 2]), np.sin(q[..., 2])
-    e_x, e_y = c * dx + s * dy, -s * dx + c * dy
-    e_th = row[..., 2] - q[..., 2]  # only its sine and cosine enter
-    v_r, w_r = row[..., 3], row[..., 4]
-    v = v_r * np.cos(e_th) + k_x * e_x
-    w = w_r + v_r * (k_y * e_y + k_th * np.sin(e_th))
-    r, base = robot.wheel_radius, robot.wheel_base
-    z = np.stack([(v + 0.5 * base * w) / r, (v - 0.5 * base * w) / r], axis=-1)
-    umax = robot.max_wheel_speed
-    if saturation == "clip":
-        return np.clip(z, -umax, umax), z
-    return z / np.maximum(1.0, np.max(np.abs(z), axis=-1, keepdims=True) / umax), z
 
 
 # ------------------------------------------------------------------------- the maps

@@ -25,7 +25,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from ddmr_lti_controller import model  # noqa: E402
 from ddmr_lti_controller.features import Features  # noqa: E402
 from ddmr_lti_controller.gains import Gains, write_gains  # noqa: E402
-from helpers import write_scenario  # noqa: E402
+from helpers import kanayama_closed_form, write_scenario  # noqa: E402
 from ros_helpers import (K_A, K_B, ROBOT, TOL, WAIT, expected_u, gains_params,  # noqa: E402
                          odom_msg, spin_until, twist_of)
 
@@ -34,23 +34,6 @@ def body_twist(u) -> tuple:
     """Return ``(v, omega) = ((r/2)(u_R + u_L), (r/l)(u_R - u_L))`` of wheel speeds."""
     r, base = ROBOT.wheel_radius, ROBOT.wheel_base
     return 0.5 * r * (u[0] + u[1]), r / base * (u[0] - u[1])
-
-
-def kanayama_closed_form(q, q_ref, v_r, w_r, gains) -> np.ndarray:
-    """
-    Return Kanayama's clipped wheel speeds by his formula (1990), on the e-puck.
-
-    ``v = v_r cos e_theta + k_x e_x``, ``omega = omega_r + v_r (k_y e_y + k_theta sin
-    e_theta)`` with the errors in the robot frame; ``u = clip(T^-1 [v, omega])``.
-    """
-    k_x, k_y, k_th = gains
-    dx, dy = q_ref[0] - q[0], q_ref[1] - q[1]
-    c, s = math.cos(q[2]), math.sin(q[2])
-    e_x, e_y, e_th = c * dx + s * dy, -s * dx + c * dy, q_ref[2] - q[2]
-    v = v_r * math.cos(e_th) + k_x * e_x
-    w = w_r + v_r * (k_y * e_y + k_th * math.sin(e_th))
-    r, base, umax = ROBOT.wheel_radius, ROBOT.wheel_base, ROBOT.max_wheel_speed
-    return np.clip([(v + 0.5 * base * w) / r, (v - 0.5 * base * w) / r], -umax, umax)
 
 
 # ------------------------------------------------------------------------- the law
@@ -270,7 +253,7 @@ def test_kanayama_mode_uses_reference_at_odometry_time(harness, tmp_path):
         q = tuple(q_ref + offset)
         u, _ = harness.exchange(odom_msg(*q, t=5.0 + t))
         v_r, w_r = traj.twist(np.array([t]))
-        expected = kanayama_closed_form(q, q_ref, v_r[0], w_r[0], gains)
+        expected = kanayama_closed_form(q, [*q_ref, v_r[0], w_r[0]], gains, ROBOT)[0]
         np.testing.assert_allclose(u, expected, rtol=0, atol=TOL)
         unsaturated += np.max(np.abs(u)) < ROBOT.max_wheel_speed
     assert np.any(u != 0.0) and unsaturated >= 1

@@ -106,38 +106,29 @@ def test_lockstep_against_a_mismatched_simulator_reproduces_the_member_predictio
     assert np.max(np.linalg.norm(run.states[:, :2] - nominal[:, :2], axis=1)) > 0.01
 
 
-def test_lockstep_with_actuation_latency_reproduces_the_member_prediction(ros_context,
-                                                                          tmp_path):
+@pytest.mark.parametrize("effect", ["actuation_latency", "wheel_slip"])
+def test_lockstep_with_a_plant_effect_reproduces_the_member_prediction(ros_context, tmp_path,
+                                                                       effect):
     """
-    ``actuation_latency`` of the simulator is the plant's: each command acts tau late.
+    The simulator's ``actuation_latency`` and ``wheel_slip`` are the plant's.
 
-    The DDS loop follows the offline rollout with that latency (:class:`rollout.Plant`) to
-    1e-6 m, and not the prediction without it.
+    The DDS loop follows the offline rollout with that effect (:class:`rollout.Plant`; the
+    slip factors replayed from the simulator's seed) to 1e-6 m, and not the one without.
     """
-    scenario = load_scenario(write_scenario(tmp_path, duration=20.0, n_starts=4))
-    gains_path, gains = synthesized(scenario, tmp_path)
-    tau = 0.25 * scenario.control_period
-    run = run_loop(scenario, gains_path, context=ros_context, namespace="/test_latency",
-                   simulator_overrides={"actuation_latency": tau})
-    pb = Problem.from_scenario(scenario)
-    member = simulate(pb, gains.K, plant=Plant(actuation_latency=np.array([tau]))).states[0]
-    nominal = simulate(pb, gains.K).states[0]
-    assert run.steps == scenario.n_steps
-    assert np.max(np.linalg.norm(run.states[:, :2] - member[:, :2], axis=1)) < 1e-6
-    assert np.max(np.linalg.norm(run.states[:, :2] - nominal[:, :2], axis=1)) > 1e-3
-
-
-def test_lockstep_with_wheel_slip_reproduces_the_member_prediction(ros_context, tmp_path):
-    """``wheel_slip`` of the simulator: its seeded factors replayed offline give its run."""
     from ddmr_sim.simulator import slip_factors  # noqa: PLC0415
 
     scenario = load_scenario(write_scenario(tmp_path, duration=20.0, n_starts=4))
     gains_path, gains = synthesized(scenario, tmp_path)
-    run = run_loop(scenario, gains_path, context=ros_context, namespace="/test_slip",
-                   simulator_overrides={"wheel_slip": [0.0, 0.15], "seed": 7})
     pb = Problem.from_scenario(scenario)
-    f = slip_factors(7, pb.n_steps, 0.0, 0.15)[None]
-    member = simulate(pb, gains.K, plant=Plant(wheel_slip=f)).states[0]
+    if effect == "actuation_latency":
+        tau = 0.25 * scenario.control_period
+        overrides, plant = {effect: tau}, Plant(actuation_latency=np.array([tau]))
+    else:
+        overrides = {effect: [0.0, 0.15], "seed": 7}
+        plant = Plant(wheel_slip=slip_factors(7, pb.n_steps, 0.0, 0.15)[None])
+    run = run_loop(scenario, gains_path, context=ros_context, namespace=f"/test_{effect}",
+                   simulator_overrides=overrides)
+    member = simulate(pb, gains.K, plant=plant).states[0]
     nominal = simulate(pb, gains.K).states[0]
     assert run.steps == scenario.n_steps
     assert np.max(np.linalg.norm(run.states[:, :2] - member[:, :2], axis=1)) < 1e-6
