@@ -88,20 +88,24 @@ def test_latency_outside_the_period_is_refused(circle):
         simulate(pb, K, plant=Plant(actuation_latency=np.array([pb.h * 1.01])))
 
 
-@pytest.mark.parametrize("tau", [0.1, 0.4])
-def test_the_simulator_in_lockstep_is_the_compiled_rollout(circle, tau):
+@pytest.mark.parametrize("tau,slip", [(0.1, None), (0.4, None), (0.0, (0.0, 0.15)),
+                                      (0.1, (0.0, 0.15))])
+def test_the_simulator_in_lockstep_is_the_compiled_rollout(circle, tau, slip):
     """The controller core and the simulator core, one step each per period."""
     sc, pb, K = circle
     core = ControllerCore(K, pb.features, pb.robot, reference=ScenarioReference.from_scenario(sc),
                           feedforward="twist", control_period=pb.h)
     core.first_stamp_ns = 0  # t = 0 at the first step
-    sim = Simulator(pb.robot, initial_pose=pb.q0, control_period=pb.h, actuation_latency=tau)
+    sim = Simulator(pb.robot, initial_pose=pb.q0, control_period=pb.h, actuation_latency=tau,
+                    wheel_slip=slip or (0.0, 0.0), seed=7)
     states = [sim.q.copy()]
     for k in range(pb.n_steps):
         cmd = core.law(sim.q, round(k * pb.h * 1e9))
         sim.lockstep_step(cmd.v, cmd.omega)
         states.append(sim.q.copy())
-    offline = simulate(pb, K, plant=Plant(actuation_latency=np.array([tau]))).states[0]
+    plant = Plant(actuation_latency=np.array([tau]),
+                  wheel_slip=None if slip is None else slip_of(7, pb.n_steps, *slip)[None])
+    offline = simulate(pb, K, plant=plant).states[0]
     assert np.max(np.abs(np.array(states) - offline)) < 1e-9
 
 
@@ -181,24 +185,6 @@ def test_no_slip_is_the_loop_without_it(circle):
     J1, G1 = kernel.value_and_grad(pb, K, plant=Plant(wheel_slip=np.ones((1, pb.n_steps, 2))))
     assert J1[0] == J0[0]
     np.testing.assert_array_equal(G1, G0)
-
-
-@pytest.mark.parametrize("tau", [0.0, 0.1])
-def test_the_simulator_with_slip_is_the_compiled_rollout(circle, tau):
-    sc, pb, K = circle
-    core = ControllerCore(K, pb.features, pb.robot, reference=ScenarioReference.from_scenario(sc),
-                          feedforward="twist", control_period=pb.h)
-    core.first_stamp_ns = 0
-    sim = Simulator(pb.robot, initial_pose=pb.q0, control_period=pb.h, actuation_latency=tau,
-                    wheel_slip=(0.0, 0.15), seed=7)
-    states = [sim.q.copy()]
-    for k in range(pb.n_steps):
-        cmd = core.law(sim.q, round(k * pb.h * 1e9))
-        sim.lockstep_step(cmd.v, cmd.omega)
-        states.append(sim.q.copy())
-    plant = Plant(wheel_slip=slip_of(7, pb.n_steps, 0.0, 0.15)[None],
-                  actuation_latency=np.array([tau]))
-    assert np.max(np.abs(np.array(states) - simulate(pb, K, plant=plant).states[0])) < 1e-9
 
 
 def test_the_ensemble_draws_slip_after_everything_else(circle):
