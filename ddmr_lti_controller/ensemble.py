@@ -228,6 +228,9 @@ def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int =
         if include_nominal:
             latency[0] = 0.0
     slip = None
+    if spec.wheel_slip is not None and not 0.0 <= spec.wheel_slip[0] <= spec.wheel_slip[1] < 1.0:
+        raise ValueError(f"wheel_slip {list(spec.wheel_slip)} must be [low, high] with "
+                         "0 <= low <= high < 1")
     if spec.wheel_slip is not None and spec.wheel_slip[1] > 0.0:  # drawn after the latency
         slip = 1.0 - rng.uniform(*spec.wheel_slip, size=(count, N, 2))
         if include_nominal:

@@ -25,7 +25,9 @@ the *measured* pose only (:meth:`measured_pose`); the true heading stays continu
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -38,8 +40,9 @@ from ddmr_lti_controller.constants import NS_PER_S
 #: Largest disagreement [s] of the stamps' and the steady clock's differences over one
 #: real-time tick for which the stamps' is integrated (module docstring).
 CLOCK_AGREEMENT = 1e-3
-#: Real time with latency: most commands waiting to act (one arrives per tick at most).
-MAX_PENDING = 1000
+#: Real time with latency: fewest commands the queue of those waiting to act holds; it holds
+#: at least one per tick of the latency (the node hands over at most one per tick).
+MIN_PENDING = 16
 
 
 def _checked_saturation(mode) -> str:
@@ -132,7 +135,8 @@ class Simulator:
         ``tau`` [s] in ``[0, control_period]``: a command acts ``tau`` after it is
         received, the previous one until then (lockstep: the command answering the
         odometry of ``t_k`` acts from ``t_k + tau``; the first is preceded by none). The
-        plant effect of :class:`rollout.Plant` ``actuation_latency``. 0: none.
+        plant effect of :class:`rollout.Plant` ``actuation_latency``. 0: none (in real
+        time a command then acts from the start of the tick that takes it, as before).
     wheel_slip : array_like (2,)
         ``[low, high]`` in ``[0, 1)``: at each step (lockstep) or tick (real time) each
         wheel turns at ``f = 1 - s`` times its command, ``s`` drawn uniformly from the
@@ -204,7 +208,9 @@ class Simulator:
         self.q = self.initial_pose.copy()  # true pose, continuous heading
         self.u = np.zeros(2)               # last valid saturated command [rad/s]
         self.command_time: Optional[float] = None  # steady-clock time of that command [s]
-        self.pending: list = []  # real time, latency: [(steady time it acts from [s], u)]
+        # real time, latency: (steady time it acts from [s], u), oldest first
+        self.pending = collections.deque(maxlen=MIN_PENDING + math.ceil(
+            self.actuation_latency / self.period))
         self.stale = False                 # real time: the command timed out (reported)
         self.steps = 0                     # lockstep: steps since start or reset
         self.last_tick: Optional[float] = None
@@ -279,9 +285,8 @@ class Simulator:
         u = self.wheels_for(v, omega)
         if u is None:
             return False
-        if self.actuation_latency > 0.0:  # it acts tau later; at most one per tick is kept
-            self.pending = self.pending[-MAX_PENDING:] + [(float(now) + self.actuation_latency,
-                                                          u)]
+        if self.actuation_latency > 0.0:  # it acts tau later
+            self.pending.append((float(now) + self.actuation_latency, u))
         else:
             self.u = u
         self.command_time, self.stale = float(now), False
@@ -290,7 +295,7 @@ class Simulator:
     def stop(self) -> None:
         """Stop the wheels now: the command in force becomes zero (a new one replaces it)."""
         self.u = np.zeros(2)
-        self.pending = []
+        self.pending.clear()
 
     # -------------------------------------------------------------- lockstep
 
@@ -364,7 +369,7 @@ class Simulator:
         # delayed commands that act within this tick: the tick's time in pieces [s]
         pieces, start = [], float(now) - steady
         while self.pending and self.pending[0][0] <= now:
-            t_act, u = self.pending.pop(0)
+            t_act, u = self.pending.popleft()
             pieces.append((self.u, max(0.0, t_act - start)))
             start, self.u = max(start, t_act), u
         if self.command_time is None:
@@ -373,6 +378,7 @@ class Simulator:
             tick.u, pieces = np.zeros(2), []
             tick.went_stale = not self.stale
             self.stale = True
+            self.stop()  # the command in force is "stopped": none comes back after a timeout
         else:
             tick.u = self.u
         self.draw_slip()

@@ -204,3 +204,27 @@ def test_the_simulator_refuses_a_slip_range_it_cannot_apply():
     for bad in ((0.2, 0.1), (0.0, 1.0), (-0.1, 0.1)):
         with pytest.raises(ValueError, match="wheel_slip"):
             Simulator(sc.robot, wheel_slip=bad)
+
+
+def test_after_a_timeout_no_old_command_comes_back_with_the_latency():
+    """A stale command is stopped: the next one is preceded by none, not by the old one."""
+    sc = load_scenario(f"{SUITE}/circle.yaml")
+    sim = Simulator(sc.robot, initial_pose=(0.0, 0.0, 0.0), control_period=0.4, rate=50.0,
+                    cmd_timeout=0.5, actuation_latency=0.3)
+    sim.realtime_tick(0.0)
+    assert sim.set_command(0.1, 0.0, 0.0)
+    for now in np.arange(0.02, 1.0 + 1e-9, 0.02):  # it acts from 0.3 s, goes stale at 0.5 s
+        sim.realtime_tick(float(now))
+    stopped = sim.q.copy()
+    assert stopped[0] > 0.0 and np.array_equal(sim.u, np.zeros(2))
+    assert sim.set_command(0.0, 0.0, 1.0)  # a fresh zero command
+    for now in np.arange(1.02, 1.6 + 1e-9, 0.02):
+        sim.realtime_tick(float(now))
+    np.testing.assert_array_equal(sim.q, stopped)
+
+
+def test_the_ensemble_refuses_a_slip_range_it_cannot_draw(circle):
+    _, pb, _ = circle
+    for bad in ((0.2, 0.1), (0.0, 1.0)):
+        with pytest.raises(ValueError, match="wheel_slip"):
+            draw_members(EnsembleSpec(members=4, wheel_slip=bad), pb, 4)
