@@ -53,7 +53,7 @@ from . import model
 from . import step_model as sm
 from .constants import NS_PER_S
 from .features import Features
-from .feedforward import FEEDFORWARD_MODES
+from .feedforward import FEEDFORWARD_MODES, row_feedforward
 from .gains import validate_gain_vector
 from .kanayama import KANAYAMA_FEATURES, kanayama_gain_matrix
 from .odometry import _distance, planar_pose
@@ -421,9 +421,7 @@ class ControllerCore:
             with np.errstate(all="ignore"):
                 feats.map.function(float(pose[0]), float(pose[1]), float(pose[2]), row,
                                    feats.observed_index, phi, D)
-                # u_ff = T^-1 [v_r, omega_r] of the row (twist and arc: the same numbers)
-                ff0, ff1 = ((0.0, 0.0) if ff == "none"
-                            else sm.twist_to_wheels(float(row[3]), float(row[4]), r, base))
+                ff0, ff1 = row_feedforward(ff, row, self.robot)
                 z0, z1 = sm.law_input(K, phi, ff0, ff1)
         except (ValueError, OverflowError) as exc:  # math's domain errors (a cos of inf)
             return Command(np.zeros(2), 0.0, 0.0, pose, t, f"the law failed: {exc}")

@@ -39,20 +39,18 @@ from . import step_model as sm
 FEEDFORWARD_MODES = ("none", "twist", "arc")
 
 
-def arc_twists(pose0, pose1, h: float):
+def row_feedforward(mode: str, row, robot) -> tuple:
     """
-    Return ``(v [m/s], omega [rad/s])`` of the arc from ``pose0`` to ``pose1`` in ``h`` [s].
+    Return ``u_ff`` ``(u_R, u_L)`` [rad/s] of one reference row: ``T^-1 [v_r, omega_r]``.
 
-    :func:`step_model.arc_twist` for each pair of rows of ``pose0``, ``pose1`` (..., 3),
-    poses with a continuous heading (``pose1`` after ``pose0``); arrays of shape (...).
+    Zero for ``none`` (the map on the absolute pose may then be given no row at all);
+    ``twist`` and ``arc`` are the same numbers (module docstring). What the controller
+    adds to ``K phi`` each period.
     """
-    pose0, pose1 = np.asarray(pose0, dtype=float), np.asarray(pose1, dtype=float)
-    shape = np.broadcast_shapes(pose0.shape, pose1.shape)
-    a = np.broadcast_to(pose0, shape).reshape(-1, 3)
-    b = np.broadcast_to(pose1, shape).reshape(-1, 3)
-    out = np.array([sm.arc_twist(*(float(x) for x in a[i]), *(float(x) for x in b[i]), h)
-                    for i in range(a.shape[0])]).reshape(-1, 2)
-    return out[:, 0].reshape(shape[:-1]), out[:, 1].reshape(shape[:-1])
+    if mode == "none":
+        return 0.0, 0.0
+    return sm.twist_to_wheels(float(row[3]), float(row[4]), robot.wheel_radius,
+                              robot.wheel_base)
 
 
 def twists_to_wheels(v, omega, robot) -> np.ndarray:
@@ -64,7 +62,7 @@ def twists_to_wheels(v, omega, robot) -> np.ndarray:
     return np.array(out, dtype=float).reshape(v.shape + (2,))
 
 
-def feedforward(mode: str, reference: np.ndarray, h: float, robot) -> np.ndarray:
+def feedforward(mode: str, reference: np.ndarray, robot) -> np.ndarray:
     """
     Return the feed-forward wheel speeds ``u_ff,k`` [rad/s], ``k = 0..N-1``, shape (N, 2).
 
@@ -75,8 +73,6 @@ def feedforward(mode: str, reference: np.ndarray, h: float, robot) -> np.ndarray
     reference : ndarray (N+1, 5)
         Reference rows ``[x_d, y_d, theta_d, v_r, omega_r]`` at ``t_k = k h``, whose twist
         is the arc's from ``q_d(t_k)`` to ``q_d(t_k+1)`` (:class:`rollout.Problem`).
-    h : float
-        Control period [s].
     robot : RobotParams
         Wheel radius and axle length that turn a twist into wheel speeds.
 

@@ -348,10 +348,10 @@ def run_closed_loop(problem, K, plant=None, gradient: bool = True, store: bool =
     delayed = plant.actuation_latency is not None
     tau = (np.broadcast_to(np.asarray(plant.actuation_latency, float), (B,)) if delayed
            else np.zeros(1))
-    if delayed and not np.all((tau >= 0.0) & (tau <= problem.h)):
-        bad = np.asarray(tau)[~((tau >= 0.0) & (tau <= problem.h))]
+    inside = (tau >= 0.0) & (tau <= problem.h)
+    if delayed and not inside.all():
         raise ValueError(f"actuation_latency must be in [0, h = {problem.h}] s, got "
-                         f"{bad.tolist()[:5]}")
+                         f"{tau[~inside].tolist()[:5]}")
     slippy = plant.wheel_slip is not None
     slip = (np.broadcast_to(np.asarray(plant.wheel_slip, float), (B, N, 2)) if slippy
             else np.ones((1, 1, 2)))

@@ -36,7 +36,7 @@ import numpy as np
 
 from . import step_model as sm
 from .constants import NS_PER_S
-from .feedforward import twists_to_wheels
+from .feedforward import row_feedforward
 from .trajectory import Samples
 from .validation import MAX_MAGNITUDE
 
@@ -84,11 +84,9 @@ class Reference:
 
     def feedforward(self, mode: str, stamp_ns: int, first_stamp_ns: int, h: float,
                     robot) -> np.ndarray:
-        """Return ``u_ff`` [rad/s] (2,) over ``[t, t + h)``: ``T^-1 [v_r, omega_r]`` of the row."""
+        """Return ``u_ff`` [rad/s] (2,) over ``[t, t + h)`` by ``feedforward.row_feedforward``."""
         row = None if mode == "none" else self.row(stamp_ns, first_stamp_ns, h)
-        if row is None:
-            return np.zeros(2)
-        return twists_to_wheels(row[3], row[4], robot)
+        return np.zeros(2) if row is None else np.array(row_feedforward(mode, row, robot))
 
 
 class ScenarioReference(Reference):

@@ -92,7 +92,7 @@ class Problem:
             rows[k, 3:] = sm.arc_twist(*(float(x) for x in ref[k]),
                                        *(float(x) for x in ref[k + 1]), self.h)
         object.__setattr__(self, "reference_rows", rows)
-        object.__setattr__(self, "u_ff", feedforward(self.feedforward, rows, self.h, self.robot))
+        object.__setattr__(self, "u_ff", feedforward(self.feedforward, rows, self.robot))
 
     @property
     def n_steps(self) -> int:

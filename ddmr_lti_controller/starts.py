@@ -51,7 +51,7 @@ IMITATION_STEPS = 60
 
 def reference_inputs(problem) -> np.ndarray:
     """Wheel speeds ``u_ref,k`` (N, 2) [rad/s] that move the model exactly along the reference."""
-    return feedforward("arc", problem.reference_rows, problem.h, problem.robot)
+    return feedforward("arc", problem.reference_rows, problem.robot)
 
 
 def reference_fit(problem) -> np.ndarray | None:

@@ -21,7 +21,7 @@ from ddmr_lti_controller import model
 from ddmr_lti_controller import step_model as sm
 from ddmr_lti_controller.costate import costate_gradient
 from ddmr_lti_controller.features import FEATURE_KINDS, MAPS, Features
-from ddmr_lti_controller.feedforward import FEEDFORWARD_MODES, arc_twists, feedforward
+from ddmr_lti_controller.feedforward import FEEDFORWARD_MODES, feedforward
 from ddmr_lti_controller.kernel import value_and_grad
 from ddmr_lti_controller.reference import ReferenceError, ScenarioReference, TimedReference
 from ddmr_lti_controller.rollout import Problem, cost, simulate
@@ -142,22 +142,22 @@ def test_row_twist_is_the_arc_and_beats_the_instantaneous_twist_on_a_curved_refe
     sc = scenario("figure_eight", features=Features("tracking_error"))
     pb = Problem.from_scenario(sc)
     rows = pb.reference_rows
-    np.testing.assert_array_equal(feedforward("twist", rows, pb.h, ROBOT),
-                                  feedforward("arc", rows, pb.h, ROBOT))
+    np.testing.assert_array_equal(feedforward("twist", rows, ROBOT),
+                                  feedforward("arc", rows, ROBOT))
     np.testing.assert_array_equal(rows[-1, 3:5], 0.0)  # the reference ends at t_N
     instantaneous = np.column_stack(sc.trajectory.twist(sc.times))[:-1]
     ends = {}
     for mode, vw in (("instantaneous", instantaneous),
-                     ("arc", feedforward("arc", rows, pb.h, ROBOT) @ ROBOT.wheel_to_twist.T)):
+                     ("arc", feedforward("arc", rows, ROBOT) @ ROBOT.wheel_to_twist.T)):
         nxt = np.array([sm.arc_step(*rows[k, :3], vw[k, 0], vw[k, 1], pb.h)[:3]
                         for k in range(pb.n_steps)])
         ends[mode] = np.max(np.linalg.norm(nxt[:, :2] - rows[1:, :2], axis=1))
     assert ends["arc"] < 0.1 * ends["instantaneous"], ends
-    v, w = arc_twists(rows[:-1, :3], rows[1:, :3], pb.h)
+    w = [sm.arc_twist(*rows[k, :3], *rows[k + 1, :3], pb.h)[1] for k in range(pb.n_steps)]
     np.testing.assert_allclose(w, np.diff(rows[:, 2]) / pb.h)
-    np.testing.assert_array_equal(feedforward("none", rows, pb.h, ROBOT), 0.0)
+    np.testing.assert_array_equal(feedforward("none", rows, ROBOT), 0.0)
     with pytest.raises(ValueError, match="feedforward must be one of"):
-        feedforward("bogus", rows, pb.h, ROBOT)
+        feedforward("bogus", rows, ROBOT)
 
 
 # ------------------------------------------------------------------------- Kanayama as a K
@@ -418,7 +418,8 @@ def test_samples_speed_is_signed_for_a_path_driven_backwards():
     v, w = backwards.twist(np.array([5.0, 15.0]))
     np.testing.assert_allclose(v, -0.05, rtol=0, atol=1e-15)
     np.testing.assert_allclose(w, 0.0, atol=1e-15)
-    v_arc, _ = arc_twists(backwards.pose(np.array([5.0])), backwards.pose(np.array([5.4])), 0.4)
+    v_arc, _ = sm.arc_twist(*backwards.pose(np.array([5.0]))[0],
+                            *backwards.pose(np.array([5.4]))[0], 0.4)
     np.testing.assert_allclose(v_arc, -0.05, rtol=0, atol=1e-12)
     forwards = Samples(t, (0.0, 0.5, 1.0), (0.0, 0.2, 0.0))  # headings from the segments
     assert np.all(forwards.twist(np.linspace(0.0, 20.0, 41))[0] > 0.0)
