@@ -1,203 +1,218 @@
 """
-Robustness: one K synthesised over an ensemble of imperfect robots, against the nominal K.
+Robustness on robots the synthesis never saw: the default K against the nominal K.
 
-On the paper's line, the circle and the figure-eight (each from its offset start, at the
-scenario's h = 0.4 s), four controllers are judged on the same 500 held-out members:
+On the suite's line, circle, figure-eight and sinusoid, each from its offset start, at
+h = 0.4 s (the paper's) and h = 0.064 s (the e-puck2 driver's), these controllers are
+judged side by side on the same held-out robots:
 
-- ``nominal K``: ``u = sat(u_ff + K phi)`` on Kanayama's error features
-  (``tracking_error_kanayama``, arc feed-forward), synthesised on the nominal robot;
-- ``ensemble K (mean)``: the same law and features, K synthesised over an ensemble of
-  :data:`TRAIN_MEMBERS` members with the objective ``mean`` (the nominal robot is member 0);
-- ``ensemble K``: the same ensemble with the objective ``cvar`` at ``alpha = 0.1`` (the
-  mean of the worst 10 %), the recipe the goals below are set for: on the circle the mean
-  objective leaves rare held-out members far above the rest (see docs/synthesis.md);
-- ``Kanayama tuned``: Kanayama's nonlinear law with gains tuned on the nominal J;
-- ``Kanayama textbook``: the same law with the textbook gains.
+- ``default K``: ``u = sat(u_ff + K phi)`` on Kanayama's error features
+  (``tracking_error_kanayama``, arc feed-forward), K synthesised as a scenario without
+  ``synthesis.ensemble`` is: over :func:`ensemble.default_ensemble` (every plant effect at
+  once, CVaR at alpha = 0.1) with the stability margin of 0.98;
+- ``default K, compensated``: the same with ``latency_compensation = h / 2``;
+- ``nominal K``: the same law, synthesised on the nominal robot (``ensemble: none``), the
+  nominal-only optimum the price of robustness is measured against;
+- ``Kanayama tuned``: Kanayama's law with gains tuned on the nominal J.
 
-A member has per-wheel radius scales in [0.95, 1.05], a wheel-base scale in [0.9, 1.1]
-and odometry noise of 1 cm / 1 deg per step (:mod:`ddmr_lti_controller.ensemble`). The
-held-out members come from another stream of the seed than the training members. A
-member *diverges* when its final position error exceeds 0.5 m. The spectral radius is
-the largest one of the nominal loop linearised along the reference
-(:func:`lower_bound.largest_linearised_spectral_radius`).
+Each class has :data:`HELD_OUT` robots drawn from seed :data:`HELD_OUT_SEED` (the
+default ensemble trains on seed 0): mismatch + noise (wheel radii x[0.95, 1.05], wheel
+base x[0.9, 1.1], odometry noise 1 cm / 1 deg), lag (T_m in [0.05, 0.15] s), slip
+([0, 0.15] per step and wheel), quantisation (1000 counts per revolution), latency
+([0, h]) and all together. A robot diverges when it ends more than 0.5 m off or its J is
+not finite. The spectral radius is that of the nominal loop linearised along the
+reference (:mod:`ddmr_lti_controller.stability`).
 
-Goals for the ensemble K: mean J <= 1.2 x its own nominal J, worst <= 1.5 x, no
-divergence, spectral radius < 1. Writes bench/results/robust.json, robust.md and
-robust.png (J distributions).
+Writes bench/results/robust.json and robust.md. ``python -m bench.bench_robust
+[--periods 0.4 0.064] [--cases line circle ...]``.
 """
+import argparse
+import math
 import os
 import time
-from dataclasses import replace
 
 from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
 from ddmr_lti_controller import kanayama as kan
-from ddmr_lti_controller.ensemble import distribution, draw_members, evaluate_members
+from ddmr_lti_controller import stability
+from ddmr_lti_controller.ensemble import (EnsembleSpec, default_ensemble, distribution,
+                                          draw_members, evaluate_members)
 from ddmr_lti_controller.features import Features
-from ddmr_lti_controller.lower_bound import largest_linearised_spectral_radius
 from ddmr_lti_controller.rollout import Problem, metrics
 from ddmr_lti_controller.scenario import load_scenario
-from ddmr_lti_controller.scenario_file import parse_ensemble
 from ddmr_lti_controller.starts import principled_starts
 from ddmr_lti_controller.synthesis import synthesize
 
-CASES = {  # name: (scenario file, initial pose or None for the file's)
-    "line": ("epuck_line.yaml", None),
+CASES = {  # name: (suite scenario, its offset start)
+    "line": ("suite/line.yaml", [-1.5, 0.0, 0.0]),
     "circle": ("suite/circle.yaml", [-0.5, -0.5, 0.0]),
     "figure_eight": ("suite/figure_eight.yaml", [-0.5, 0.0, 0.7853981633974483]),
+    "sinusoid": ("suite/sinusoid.yaml", [-1.5, 0.0, 0.8977460693783675]),
 }
-PERTURBATION = {"wheel_radius_scale": [0.95, 1.05], "wheel_base_scale": [0.9, 1.1],
-                "odometry_noise": [0.01, float(np.radians(1.0))]}
-TRAIN_MEMBERS, HELD_OUT, SEED = 64, 500, 7
-#: (row, objective, alpha) of the ensemble syntheses
-ENSEMBLES = (("ensemble K (mean)", "mean", 1.0), ("ensemble K", "cvar", 0.1))
-CONTROLLERS = ("nominal K", "ensemble K (mean)", "ensemble K", "Kanayama tuned",
-               "Kanayama textbook")
-GOALS = {"mean_over_nominal": 1.2, "worst_over_nominal": 1.5}
+PERIODS = (0.4, 0.064)
+HELD_OUT, HELD_OUT_SEED = 500, 1
+CLASSES = {
+    "mismatch + noise": dict(wheel_radius_scale=(0.95, 1.05), wheel_base_scale=(0.9, 1.1),
+                             odometry_noise=(0.01, float(np.radians(1.0)))),
+    "lag": dict(motor_time_constant=(0.05, 0.15)),
+    "slip": dict(wheel_slip=(0.0, 0.15)),
+    "quantisation": dict(encoder_resolution=(1000, 1000)),
+    "latency": "latency",  # [0, h]: per period
+    "all together": "all",
+}
+CONTROLLERS = ("default K", "default K, compensated", "nominal K", "Kanayama tuned")
+GOALS = {"mean_over_nominal": 1.2, "worst_over_nominal": 1.5, "price": 1.10}
 
 
-def scenario_of(case):
+def whole_periods(duration, h):
+    """Return ``duration`` rounded up to a whole number of periods ``h``."""
+    return math.ceil(round(duration / h, 9)) * h
+
+
+def scenario_of(case, h, ensemble, compensation=0.0):
+    """Return the case at period ``h``: Kanayama error features, arc feed-forward, offset."""
     path, pose = CASES[case]
     sc = load_scenario(os.path.join(_common.SCENARIOS, path))
-    changes = {"features": Features("tracking_error_kanayama"),
-               "synthesis": {"initial_gain": None}}
-    if pose is not None:
-        changes["initial_pose"] = np.array(pose, float)
-    return sc.with_changes(**changes)
+    spec = default_ensemble(h) if ensemble else None
+    return sc.with_changes(
+        features=Features("tracking_error_kanayama"), feedforward="arc", control_period=h,
+        duration=whole_periods(sc.duration, h), initial_pose=np.array(pose, float),
+        latency_compensation=compensation,
+        synthesis={"initial_gain": None, "ensemble": spec,
+                   "spectral_radius_max": stability.SPECTRAL_RADIUS_MAX if ensemble else None})
 
 
-def run_case(case):
-    sc = scenario_of(case)
-    spec = parse_ensemble(dict(PERTURBATION, members=TRAIN_MEMBERS, seed=SEED,
-                               held_out=HELD_OUT))
-    pb = Problem.from_scenario(sc)
+def class_spec(name, h):
+    """Return the spec of the held-out robots of one class at period ``h``."""
+    effects = CLASSES[name]
+    if effects == "latency":
+        effects = {"actuation_latency": (0.0, h)}
+    elif effects == "all":
+        full = default_ensemble(h)
+        effects = {k: getattr(full, k) for k in (
+            "wheel_radius_scale", "wheel_base_scale", "odometry_noise", "actuation_latency",
+            "wheel_slip", "motor_time_constant", "encoder_resolution")}
+    return EnsembleSpec(members=1, seed=HELD_OUT_SEED, include_nominal=False, **effects)
+
+
+def judge(pb, K, held):
+    """Return the distribution of J over the held-out robots of each class, the nominal J."""
+    nominal = metrics(pb, K)["J"]
+    out = {"nominal_J": nominal, "classes": {}}
+    for name, members in held.items():
+        ev = evaluate_members(pb, K, members)
+        d = distribution(ev["J"], ev["final_position_error"])
+        d["mean_over_nominal"] = d["mean_J"] / nominal
+        d["worst_over_nominal"] = d["worst_J"] / nominal
+        out["classes"][name] = d
+    return out
+
+
+def run_case(case, h):
+    nominal_sc = scenario_of(case, h, ensemble=False)
+    pb = Problem.from_scenario(nominal_sc)
     textbook = kan.textbook_gains_of(pb, standstill=True)
     tuned = kan.tune_kanayama(pb, textbook=textbook).gains
-    starts = principled_starts(sc, textbook=textbook, tuned=tuned)
-    t0 = time.perf_counter()
-    nominal = synthesize(sc, starts=starts)
-    t_nominal = time.perf_counter() - t0
-    synthesised = [("nominal K", nominal.K, t_nominal)]
-    training = {}
-    for name, objective, alpha in ENSEMBLES:
-        t0 = time.perf_counter()
-        robust = synthesize(sc.with_changes(synthesis={"ensemble": replace(
-            spec, objective=objective, alpha=alpha)}), starts=starts)
-        synthesised.append((name, robust.K, time.perf_counter() - t0))
-        training[name] = robust.ensemble
-    held = draw_members(spec, pb, HELD_OUT, stream=1)
+    starts = principled_starts(nominal_sc, textbook=textbook, tuned=tuned)
+    held = {name: draw_members(class_spec(name, h), pb, HELD_OUT, stream=1)
+            for name in CLASSES}
     rows = {}
-    for name, K, wall in synthesised:
-        ev = evaluate_members(pb, K, held)
-        rows[name] = dict(distribution(ev["J"], ev["final_position_error"]),
-                          nominal_J=metrics(pb, K)["J"],
-                          spectral_radius=largest_linearised_spectral_radius(pb, K),
-                          synthesis_s=wall, K=np.asarray(K).tolist(), J_members=ev["J"].tolist())
-    pk = kan.kanayama_problem(pb)  # Kanayama's law: its features, the twist feed-forward
-    for name, gains in (("Kanayama tuned", tuned), ("Kanayama textbook", textbook)):
-        K = kan.kanayama_gain_matrix(gains, pb.robot)
-        ev = evaluate_members(pk, K, held)
-        rows[name] = dict(distribution(ev["J"], ev["final_position_error"]),
-                          nominal_J=metrics(pk, K)["J"],
-                          spectral_radius=largest_linearised_spectral_radius(pk, K),
-                          gains=np.asarray(gains).tolist(), J_members=ev["J"].tolist())
-    for r in rows.values():
-        r["mean_over_nominal"] = r["mean_J"] / r["nominal_J"]
-        r["worst_over_nominal"] = r["worst_J"] / r["nominal_J"]
-    for name, _, _ in ENSEMBLES:
-        rows[name]["nominal_cost_of_robustness"] = (rows[name]["nominal_J"]
-                                                    / rows["nominal K"]["nominal_J"])
-        rows[name]["training"] = training[name]
-    return {"scenario": CASES[case][0], "initial_pose": list(map(float, sc.initial_pose)),
-            "N": sc.n_steps, "control_period": sc.control_period, "controllers": rows}
+    for name, sc in (("nominal K", nominal_sc), ("default K", scenario_of(case, h, True)),
+                     ("default K, compensated", scenario_of(case, h, True, 0.5 * h))):
+        t0 = time.perf_counter()
+        res = synthesize(sc, starts=starts)
+        wall = time.perf_counter() - t0
+        pbc = Problem.from_scenario(sc)
+        rows[name] = dict(judge(pbc, res.K, held), synthesis_s=wall,
+                          spectral_radius=stability.largest_spectral_radius(pbc, res.K),
+                          K=np.asarray(res.K).tolist(), message=res.message)
+        print(f"  {case} h={h}: {name} synthesised in {wall:.1f} s", flush=True)
+    pk = kan.kanayama_problem(pb)
+    K = kan.kanayama_gain_matrix(tuned, pb.robot)
+    rows["Kanayama tuned"] = dict(judge(pk, K, held),
+                                  spectral_radius=stability.largest_spectral_radius(pk, K),
+                                  gains=np.asarray(tuned).tolist())
+    for name in ("default K", "default K, compensated"):
+        rows[name]["price"] = rows[name]["nominal_J"] / rows["nominal K"]["nominal_J"]
+    return {"scenario": CASES[case][0], "initial_pose": CASES[case][1], "control_period": h,
+            "N": pb.n_steps, "controllers": rows}
 
 
 def goals(results):
     out = []
-    for case, res in results.items():
-        r = res["controllers"]["ensemble K"]
-        out += [
-            {"case": case, "goal": "mean J <= 1.2 x nominal J", "value": r["mean_over_nominal"],
-             "met": r["mean_over_nominal"] <= GOALS["mean_over_nominal"]},
-            {"case": case, "goal": "worst J <= 1.5 x nominal J", "value": r["worst_over_nominal"],
-             "met": r["worst_over_nominal"] <= GOALS["worst_over_nominal"]},
-            {"case": case, "goal": "no divergence", "value": r["divergences"],
-             "met": r["divergences"] == 0},
-            {"case": case, "goal": "spectral radius < 1", "value": r["spectral_radius"],
-             "met": r["spectral_radius"] < 1.0},
-        ]
+    for key, res in results.items():
+        for name in ("default K", "default K, compensated"):
+            r = res["controllers"][name]
+            for cls, d in r["classes"].items():
+                out.append({"case": key, "controller": name, "class": cls,
+                            "divergences": d["divergences"],
+                            "mean_over_nominal": d["mean_over_nominal"],
+                            "worst_over_nominal": d["worst_over_nominal"],
+                            "met": bool(d["divergences"] == 0
+                                        and d["mean_over_nominal"] <= GOALS["mean_over_nominal"]
+                                        and d["worst_over_nominal"]
+                                        <= GOALS["worst_over_nominal"])})
+            out.append({"case": key, "controller": name, "class": "price",
+                        "price": r["price"], "met": bool(r["price"] <= GOALS["price"])})
     return out
 
 
 def markdown(results, checks):
-    L = ["| case | controller | nominal J | mean J | p95 J | worst J | mean / nominal | "
-         "worst / nominal | diverged | spectral radius |", "|---" * 10 + "|"]
-    for case, res in results.items():
+    L = ["| case | h [s] | controller | nominal J | spectral radius | "
+         + " | ".join(f"{c}: mean / nominal, worst / nominal, diverged" for c in CLASSES)
+         + " |", "|---" * (5 + len(CLASSES)) + "|"]
+    for res in results.values():
         for name in CONTROLLERS:
             r = res["controllers"][name]
-            L.append(f"| {case} | {name} | {r['nominal_J']:.4g} | {r['mean_J']:.4g} | "
-                     f"{r['p95_J']:.4g} | {r['worst_J']:.4g} | {r['mean_over_nominal']:.2f} | "
-                     f"{r['worst_over_nominal']:.2f} | {r['divergences']} / {r['members']} | "
-                     f"{r['spectral_radius']:.3f} |")
-    price = "; ".join(
-        f"{case} " + ", ".join(
-            f"{res['controllers'][n]['nominal_cost_of_robustness']:.3f} ({n})"
-            for n, _, _ in ENSEMBLES) for case, res in results.items())
-    L += ["", f"Nominal J of an ensemble K over that of the nominal K (the price of robustness): "
-          f"{price}.", "", "| case | goal (ensemble K) | value | met |", "|---|---|---|---|"]
+            cells = [f"{d['mean_over_nominal']:.2f}, {d['worst_over_nominal']:.2f}, "
+                     f"{d['divergences']}" for d in r["classes"].values()]
+            L.append(f"| {res['case']} | {res['control_period']} | {name} | "
+                     f"{r['nominal_J']:.4g} | {r['spectral_radius']:.3f} | "
+                     + " | ".join(cells) + " |")
+    met = sum(g["met"] for g in checks)
+    L += ["", f"Goals of the default K (0 divergences, mean <= {GOALS['mean_over_nominal']} x and "
+          f"worst <= {GOALS['worst_over_nominal']} x its own nominal J per class; nominal J <= "
+          f"{GOALS['price']} x the nominal K's): {met} of {len(checks)} met.", "",
+          "| case | controller | price of robustness (nominal J / nominal K's) |",
+          "|---|---|---|"]
     for g in checks:
-        v = g["value"]
-        L.append(f"| {g['case']} | {g['goal']} | {v:.3f} | {'yes' if g['met'] else 'no'} |"
-                 if isinstance(v, float) else
-                 f"| {g['case']} | {g['goal']} | {v} | {'yes' if g['met'] else 'no'} |")
+        if g["class"] == "price":
+            L.append(f"| {g['case']} | {g['controller']} | {g['price']:.3f} |")
     return "\n".join(L) + "\n"
 
 
-def plot(results, filename):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, len(results), figsize=(5.0 * len(results), 4.2))
-    for ax, (case, res) in zip(np.atleast_1d(axes), results.items()):
-        data = [np.asarray(res["controllers"][c]["J_members"]) for c in CONTROLLERS]
-        ax.boxplot(data, whis=(0, 100))
-        ax.set_xticks(range(1, len(CONTROLLERS) + 1))
-        ax.set_xticklabels([c.replace(" ", "\n", 1) for c in CONTROLLERS], fontsize=8)
-        for i, c in enumerate(CONTROLLERS, start=1):
-            ax.plot(i, res["controllers"][c]["nominal_J"], "r_", ms=18, mew=2)
-        ax.set_yscale("log")
-        ax.set_title(f"{case}: J on {HELD_OUT} held-out robots (red: nominal robot)", fontsize=9)
-        ax.set_ylabel("J")
-    fig.tight_layout()
-    fig.savefig(filename, dpi=100)
-    plt.close(fig)
-
-
-def main():
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--periods", type=float, nargs="+", default=list(PERIODS))
+    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    args = ap.parse_args(argv)
     results = {}
-    for case in CASES:
-        t0 = time.perf_counter()
-        results[case] = run_case(case)
-        rows = results[case]["controllers"]
-        for name in CONTROLLERS:
-            r = rows[name]
-            print(f"{case:>12} {name:>17}: nominal J {r['nominal_J']:9.4g}, "
-                  f"mean {r['mean_J']:9.4g}, p95 {r['p95_J']:9.4g}, worst {r['worst_J']:9.4g} "
-                  f"(x{r['mean_over_nominal']:.2f} / x{r['worst_over_nominal']:.2f}), diverged "
-                  f"{r['divergences']}, rho {r['spectral_radius']:.3f}", flush=True)
-        print(f"{case}: {time.perf_counter() - t0:.1f} s", flush=True)
-    checks = goals(results)
-    for g in checks:
-        verdict = "met" if g["met"] else "NOT met"
-        print(f"goal {g['case']}: {g['goal']}: {g['value']:.4g} -> {verdict}")
-    _common.write_text("robust.md", markdown(results, checks))
-    plot(results, os.path.join(_common.RESULTS, "robust.png"))
-    out = {"machine": _common.machine(), "perturbation": PERTURBATION,
-           "train_members": TRAIN_MEMBERS, "held_out": HELD_OUT, "seed": SEED,
-           "results": results, "goals": checks}
-    print("wrote", _common.write_json("robust.json", out))
-    return out
+    for h in args.periods:
+        for case in args.cases:
+            t0 = time.perf_counter()
+            key = f"{case} h={h}"
+            results[key] = dict(run_case(case, h), case=case)
+            for name in CONTROLLERS:
+                r = results[key]["controllers"][name]
+                worst = max(d["worst_over_nominal"] for d in r["classes"].values())
+                div = sum(d["divergences"] for d in r["classes"].values())
+                print(f"{key:>22} {name:>24}: nominal J {r['nominal_J']:9.4g}, rho "
+                      f"{r['spectral_radius']:.3f}, worst/nominal {worst:9.3g}, diverged {div}",
+                      flush=True)
+            print(f"{key}: {time.perf_counter() - t0:.1f} s", flush=True)
+            checks = goals(results)
+            _common.write_text("robust.md", markdown(results, checks))
+            _common.write_json("robust.json", {
+                "machine": _common.machine(), "held_out": HELD_OUT,
+                "held_out_seed": HELD_OUT_SEED, "classes": {
+                    k: (v if isinstance(v, str) else {a: list(b) if isinstance(b, tuple) else b
+                                                      for a, b in v.items()})
+                    for k, v in CLASSES.items()},
+                "results": results, "goals": checks})
+    for g in goals(results):
+        if not g["met"]:
+            print("goal NOT met:", g)
+    return results
 
 
 if __name__ == "__main__":

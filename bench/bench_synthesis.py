@@ -1,16 +1,30 @@
 """
-Synthesis speed on the paper's Sec. IV scenario (issue: lbfgs vs the paper's method).
+Synthesis speed: the paper's Sec. IV scenario, the default synthesis, one core against two.
 
 Prints, from one run:
 - wall time of ``lbfgs`` with 16 starts (median of 5 runs), and its rollouts;
 - rollouts that ``paper_gd`` needs to reach its best J within its iteration budget, and
-  rollouts that single-start ``lbfgs`` from the same K0 needs to reach that same J: the ratio.
+  rollouts that single-start ``lbfgs`` from the same K0 needs to reach that same J: the ratio;
+- the default synthesis of ``epuck_circle.yaml`` (the default ensemble and margin) from a
+  fresh process, the kernel already compiled: the synthesis's and the process's wall time,
+  median of 5;
+- one batched evaluation (J and dJ/dK) of 1024 rollouts over the default ensemble with
+  numba's 1 thread against 2 (the closed loop runs its rollouts in ``numba.prange``).
 """
+import json
+import os
 import statistics
+import subprocess
+import sys
 import time
 
 from bench import _common  # noqa: F401  (environment first)
+import numba
+import numpy as np
 
+from ddmr_lti_controller import kernel
+from ddmr_lti_controller.ensemble import default_ensemble, draw_members
+from ddmr_lti_controller.kanayama import kanayama_gain_matrix, kanayama_problem, textbook_gains_of
 from ddmr_lti_controller.rollout import Problem
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.synthesis import lbfgs_synthesis, paper_gradient_descent, default_step
@@ -22,6 +36,68 @@ def first_reach(history, target):
         if J <= target:
             return rollouts
     return None
+
+
+#: The default synthesis, timed inside a fresh interpreter.
+_DEFAULT_RUN = """
+import json, sys, time
+t0 = time.perf_counter()
+from ddmr_lti_controller.scenario import load_scenario
+from ddmr_lti_controller.synthesis import synthesize
+sc = load_scenario(sys.argv[1])
+t1 = time.perf_counter()
+res = synthesize(sc)
+t2 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "synthesis_s": t2 - t1, "J": res.J,
+                  "spectral_radius": res.report["spectral_radius"],
+                  "held_out": res.ensemble["held_out"]}))
+"""
+
+
+def default_synthesis(runs: int = 5) -> dict:
+    """Time the default synthesis of epuck_circle.yaml in fresh processes (median of runs)."""
+    path = os.path.join(_common.SCENARIOS, "epuck_circle.yaml")
+    subprocess.run([sys.executable, "-c", _DEFAULT_RUN, path], check=True,
+                   capture_output=True)  # compiles the kernel into its cache, once
+    records, walls = [], []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-c", _DEFAULT_RUN, path], check=True,
+                              capture_output=True, text=True)
+        walls.append(time.perf_counter() - t0)
+        records.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    syn = [r["synthesis_s"] for r in records]
+    return {"scenario": "config/scenarios/epuck_circle.yaml", "runs": runs,
+            "synthesis_s_median": statistics.median(syn), "synthesis_s_all": syn,
+            "process_s_median": statistics.median(walls), "process_s_all": walls,
+            "J": records[-1]["J"], "spectral_radius": records[-1]["spectral_radius"],
+            "held_out": records[-1]["held_out"], "goal_s": 3.0}
+
+
+def threads(batch: int = 1024, repeats: int = 5) -> dict:
+    """One batched J and dJ/dK over the default ensemble: 1 thread against 2, in one run."""
+    sc = load_scenario(f"{_common.SCENARIOS}/epuck_circle.yaml")
+    pb = kanayama_problem(Problem.from_scenario(sc))
+    K = kanayama_gain_matrix(textbook_gains_of(pb), pb.robot)
+    plant = draw_members(default_ensemble(sc.control_period), pb, batch).plant()
+    KK = K[None] * np.random.default_rng(0).uniform(0.8, 1.2, (batch,) + K.shape)
+    kernel.value_and_grad(pb, KK, plant)  # compiled
+    out = {"batch": batch, "cores": os.cpu_count()}
+    reference = None
+    for n in (1, 2):
+        numba.set_num_threads(n)
+        walls = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            J, G = kernel.value_and_grad(pb, KK, plant)
+            walls.append(time.perf_counter() - t0)
+        reference = (J, G) if reference is None else reference
+        out[f"{n}_thread_s"] = statistics.median(walls)
+        out[f"{n}_thread_same_numbers"] = bool(np.array_equal(J, reference[0])
+                                               and np.array_equal(G, reference[1]))
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    out["speed_up"] = out["1_thread_s"] / out["2_thread_s"]
+    return out
 
 
 def main():
@@ -69,6 +145,8 @@ def main():
         "rollout_ratio": (gd_rollouts / lb_rollouts) if lb_rollouts else None,
         "lbfgs_16_starts_rollouts_to_paper_gd_best_J": lb16_rollouts,
         "rollout_ratio_16_starts": (gd_rollouts / lb16_rollouts) if lb16_rollouts else None,
+        "threads": threads(),
+        "default_synthesis": default_synthesis(),
     }
     print(f"machine: {out['machine']}")
     print(f"lbfgs, 16 starts, paper scenario: wall {wall16:.3f} s (median of 5: "
@@ -86,6 +164,13 @@ def main():
         print(f"rollout ratio paper_gd / lbfgs (16 starts, all their rollouts counted) "
               f"to the same J: "
               f"{out['rollout_ratio_16_starts']:.1f}x ({lb16_rollouts} rollouts)")
+    t, d = out["threads"], out["default_synthesis"]
+    print(f"batched J and dJ/dK, {t['batch']} rollouts over the default ensemble: 1 thread "
+          f"{t['1_thread_s']:.3f} s, 2 threads {t['2_thread_s']:.3f} s: x{t['speed_up']:.2f} "
+          f"(same numbers: {t['2_thread_same_numbers']})")
+    print(f"default synthesis of epuck_circle.yaml from a fresh process: synthesis "
+          f"{d['synthesis_s_median']:.1f} s, process {d['process_s_median']:.1f} s (median of "
+          f"{d['runs']}; goal {d['goal_s']} s)")
     print("wrote", _common.write_json("synthesis.json", out))
     return out
 

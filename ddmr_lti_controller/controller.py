@@ -40,6 +40,14 @@ Control laws (:meth:`ControllerCore.law`)
     starts the command is zero (the robot holds still). Whatever the input, the command
     is finite and within ``+-max_wheel_speed``: a non-finite result becomes a zero
     command with the reason.
+
+Latency compensation (``latency_compensation = tau_c`` [s])
+    The command computed from the odometry at ``t_k`` acts only from ``t_k + tau``. With
+    ``tau_c > 0`` the law is evaluated at the pose predicted ``tau_c`` ahead by the exact
+    arc of the command in force (the last one this core issued, zero before the first;
+    :func:`step_model.predict_pose`), against the reference row ``tau_c`` ahead
+    (:func:`step_model.row_ahead`): the loop :class:`rollout.Problem` models with the
+    same ``latency_compensation``, so a K synthesised for it is optimal for it.
 """
 from __future__ import annotations
 
@@ -144,6 +152,8 @@ class ControllerCore:
     stamp_lead : float or None
         Largest lead [s] of an odometry stamp over the clock passed to :meth:`measure`;
         None: stamps are not compared with a clock.
+    latency_compensation : float
+        ``tau_c`` [s] in ``[0, control_period]`` (module docstring); 0: none.
 
     """
 
@@ -155,7 +165,7 @@ class ControllerCore:
                  mode: str = "lti", kanayama_gains=DEFAULT_KANAYAMA_GAINS,
                  feedforward: str = "none", control_period: float = 0.4,
                  speed_limit: Optional[float] = None, position_noise: float = 0.05,
-                 stamp_lead: Optional[float] = None):
+                 stamp_lead: Optional[float] = None, latency_compensation: float = 0.0):
         if mode not in CONTROL_LAWS:
             raise ValueError(f"mode must be one of {', '.join(CONTROL_LAWS)}, got {mode!r}")
         if feedforward not in FEEDFORWARD_MODES:
@@ -163,6 +173,11 @@ class ControllerCore:
                              f"{feedforward!r}")
         self.feedforward = feedforward
         self.control_period = float(control_period)
+        self.latency_compensation = float(latency_compensation)  # [s]
+        if not 0.0 <= self.latency_compensation <= self.control_period:
+            raise ValueError(f"latency_compensation must be in [0, control_period = "
+                             f"{self.control_period}] s, got {latency_compensation}")
+        self.in_force = np.zeros(2)  # the last command issued [rad/s] (compensation)
         self.features = features
         self.robot = robot
         self.saturation = saturation
@@ -204,7 +219,8 @@ class ControllerCore:
         """
         return cls(gains.K, gains.features, gains.robot, gains.saturation,
                    reference=reference, feedforward=gains.feedforward,
-                   control_period=gains.control_period, **options)
+                   control_period=gains.control_period,
+                   latency_compensation=gains.latency_compensation, **options)
 
     @classmethod
     def from_settings(cls, settings: dict, features: Features, reference=None,
@@ -248,13 +264,18 @@ class ControllerCore:
         margin = float(settings.get("speed_margin", 0.0))
         speed_limit = margin * robot.wheel_radius * robot.max_wheel_speed if margin > 0 else None
         lead = settings.get("max_stamp_lead")
+        compensation = float(settings.get("latency_compensation", 0.0))
+        if compensation > float(settings["control_period"]):
+            raise SettingError("latency_compensation", f"latency_compensation {compensation} s "
+                               f"exceeds control_period {settings['control_period']} s: a "
+                               "command acts before the next one")
         return cls(K, features, robot, settings["saturation"], settings["max_pose_jump"],
                    reference=reference, mode=mode, kanayama_gains=settings["kanayama_gains"],
                    feedforward=feedforward, control_period=settings["control_period"],
                    speed_limit=speed_limit,
                    position_noise=float(settings.get("max_position_noise", 0.05)),
                    stamp_lead=None if lead is None else float(lead)
-                   + float(settings["control_period"]))
+                   + float(settings["control_period"]), latency_compensation=compensation)
 
     # -------------------------------------------------------------- state changes
 
@@ -326,6 +347,7 @@ class ControllerCore:
 
     def zero(self, reason: str) -> Command:
         """Return a zero command that replaces the law's, with the reason."""
+        self.in_force = np.zeros(2)
         return Command(np.zeros(2), 0.0, 0.0, None, None, reason)
 
     def measure(self, values, stamp_ns: int, clock_ns: Optional[int] = None):
@@ -400,7 +422,14 @@ class ControllerCore:
         Return the saturated command for an accepted pose measured at ``stamp_ns``.
 
         Zero (with the reason) before the reference starts, or if the result is not finite.
+        The command becomes the one in force (:attr:`in_force`, for the compensation).
         """
+        command = self._law(pose, stamp_ns)
+        self.in_force = command.u.copy()
+        return command
+
+    def _law(self, pose: np.ndarray, stamp_ns: int) -> Command:
+        """Compute the command of :meth:`law`, without the bookkeeping."""
         first = self.first_stamp_ns if self.first_stamp_ns is not None else int(stamp_ns)
         t, row = None, None
         if self.needs_reference:
@@ -417,11 +446,18 @@ class ControllerCore:
         umax, r, base = self.robot.max_wheel_speed, self.robot.wheel_radius, self.robot.wheel_base
         row = _NO_ROW if row is None else row
         phi, D = np.empty(feats.dim), np.empty((feats.dim, 3))
+        tau = self.latency_compensation
         try:
             with np.errstate(all="ignore"):
-                feats.map.function(float(pose[0]), float(pose[1]), float(pose[2]), row,
-                                   feats.observed_index, phi, D)
                 ff0, ff1 = row_feedforward(ff, row, self.robot)
+                s0, s1, s2 = float(pose[0]), float(pose[1]), float(pose[2])
+                law_row = row
+                if tau > 0.0:  # the pose and the reference tau ahead (module docstring)
+                    s0, s1, s2, *_ = sm.predict_pose(s0, s1, s2, float(self.in_force[0]),
+                                                     float(self.in_force[1]), r, base, tau)
+                    law_row = np.empty(5)
+                    sm.row_ahead(row, tau, law_row)
+                feats.map.function(s0, s1, s2, law_row, feats.observed_index, phi, D)
                 z0, z1 = sm.law_input(K, phi, ff0, ff1)
         except (ValueError, OverflowError) as exc:  # math's domain errors (a cos of inf)
             return Command(np.zeros(2), 0.0, 0.0, pose, t, f"the law failed: {exc}")

@@ -14,6 +14,9 @@ it was put down, and its odometry is noisy. An ensemble is a set of M *members*
 - its actuation latency ``tau^i`` in ``[0, h]`` (:class:`rollout.Plant`): each command
   acts ``tau^i`` after the odometry it answers;
 - its wheel slip: per step and wheel a factor ``f = 1 - s``, ``s`` drawn in a range;
+- its first-order wheel-speed lag, time constant ``T_m^i`` drawn in a range;
+- its encoders: ``N^i`` counts per revolution (drawn whole in a range) and a random
+  initial angle within one count; the law then sees the encoders' odometry;
 - optionally its trajectory: with ``trajectories``, members are dealt in turn to the
   scenario's own trajectory and the listed ones (same duration, period, weights and
   features); a member on another trajectory starts from that trajectory's pose at t = 0
@@ -45,11 +48,13 @@ judged on come from another stream of the same seed (:func:`draw_members` with
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import model
+from . import step_model as sm
 from .rollout import Plant, Problem, as_batch, final_position_error, metrics, simulate
 
 OBJECTIVES = ("mean", "cvar", "max")
@@ -89,6 +94,11 @@ class EnsembleSpec:
         Range [s] of the actuation latency, drawn uniformly, within ``[0, h]``.
     wheel_slip : (float, float) or None
         Range in ``[0, 1)`` of the slip ``s``, drawn per member, step and wheel.
+    motor_time_constant : (float, float) or None
+        Range [s] of the wheel-speed time constant ``T_m``, drawn uniformly, at least
+        :data:`step_model.MIN_TIME_CONSTANT`.
+    encoder_resolution : (int, int) or None
+        Range of the encoders' counts per revolution, drawn whole and uniformly.
     objective : {'mean', 'cvar', 'max'}
     alpha : float
         Level of ``cvar`` in (0, 1]: the fraction of worst members averaged.
@@ -110,10 +120,36 @@ class EnsembleSpec:
     odometry_noise: tuple | None = None
     actuation_latency: tuple | None = None
     wheel_slip: tuple | None = None
+    motor_time_constant: tuple | None = None
+    encoder_resolution: tuple | None = None
     objective: str = "mean"
     alpha: float = 0.2
     held_out: int = 200
     trajectories: tuple | None = None
+
+
+#: Members of the default ensemble (:func:`default_ensemble`).
+DEFAULT_MEMBERS = 24
+
+
+def default_ensemble(control_period: float) -> EnsembleSpec:
+    r"""
+    Return the ensemble a scenario without ``synthesis.ensemble`` is synthesised over.
+
+    :data:`DEFAULT_MEMBERS` members (the nominal robot first), each with every plant effect
+    of a real e-puck at once: wheel radii ``x[0.95, 1.05]`` per wheel, wheel base
+    ``x[0.9, 1.1]``, odometry noise 1 cm / 1 deg per step, actuation latency in
+    ``[0, h]``, slip in ``[0, 0.15]`` per step and wheel, wheel-speed lag
+    ``T_m in [0.05, 0.15]`` s and encoders of 1000 counts per revolution; objective CVaR at
+    ``alpha = 0.1``; 200 held-out members. ``synthesis.ensemble: none`` is the nominal
+    synthesis of the paper.
+    """
+    return EnsembleSpec(members=DEFAULT_MEMBERS, seed=0, include_nominal=True,
+                        wheel_radius_scale=(0.95, 1.05), wheel_base_scale=(0.9, 1.1),
+                        odometry_noise=(0.01, float(np.deg2rad(1.0))),
+                        actuation_latency=(0.0, float(control_period)), wheel_slip=(0.0, 0.15),
+                        motor_time_constant=(0.05, 0.15), encoder_resolution=(1000, 1000),
+                        objective="cvar", alpha=0.1, held_out=200)
 
 
 @dataclass(frozen=True)
@@ -136,6 +172,12 @@ class Members:
         ``tau`` [s] of each member (None: no latency).
     wheel_slip : ndarray (M, N, 2) or None
         Slip factors ``f = 1 - s`` of each member (None: no slip).
+    motor_time_constant : ndarray (M,) or None
+        ``T_m`` [s] of each member (None: no lag).
+    encoder_resolution : ndarray (M,) or None
+        Counts per revolution of each member (None: the law sees the true pose).
+    encoder_phase : ndarray (M, 2) or None
+        Initial wheel angles in counts, in ``[0, 1)``.
 
     """
 
@@ -147,6 +189,9 @@ class Members:
     trajectory: np.ndarray | None = None
     actuation_latency: np.ndarray | None = None
     wheel_slip: np.ndarray | None = None
+    motor_time_constant: np.ndarray | None = None
+    encoder_resolution: np.ndarray | None = None
+    encoder_phase: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -159,14 +204,9 @@ class Members:
 
     def subset(self, idx) -> "Members":
         """Return the members ``idx`` (an index array), in that order."""
-        return Members(q0=self.q0[idx], wheel_radius_scale=self.wheel_radius_scale[idx],
-                       wheel_base_scale=self.wheel_base_scale[idx],
-                       noise=None if self.noise is None else self.noise[idx],
-                       wheel_to_twist=self.wheel_to_twist[idx],
-                       trajectory=None if self.trajectory is None else self.trajectory[idx],
-                       actuation_latency=(None if self.actuation_latency is None
-                                          else self.actuation_latency[idx]),
-                       wheel_slip=None if self.wheel_slip is None else self.wheel_slip[idx])
+        return Members(**{f.name: (None if getattr(self, f.name) is None
+                                   else getattr(self, f.name)[idx])
+                          for f in dataclasses.fields(self)})
 
     def plant(self, repeats: int = 1) -> Plant:
         """Return the members as a :class:`rollout.Plant`, the whole set ``repeats`` times over."""
@@ -175,7 +215,10 @@ class Members:
         return Plant(q0=tile(self.q0), wheel_to_twist=tile(self.wheel_to_twist),
                      measurement_noise=tile(self.noise),
                      actuation_latency=tile(self.actuation_latency),
-                     wheel_slip=tile(self.wheel_slip))
+                     wheel_slip=tile(self.wheel_slip),
+                     motor_time_constant=tile(self.motor_time_constant),
+                     encoder_resolution=tile(self.encoder_resolution),
+                     encoder_phase=tile(self.encoder_phase))
 
 
 def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int = 0,
@@ -235,6 +278,24 @@ def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int =
         slip = 1.0 - rng.uniform(*spec.wheel_slip, size=(count, N, 2))
         if include_nominal:
             slip[0] = 1.0
+    lag = None
+    if spec.motor_time_constant is not None:  # drawn after the slip
+        low, high = spec.motor_time_constant
+        if not sm.MIN_TIME_CONSTANT <= low <= high:
+            raise ValueError(f"motor_time_constant [{low}, {high}] s must have "
+                             f"{sm.MIN_TIME_CONSTANT} <= low <= high")
+        lag = rng.uniform(low, high, size=count)
+        if include_nominal:  # the nominal robot takes each command at once
+            lag[0] = 0.0
+    resolution = phase = None
+    if spec.encoder_resolution is not None:  # drawn after the lag
+        low, high = (int(v) for v in spec.encoder_resolution)
+        if not 1 <= low <= high:
+            raise ValueError(f"encoder_resolution [{low}, {high}] must have 1 <= low <= high")
+        resolution = rng.integers(low, high + 1, size=count).astype(float)
+        phase = rng.uniform(0.0, 1.0, size=(count, 2))
+        if include_nominal:  # and sees its true pose
+            resolution[0] = 0.0
     trajectory = None
     if problems is not None and len(problems) > 1:
         trajectory = np.arange(count) % len(problems)
@@ -244,7 +305,8 @@ def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int =
             q0[on] = q0[on] - start + problems[g].reference[0]
     return Members(q0=q0, wheel_radius_scale=s, wheel_base_scale=b, noise=noise,
                    wheel_to_twist=T, trajectory=trajectory, actuation_latency=latency,
-                   wheel_slip=slip)
+                   wheel_slip=slip, motor_time_constant=lag, encoder_resolution=resolution,
+                   encoder_phase=phase)
 
 
 def member_problems(scenario, problem: Problem | None = None) -> list:
@@ -364,11 +426,13 @@ def held_out_report(problem: Problem, K, spec: EnsembleSpec, problems=None) -> d
 
     Returns the nominal J (no perturbation), the distribution over held-out members
     (:func:`distribution`), their seed and stream, and the largest spectral radius of the
-    nominal loop linearised along the reference
-    (:func:`lower_bound.largest_linearised_spectral_radius`; above 1, errors grow).
+    nominal loop linearised along the reference (above 1, errors grow):
+    :func:`stability.largest_spectral_radius` on a map with a reference, else
+    :func:`lower_bound.largest_linearised_spectral_radius`.
     """
     # lower_bound brings scipy.optimize: imported here, so that loading a scenario (which
     # parses EnsembleSpec) stays light for the controller node
+    from . import stability  # noqa: PLC0415
     from .lower_bound import largest_linearised_spectral_radius  # noqa: PLC0415
 
     problems = list(problems) if problems is not None else [problem]
@@ -377,8 +441,9 @@ def held_out_report(problem: Problem, K, spec: EnsembleSpec, problems=None) -> d
     report = {"nominal_J": metrics(problem, K)["J"], "seed": spec.seed, "stream": 1}
     report.update(distribution(ev["J"], ev["final_position_error"]))
     gain = as_batch(K, problem.features)[0]
-    report["spectral_radius"] = max(largest_linearised_spectral_radius(pb, gain)
-                                    for pb in problems)
+    radius = (stability.largest_spectral_radius if stability.applies_to(problem)
+              else largest_linearised_spectral_radius)
+    report["spectral_radius"] = max(radius(pb, gain) for pb in problems)
     if len(problems) > 1:
         report["trajectories"] = len(problems)
     return report

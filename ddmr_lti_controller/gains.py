@@ -64,6 +64,8 @@ class Gains:
     ``feedforward`` is the feed-forward mode K was synthesised with
     (:data:`feedforward.FEEDFORWARD_MODES`); a file without the key means the default of
     its features (``none`` for the paper's maps on the absolute pose).
+    ``latency_compensation`` [s] is the prediction K was synthesised with
+    (:class:`rollout.Problem`); a file without the key means 0 (none).
     """
 
     K: np.ndarray
@@ -72,12 +74,14 @@ class Gains:
     robot: RobotParams
     control_period: float
     feedforward: str = "none"
+    latency_compensation: float = 0.0
 
     @classmethod
     def for_scenario(cls, scenario, K) -> "Gains":
         """Return the gain ``K`` with the scenario's features, saturation, robot and period."""
         return cls(np.asarray(K, float), scenario.features, scenario.saturation, scenario.robot,
-                   scenario.control_period, scenario.feedforward_mode)
+                   scenario.control_period, scenario.feedforward_mode,
+                   float(scenario.latency_compensation))
 
     def apply_to(self, scenario):
         """
@@ -90,16 +94,19 @@ class Gains:
                      else {"initial_gain": None})  # a K0 of the scenario's own map
         return scenario.with_changes(features=self.features, saturation=self.saturation,
                                      robot=self.robot, feedforward=self.feedforward,
+                                     latency_compensation=self.latency_compensation,
                                      synthesis=synthesis)
 
     def mismatches(self, features: Features, robot: RobotParams, control_period: float,
-                   feedforward: str | None = None) -> list:
+                   feedforward: str | None = None,
+                   latency_compensation: float | None = None) -> list:
         """
         List what differs from a running controller's read-only settings.
 
         A controller can swap in a new K (and saturation, speed limit) at runtime only
-        for the features, feed-forward, wheel geometry and control period it runs with
-        (``feedforward`` None: not compared).
+        for the features, feed-forward, wheel geometry, control period and latency
+        compensation it runs with (``feedforward``, ``latency_compensation`` None: not
+        compared).
 
         Returns
         -------
@@ -115,7 +122,11 @@ class Gains:
             out.append(f"feedforward {self.feedforward} (running: {feedforward})")
         for name, mine, theirs in (("wheel_radius", robot.wheel_radius, self.robot.wheel_radius),
                                    ("wheel_base", robot.wheel_base, self.robot.wheel_base),
-                                   ("control_period", control_period, self.control_period)):
+                                   ("control_period", control_period, self.control_period),
+                                   ("latency_compensation", latency_compensation,
+                                    self.latency_compensation)):
+            if mine is None:
+                continue
             if not math.isclose(mine, theirs, rel_tol=1e-12, abs_tol=0.0):
                 out.append(f"{name} {theirs} (running: {mine})")
         return out
@@ -130,7 +141,8 @@ class Gains:
                 "wheel_radius": float(self.robot.wheel_radius),
                 "wheel_base": float(self.robot.wheel_base),
                 "max_wheel_speed": float(self.robot.max_wheel_speed),
-                "control_period": float(self.control_period)}
+                "control_period": float(self.control_period),
+                "latency_compensation": float(self.latency_compensation)}
 
 
 def validate_gain_vector(values, features: Features) -> np.ndarray:
@@ -195,8 +207,15 @@ def gains_from_parameters(params: dict, where: str = "gains") -> Gains:
                                  else [params["gain_matrix"]], features)
     except ValueError as exc:
         raise GainsFileError(f"{where}: {exc}") from None
+    compensation = params.get("latency_compensation", 0.0)
+    problem = number_problem(compensation, nonnegative=True)
+    if problem is None and compensation > numbers["control_period"]:
+        problem = f"must be at most control_period ({numbers['control_period']} s)"
+    if problem is not None:
+        raise GainsFileError(f"{where}: latency_compensation {problem}")
     robot = RobotParams(numbers["wheel_radius"], numbers["wheel_base"], numbers["max_wheel_speed"])
-    return Gains(K, features, saturation, robot, numbers["control_period"], feedforward)
+    return Gains(K, features, saturation, robot, numbers["control_period"], feedforward,
+                 float(compensation))
 
 
 #: The key a gains file is written under: every node, every namespace (the file is given to
@@ -255,7 +274,8 @@ def load_gains(path: str, node_name: str = NODE_NAME) -> Gains:
 
 
 def load_compatible_gains(path: str, node_name: str, features: Features, robot: RobotParams,
-                          control_period: float, feedforward: str | None = None) -> Gains:
+                          control_period: float, feedforward: str | None = None,
+                          latency_compensation: float | None = None) -> Gains:
     """
     Load a gains file that a running controller can swap in (see :meth:`Gains.mismatches`).
 
@@ -266,7 +286,8 @@ def load_compatible_gains(path: str, node_name: str, features: Features, robot: 
 
     """
     gains = load_gains(path, node_name)
-    mismatches = gains.mismatches(features, robot, control_period, feedforward)
+    mismatches = gains.mismatches(features, robot, control_period, feedforward,
+                                  latency_compensation)
     if mismatches:
         raise GainsFileError(f"{path}: not applicable without a restart (read-only parameters "
                              f"differ): {'; '.join(mismatches)}")

@@ -72,8 +72,10 @@ def trajectory_cost(states, rows, w, Q, P, e):
 
 
 for _function in (sm.wrap, sm.sinc_half, sm.sinc_half_derivative, sm.arc_step, sm.arc_jacobian,
-                  sm.saturate, sm.wheels_to_twist, sm.wheels_to_twist_by, sm.law_input,
-                  trajectory_cost, *(m.function for m in MAPS.values())):
+                  sm.predict_pose, sm.lag_panels, sm.lag_decay, sm.lag_motor, sm.lag_angle,
+                  sm.lag_step, sm.lag_vjp, sm.encoder_counts, sm.saturate, sm.wheels_to_twist,
+                  sm.wheels_to_twist_by, sm.law_input, trajectory_cost,
+                  *(m.function for m in MAPS.values())):
     register_jitable(_function)
 
 
@@ -98,31 +100,62 @@ def _closed_loop_kernel(feature):
     version = loop_version(feature)  # the map's function may live outside step_model
 
     def closed_loop(K, index, q0, T, nominal, r, base, noisy, noise, delayed, tau, slippy, slip,
-                    rows, u_ff, w, Q, P, h, umax, scale, gradient, store, J, G, states_out,
-                    inputs_out, raw_out):
+                    any_lag, tmc, any_encoder, resolution, phase, comp, rows, law_rows, u_ff, w,
+                    Q, P, h, umax, scale, gradient, store, J, G, states_out, inputs_out, raw_out,
+                    seen_out):
         if len(version) == 0:  # the model's hash, in the cache key
             return
         B, m = K.shape[0], K.shape[2]
         N = rows.shape[0] - 1
-        states = np.empty((N + 1, 3))
-        phis = np.empty((N, m))
-        Ds = np.empty((N, m, 3))
-        Ss = np.empty((N, 4))
-        vw = np.empty((N, 2))
-        arcs = np.empty((N, 3))  # sigma, cos m, sin m
-        before = np.empty((N, 3))  # delayed: the parts of the arc of the previous command
-        vwp = np.empty((N, 2))  # delayed: the twist of the previous command in period k
-        prev = np.zeros(2)  # the previous saturated command [rad/s]
-        e = np.empty((N + 1, 3))
-        for b in range(B):
+        compensated = comp > 0.0
+        for b in numba.prange(B):  # the rollouts are independent: both cores
+            # scratch of this rollout (each thread its own)
+            states = np.empty((N + 1, 3))
+            phis = np.empty((N, m))
+            Ds = np.empty((N, m, 3))
+            Ss = np.empty((N, 4))
+            vw = np.empty((N, 2))
+            arcs = np.empty((N, 3))  # sigma, cos m, sin m
+            before = np.empty((N, 3))  # delayed: the parts of the arc of the previous command
+            vwp = np.empty((N, 2))  # delayed: the twist of the previous command in period k
+            prev = np.zeros(2)  # the previous saturated command [rad/s]
+            us = np.empty((N, 2))  # the saturated commands [rad/s]
+            predicted = np.empty((N, 3))  # compensated: the prediction arc (sigma, cos, sin m)
+            motor = np.empty((N + 1, 2))  # lagged: the wheel speeds at t_k [rad/s]
+            mid_motor = np.empty((N, 2))  # lagged and delayed: the wheel speeds at t_k + tau
+            mid_heading = np.empty(N)  # lagged and delayed: the heading at t_k + tau [rad]
+            odo = np.empty(3)  # quantised: the odometry's pose
+            angle = np.empty(2)  # quantised: the wheel angles [rad]
+            counts = np.empty(2)  # quantised: the encoders' counts
+            e = np.empty((N + 1, 3))
+            tick = 1.0  # quantised: one count [rad]
             tb = tau[b] if delayed else 0.0  # actuation latency [s]
+            lagged = any_lag and tmc[b] > 0.0  # this member's wheels lag ...
+            tm = tmc[b] if lagged else 1.0  # ... with this time constant [s]
+            quantised = any_encoder and resolution[b] > 0.0  # it sees its encoders' odometry
+            prev[0] = prev[1] = 0.0  # no command before the first
             for i in range(3):
                 states[0, i] = q0[b, i]
+                odo[i] = q0[b, i]
+            motor[0, 0] = motor[0, 1] = 0.0  # the robot starts at rest
+            if quantised:
+                tick = 2.0 * np.pi / resolution[b]  # one count [rad]
+                for i in range(2):
+                    angle[i] = phase[b, i] * tick
+                    counts[i] = sm.encoder_counts(angle[i], tick)
             for k in range(N):
-                s0, s1, s2 = states[k, 0], states[k, 1], states[k, 2]
-                if noisy:  # the pose the law sees, s_k = q_k + n_k
+                if quantised:  # the odometry of the encoders, s_k = o_k + n_k
+                    s0, s1, s2 = odo[0], odo[1], odo[2]
+                else:  # the pose the law sees, s_k = q_k + n_k
+                    s0, s1, s2 = states[k, 0], states[k, 1], states[k, 2]
+                if noisy:
                     s0, s1, s2 = s0 + noise[b, k, 0], s1 + noise[b, k, 1], s2 + noise[b, k, 2]
-                feature(s0, s1, s2, rows[k], index, phis[k], Ds[k])
+                if compensated:  # the law at the pose comp ahead, by the command in force
+                    p0, p1, p2, predicted[k, 0], predicted[k, 1], predicted[k, 2] = (
+                        sm.predict_pose(s0, s1, s2, prev[0], prev[1], r, base, comp))
+                    feature(p0, p1, p2, law_rows[k], index, phis[k], Ds[k])
+                else:
+                    feature(s0, s1, s2, rows[k], index, phis[k], Ds[k])
                 z0, z1 = sm.law_input(K[b], phis[k], u_ff[k, 0], u_ff[k, 1])
                 u0, u1, Ss[k, 0], Ss[k, 1], Ss[k, 2], Ss[k, 3] = sm.saturate(z0, z1, umax, scale)
                 f0, f1 = (slip[b, k, 0], slip[b, k, 1]) if slippy else (1.0, 1.0)
@@ -133,7 +166,42 @@ def _closed_loop_kernel(feature):
                     v, omega = sm.wheels_to_twist_by(e0, e1, T[b, 0, 0], T[b, 0, 1], T[b, 1, 0],
                                                      T[b, 1, 1])
                 vw[k, 0], vw[k, 1] = v, omega
-                if delayed:  # the previous command for tau (none before the first), this one after
+                us[k, 0], us[k, 1] = u0, u1
+                if lagged:  # the wheel speeds relax to the command in force (two segments)
+                    x0, x1, x2 = states[k, 0], states[k, 1], states[k, 2]
+                    m0, m1 = motor[k, 0], motor[k, 1]
+                    if delayed:  # towards the previous command for tau
+                        if nominal:
+                            va, wa = sm.wheels_to_twist(f0 * m0, f1 * m1, r, base)
+                            vp, wp = sm.wheels_to_twist(f0 * prev[0], f1 * prev[1], r, base)
+                        else:
+                            va, wa = sm.wheels_to_twist_by(f0 * m0, f1 * m1, T[b, 0, 0],
+                                                           T[b, 0, 1], T[b, 1, 0], T[b, 1, 1])
+                            vp, wp = sm.wheels_to_twist_by(f0 * prev[0], f1 * prev[1],
+                                                           T[b, 0, 0], T[b, 0, 1], T[b, 1, 0],
+                                                           T[b, 1, 1])
+                        x0, x1, x2 = sm.lag_step(x0, x1, x2, va, wa, vp, wp, tm, tb)
+                        decay = sm.lag_decay(tm, tb)
+                        if quantised:
+                            angle[0] += f0 * sm.lag_angle(m0, prev[0], tm, tb, decay)
+                            angle[1] += f1 * sm.lag_angle(m1, prev[1], tm, tb, decay)
+                        m0 = sm.lag_motor(m0, prev[0], decay)
+                        m1 = sm.lag_motor(m1, prev[1], decay)
+                        mid_motor[k, 0], mid_motor[k, 1], mid_heading[k] = m0, m1, x2
+                    if nominal:
+                        va, wa = sm.wheels_to_twist(f0 * m0, f1 * m1, r, base)
+                    else:
+                        va, wa = sm.wheels_to_twist_by(f0 * m0, f1 * m1, T[b, 0, 0], T[b, 0, 1],
+                                                       T[b, 1, 0], T[b, 1, 1])
+                    states[k + 1, 0], states[k + 1, 1], states[k + 1, 2] = sm.lag_step(
+                        x0, x1, x2, va, wa, v, omega, tm, h - tb)
+                    decay = sm.lag_decay(tm, h - tb)
+                    if quantised:
+                        angle[0] += f0 * sm.lag_angle(m0, u0, tm, h - tb, decay)
+                        angle[1] += f1 * sm.lag_angle(m1, u1, tm, h - tb, decay)
+                    motor[k + 1, 0] = sm.lag_motor(m0, u0, decay)
+                    motor[k + 1, 1] = sm.lag_motor(m1, u1, decay)
+                elif delayed:  # the previous command for tau (none before the first)
                     if k == 0:
                         vp, wp = 0.0, 0.0
                     elif slippy:  # the previous command, slipping as the wheels do now
@@ -150,14 +218,33 @@ def _closed_loop_kernel(feature):
                         states[k, 0], states[k, 1], states[k, 2], vp, wp, tb)
                     (states[k + 1, 0], states[k + 1, 1], states[k + 1, 2], arcs[k, 0],
                      arcs[k, 1], arcs[k, 2]) = sm.arc_step(p0, p1, p2, v, omega, h - tb)
+                    if quantised:
+                        angle[0] += f0 * (prev[0] * tb + u0 * (h - tb))
+                        angle[1] += f1 * (prev[1] * tb + u1 * (h - tb))
                 else:
                     (states[k + 1, 0], states[k + 1, 1], states[k + 1, 2], arcs[k, 0],
                      arcs[k, 1], arcs[k, 2]) = sm.arc_step(states[k, 0], states[k, 1],
                                                            states[k, 2], v, omega, h)
+                    if quantised:
+                        angle[0] += e0 * h
+                        angle[1] += e1 * h
+                if quantised:  # the odometry: the counts by the exact arc, the robot's geometry
+                    n_r = sm.encoder_counts(angle[0], tick)
+                    n_l = sm.encoder_counts(angle[1], tick)
+                    d_r, d_l = (n_r - counts[0]) * tick / h, (n_l - counts[1]) * tick / h
+                    if nominal:
+                        ov, ow = sm.wheels_to_twist(d_r, d_l, r, base)
+                    else:
+                        ov, ow = sm.wheels_to_twist_by(d_r, d_l, T[b, 0, 0], T[b, 0, 1],
+                                                       T[b, 1, 0], T[b, 1, 1])
+                    counts[0], counts[1] = n_r, n_l
+                    odo[0], odo[1], odo[2], _, _, _ = sm.arc_step(odo[0], odo[1], odo[2], ov,
+                                                                  ow, h)
                 prev[0], prev[1] = u0, u1
                 if store:
                     inputs_out[b, k, 0], inputs_out[b, k, 1] = u0, u1
                     raw_out[b, k, 0], raw_out[b, k, 1] = z0, z1
+                    seen_out[b, k, 0], seen_out[b, k, 1], seen_out[b, k, 2] = s0, s1, s2
             if store:
                 for k in range(N + 1):
                     for i in range(3):
@@ -168,54 +255,116 @@ def _closed_loop_kernel(feature):
             lam0 = w[N] * Q[0] * e[N, 0] + P[0] * e[N, 0]  # lambda_N = (w_N Q + P) e_N
             lam1 = w[N] * Q[1] * e[N, 1] + P[1] * e[N, 1]
             lam2 = w[N] * Q[2] * e[N, 2] + P[2] * e[N, 2]
+            mu0 = mu1 = 0.0  # lagged: the costate of the wheel speeds (no cost on them)
             for i in range(2):
                 for j in range(m):
                     G[b, i, j] = 0.0
             c0 = c1 = 0.0  # delayed: dJ/du_k through the next period's first arc
+            pc0 = pc1 = 0.0  # compensated: dJ/du_k through the next period's prediction
             hk = h - tb  # the duration of this command's arc within its own period
             for k in range(N - 1, -1, -1):
-                a02, a12, bv0, bv1, bw0, bw1 = sm.arc_jacobian(vw[k, 0], vw[k, 1], hk,
-                                                               arcs[k, 0], arcs[k, 1], arcs[k, 2])
-                # B_k^T lambda_{k+1} in wheel speeds: (d q'/d [v, omega] T)^T lambda
-                pv = bv0 * lam0 + bv1 * lam1
-                pw = bw0 * lam0 + bw1 * lam1 + hk * lam2
-                t0 = pv * T[b, 0, 0] + pw * T[b, 1, 0]
-                t1 = pv * T[b, 0, 1] + pw * T[b, 1, 1]
-                if slippy:  # d u_eff / d u = diag(f_k)
-                    t0 *= slip[b, k, 0]
-                    t1 *= slip[b, k, 1]
-                if delayed:
-                    t0 += c0
-                    t1 += c1
+                f0, f1 = (slip[b, k, 0], slip[b, k, 1]) if slippy else (1.0, 1.0)
+                if lagged:  # back through the segment of this command, then the previous one
+                    if delayed:  # this command's segment starts at t_k + tau
+                        m0, m1 = mid_motor[k, 0], mid_motor[k, 1]
+                    else:
+                        m0, m1 = motor[k, 0], motor[k, 1]
+                    heading = mid_heading[k] if delayed else states[k, 2]
+                    if nominal:
+                        va, wa = sm.wheels_to_twist(f0 * m0, f1 * m1, r, base)
+                    else:
+                        va, wa = sm.wheels_to_twist_by(f0 * m0, f1 * m1, T[b, 0, 0], T[b, 0, 1],
+                                                       T[b, 1, 0], T[b, 1, 1])
+                    a, gv0, gw0, gvu, gwu = sm.lag_vjp(heading, va, wa, vw[k, 0], vw[k, 1], tm,
+                                                       hk, lam0, lam1, lam2)
+                    decay = sm.lag_decay(tm, hk)
+                    t0 = (gvu * T[b, 0, 0] + gwu * T[b, 1, 0]) * f0 + (1.0 - decay) * mu0
+                    t1 = (gvu * T[b, 0, 1] + gwu * T[b, 1, 1]) * f1 + (1.0 - decay) * mu1
+                    mu0 = (gv0 * T[b, 0, 0] + gw0 * T[b, 1, 0]) * f0 + decay * mu0
+                    mu1 = (gv0 * T[b, 0, 1] + gw0 * T[b, 1, 1]) * f1 + decay * mu1
+                    lam2 += a
+                    if delayed:
+                        t0 += c0
+                        t1 += c1
+                        p0, p1 = (us[k - 1, 0], us[k - 1, 1]) if k > 0 else (0.0, 0.0)
+                        if nominal:
+                            va, wa = sm.wheels_to_twist(f0 * motor[k, 0], f1 * motor[k, 1], r,
+                                                        base)
+                            vp, wp = sm.wheels_to_twist(f0 * p0, f1 * p1, r, base)
+                        else:
+                            va, wa = sm.wheels_to_twist_by(f0 * motor[k, 0], f1 * motor[k, 1],
+                                                           T[b, 0, 0], T[b, 0, 1], T[b, 1, 0],
+                                                           T[b, 1, 1])
+                            vp, wp = sm.wheels_to_twist_by(f0 * p0, f1 * p1, T[b, 0, 0],
+                                                           T[b, 0, 1], T[b, 1, 0], T[b, 1, 1])
+                        a, gv0, gw0, gvu, gwu = sm.lag_vjp(states[k, 2], va, wa, vp, wp, tm, tb,
+                                                           lam0, lam1, lam2)
+                        decay = sm.lag_decay(tm, tb)
+                        c0 = (gvu * T[b, 0, 0] + gwu * T[b, 1, 0]) * f0 + (1.0 - decay) * mu0
+                        c1 = (gvu * T[b, 0, 1] + gwu * T[b, 1, 1]) * f1 + (1.0 - decay) * mu1
+                        mu0 = (gv0 * T[b, 0, 0] + gw0 * T[b, 1, 0]) * f0 + decay * mu0
+                        mu1 = (gv0 * T[b, 0, 1] + gw0 * T[b, 1, 1]) * f1 + decay * mu1
+                        lam2 += a
+                    n0 = w[k] * Q[0] * e[k, 0] + lam0
+                    n1 = w[k] * Q[1] * e[k, 1] + lam1
+                    n2 = w[k] * Q[2] * e[k, 2] + lam2
+                else:
+                    a02, a12, bv0, bv1, bw0, bw1 = sm.arc_jacobian(
+                        vw[k, 0], vw[k, 1], hk, arcs[k, 0], arcs[k, 1], arcs[k, 2])
+                    # B_k^T lambda_{k+1} in wheel speeds: (d q'/d [v, omega] T)^T lambda
+                    pv = bv0 * lam0 + bv1 * lam1
+                    pw = bw0 * lam0 + bw1 * lam1 + hk * lam2
+                    t0 = pv * T[b, 0, 0] + pw * T[b, 1, 0]
+                    t1 = pv * T[b, 0, 1] + pw * T[b, 1, 1]
+                    if slippy:  # d u_eff / d u = diag(f_k)
+                        t0 *= f0
+                        t1 *= f1
+                    if delayed:
+                        t0 += c0
+                        t1 += c1
+                    n0 = w[k] * Q[0] * e[k, 0] + lam0  # A_k^T lambda: only row theta mixes
+                    n1 = w[k] * Q[1] * e[k, 1] + lam1
+                    n2 = w[k] * Q[2] * e[k, 2] + lam2 + a02 * lam0 + a12 * lam1
+                    if delayed:  # back through the previous command's arc over tau
+                        m0, m1, m2 = lam0, lam1, lam2 + a02 * lam0 + a12 * lam1  # A_2^T lambda
+                        a02p, a12p, bv0p, bv1p, bw0p, bw1p = sm.arc_jacobian(
+                            vwp[k, 0], vwp[k, 1], tb, before[k, 0], before[k, 1], before[k, 2])
+                        pvp = bv0p * m0 + bv1p * m1
+                        pwp = bw0p * m0 + bw1p * m1 + tb * m2
+                        c0 = pvp * T[b, 0, 0] + pwp * T[b, 1, 0]  # dJ/du_{k-1} through period k
+                        c1 = pvp * T[b, 0, 1] + pwp * T[b, 1, 1]
+                        if slippy:
+                            c0 *= f0
+                            c1 *= f1
+                        n0 = w[k] * Q[0] * e[k, 0] + m0  # (A_2 A_1)^T lambda
+                        n1 = w[k] * Q[1] * e[k, 1] + m1
+                        n2 = w[k] * Q[2] * e[k, 2] + m2 + a02p * m0 + a12p * m1
+                if compensated:
+                    t0 += pc0
+                    t1 += pc1
                 g0 = Ss[k, 0] * t0 + Ss[k, 2] * t1  # g_k = S_k^T B_k^T lambda_{k+1}
                 g1 = Ss[k, 1] * t0 + Ss[k, 3] * t1
-                n0 = w[k] * Q[0] * e[k, 0] + lam0  # A_k^T lambda: only row theta mixes
-                n1 = w[k] * Q[1] * e[k, 1] + lam1
-                n2 = w[k] * Q[2] * e[k, 2] + lam2 + a02 * lam0 + a12 * lam1
-                if delayed:  # back through the previous command's arc over tau
-                    m0, m1, m2 = lam0, lam1, lam2 + a02 * lam0 + a12 * lam1  # A_2^T lambda
-                    a02p, a12p, bv0p, bv1p, bw0p, bw1p = sm.arc_jacobian(
-                        vwp[k, 0], vwp[k, 1], tb, before[k, 0], before[k, 1], before[k, 2])
-                    pvp = bv0p * m0 + bv1p * m1
-                    pwp = bw0p * m0 + bw1p * m1 + tb * m2
-                    c0 = pvp * T[b, 0, 0] + pwp * T[b, 1, 0]  # dJ/du_{k-1} through period k
-                    c1 = pvp * T[b, 0, 1] + pwp * T[b, 1, 1]
-                    if slippy:
-                        c0 *= slip[b, k, 0]
-                        c1 *= slip[b, k, 1]
-                    n0 = w[k] * Q[0] * e[k, 0] + m0  # (A_2 A_1)^T lambda
-                    n1 = w[k] * Q[1] * e[k, 1] + m1
-                    n2 = w[k] * Q[2] * e[k, 2] + m2 + a02p * m0 + a12p * m1
+                d0 = d1 = d2 = 0.0  # D_k^T K^T g_k: dJ/d(the pose the law saw)
                 for j in range(m):
                     G[b, 0, j] += g0 * phis[k, j]  # dJ/dK = sum_k g_k phi_k^T
                     G[b, 1, j] += g1 * phis[k, j]
                     c = K[b, 0, j] * g0 + K[b, 1, j] * g1  # (K^T g_k)_j, then D_k^T
-                    n0 += Ds[k, j, 0] * c
-                    n1 += Ds[k, j, 1] * c
-                    n2 += Ds[k, j, 2] * c
-                lam0, lam1, lam2 = n0, n1, n2
+                    d0 += Ds[k, j, 0] * c
+                    d1 += Ds[k, j, 1] * c
+                    d2 += Ds[k, j, 2] * c
+                if compensated:  # back through the prediction's arc, to s_k and u_{k-1}
+                    p0, p1 = (us[k - 1, 0], us[k - 1, 1]) if k > 0 else (0.0, 0.0)
+                    pv, pw = sm.wheels_to_twist(p0, p1, r, base)
+                    a02, a12, bv0, bv1, bw0, bw1 = sm.arc_jacobian(
+                        pv, pw, comp, predicted[k, 0], predicted[k, 1], predicted[k, 2])
+                    x0 = bv0 * d0 + bv1 * d1
+                    x1 = bw0 * d0 + bw1 * d1 + comp * d2
+                    pc0 = (0.5 * r) * x0 + (r / base) * x1  # T_nominal^T
+                    pc1 = (0.5 * r) * x0 - (r / base) * x1
+                    d2 += a02 * d0 + a12 * d1
+                lam0, lam1, lam2 = n0 + d0, n1 + d1, n2 + d2
 
-    return numba.njit(cache=True, error_model="numpy")(closed_loop)
+    return numba.njit(cache=True, error_model="numpy", parallel=True)(closed_loop)
 
 
 def _open_loop_kernel():
@@ -327,7 +476,8 @@ def run_closed_loop(problem, K, plant=None, gradient: bool = True, store: bool =
 
     ``K`` (2, m) or (B, 2, m), an optional :class:`rollout.Plant`. Returns ``J`` (B,),
     ``dJ/dK`` (B, 2, m) (None without ``gradient``) and, with ``store``, the states
-    (B, N+1, 3), inputs (B, N, 2) and raw inputs (B, N, 2) (else None).
+    (B, N+1, 3), inputs (B, N, 2), raw inputs (B, N, 2) and the poses the law saw
+    (B, N, 3) (else None).
     """
     from .model import SATURATION_MODES  # noqa: PLC0415
     from .rollout import Plant, as_batch, total_noise  # noqa: PLC0415
@@ -358,21 +508,41 @@ def run_closed_loop(problem, K, plant=None, gradient: bool = True, store: bool =
     if slippy and not np.all((slip > 0.0) & (slip <= 1.0)):
         raise ValueError("wheel_slip factors must be in (0, 1] (the effective share of each "
                          "wheel's speed)")
+    lagged = plant.motor_time_constant is not None
+    tmc = (np.broadcast_to(np.asarray(plant.motor_time_constant, float), (B,)) if lagged
+           else np.zeros(1))
+    valid = (tmc == 0.0) | (tmc >= sm.MIN_TIME_CONSTANT)
+    if not valid.all():
+        raise ValueError(f"motor_time_constant must be 0 (no lag) or at least "
+                         f"{sm.MIN_TIME_CONSTANT} s, got {tmc[~valid].tolist()[:5]}")
+    quantised = plant.encoder_resolution is not None
+    resolution = (np.broadcast_to(np.asarray(plant.encoder_resolution, float), (B,))
+                  if quantised else np.zeros(1))
+    if not np.all((resolution >= 0.0) & (resolution == np.round(resolution))):
+        raise ValueError("encoder_resolution must be a whole number of counts per revolution "
+                         "(0: none)")
+    phase = (np.zeros((B, 2)) if plant.encoder_phase is None
+             else np.broadcast_to(np.asarray(plant.encoder_phase, float), (B, 2)))
+    if not np.all((phase >= 0.0) & (phase < 1.0)):
+        raise ValueError("encoder_phase must be in [0, 1) (a share of one count)")
     J = np.empty(B)
     G = np.empty(K.shape) if gradient else np.empty((1, 2, m))
-    shapes = ((B, N + 1, 3), (B, N, 2), (B, N, 2)) if store else ((1, 1, 3), (1, 1, 2), (1, 1, 2))
-    states, inputs, raw = (np.empty(s) for s in shapes)
+    shapes = (((B, N + 1, 3), (B, N, 2), (B, N, 2), (B, N, 3)) if store
+              else ((1, 1, 3), (1, 1, 2), (1, 1, 2), (1, 1, 3)))
+    states, inputs, raw, seen = (np.empty(s) for s in shapes)
     closed_loop_kernel(feats.kind)(
         K, np.asarray(feats.observed_index, dtype=np.int64),
         _array(np.broadcast_to(problem.q0 if plant.q0 is None else plant.q0, (B, 3))),
         _array(T), nominal, float(robot.wheel_radius), float(robot.wheel_base), noisy,
         _array(noise) if noisy else np.zeros((1, 1, 3)), delayed, _array(tau), slippy,
-        _array(slip),
-        _array(problem.reference_rows), _array(problem.u_ff), _array(problem.weights),
+        _array(slip), lagged, _array(tmc), quantised, _array(resolution), _array(phase),
+        float(problem.latency_compensation), _array(problem.reference_rows),
+        _array(problem.law_rows), _array(problem.u_ff), _array(problem.weights),
         _array(problem.Q), _array(problem.P), float(problem.h),
         float(robot.max_wheel_speed), problem.saturation == "scale", gradient, store,
-        J, G, states, inputs, raw)
-    return J, (G if gradient else None), *((states, inputs, raw) if store else (None,) * 3)
+        J, G, states, inputs, raw, seen)
+    return J, (G if gradient else None), *((states, inputs, raw, seen) if store
+                                           else (None,) * 4)
 
 
 def value_and_grad(problem, K, plant=None):

@@ -62,6 +62,10 @@ class Problem:
     saturation : str
     feedforward : str
         Feed-forward mode (:data:`feedforward.FEEDFORWARD_MODES`).
+    latency_compensation : float
+        ``tau_c`` [s] in ``[0, h]``: the law is evaluated at the pose predicted ``tau_c``
+        ahead by the arc of the command in force (:func:`step_model.predict_pose`), against
+        the row ``tau_c`` ahead (:func:`step_model.row_ahead`). 0: none.
 
     """
 
@@ -75,6 +79,7 @@ class Problem:
     features: Features
     saturation: str = "clip"
     feedforward: str = "none"
+    latency_compensation: float = 0.0
     #: Rows ``[x_d, y_d, theta_d, v_r, omega_r]`` at ``t_k``, shape (N+1, 5): the pose
     #: ``q^d(t_k)`` and the twist of the arc from it to ``q^d(t_{k+1})``
     #: (:func:`step_model.arc_twist`; zero at ``t_N``, where the reference ends), the
@@ -83,6 +88,8 @@ class Problem:
     reference_rows: np.ndarray = field(init=False, repr=False, compare=False)
     #: Feed-forward wheel speeds ``u_ff,k`` [rad/s], shape (N, 2); derived, as above.
     u_ff: np.ndarray = field(init=False, repr=False, compare=False)
+    #: The rows the law compares with, ``latency_compensation`` ahead (N+1, 5); derived.
+    law_rows: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         ref = np.asarray(self.reference, dtype=float)
@@ -93,6 +100,14 @@ class Problem:
                                        *(float(x) for x in ref[k + 1]), self.h)
         object.__setattr__(self, "reference_rows", rows)
         object.__setattr__(self, "u_ff", feedforward(self.feedforward, rows, self.robot))
+        tau = float(self.latency_compensation)
+        if not 0.0 <= tau <= self.h:
+            raise ValueError(f"latency_compensation must be in [0, h = {self.h}] s, got {tau}")
+        ahead = rows.copy()
+        if tau > 0.0:
+            for k in range(rows.shape[0]):
+                sm.row_ahead(rows[k], tau, ahead[k])
+        object.__setattr__(self, "law_rows", ahead)
 
     @property
     def n_steps(self) -> int:
@@ -112,7 +127,8 @@ class Problem:
                    reference=scenario.reference(), weights=trapezoid_weights(n, h),
                    Q=np.asarray(scenario.Q, float), P=np.asarray(scenario.P, float),
                    features=scenario.features, saturation=scenario.saturation,
-                   feedforward=scenario.feedforward_mode)
+                   feedforward=scenario.feedforward_mode,
+                   latency_compensation=scenario.latency_compensation)
 
 
 def trapezoid_weights(n_steps: int, h: float) -> np.ndarray:
@@ -137,6 +153,8 @@ class Rollout:
         ``u_ff,k + K phi(q_k, r_k)`` before saturation.
     J : ndarray (B,)
         The cost (12) of each rollout, as the loop computed it.
+    observed : ndarray (B, N, 3) or None
+        The pose the law saw at each step (``q_k + n_k``, or the encoders' odometry).
 
     """
 
@@ -144,6 +162,7 @@ class Rollout:
     inputs: np.ndarray
     raw_inputs: np.ndarray
     J: np.ndarray
+    observed: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -171,6 +190,23 @@ class Plant:
     wheel_slip : ndarray (B, N, 2) or None
         Factors in ``(0, 1]`` of each rollout, step and wheel: over period k each wheel
         turns at ``f_k,i`` times its commanded speed (slip). None: no slip.
+    motor_time_constant : ndarray (B,) or None
+        ``T_m`` [s] of each rollout's first-order wheel-speed lag, ``T_m m' = u - m``
+        (:func:`step_model.lag_step`, the robot starts at rest); 0 or None: the wheels
+        take each command at once.
+    encoder_resolution : ndarray (B,) or None
+        Counts per wheel revolution N of each rollout: the law sees the odometry of the
+        wheels' rotation floored to whole counts of ``2 pi / N`` (exact arc per period),
+        not the true pose. The encoders count the rotation that moves the robot (slip
+        included) and the odometry uses the robot's own geometry, so its one error is the
+        quantisation: an odometry that drifts by a wrong geometry or by slip is an error
+        no feedback on it can see. 0 or None: it sees the true pose.
+    encoder_phase : ndarray (B, 2) or None
+        Initial wheel angles in counts, in ``[0, 1)`` (None: 0).
+
+    The gradient treats the odometry's error ``o_k - q_k`` of the encoders as a fixed
+    realisation, as it does the noise: the floor has derivative 0 almost everywhere, which
+    would hide the feedback from the gradient.
 
     """
 
@@ -179,13 +215,15 @@ class Plant:
     measurement_noise: np.ndarray | None = None
     actuation_latency: np.ndarray | None = None
     wheel_slip: np.ndarray | None = None
+    motor_time_constant: np.ndarray | None = None
+    encoder_resolution: np.ndarray | None = None
+    encoder_phase: np.ndarray | None = None
 
     @property
     def size(self) -> int | None:
         """B when any field is set (they must agree), None for the nominal plant."""
-        sizes = {np.shape(a)[0] for a in (self.q0, self.wheel_to_twist, self.measurement_noise,
-                                          self.actuation_latency, self.wheel_slip)
-                 if a is not None}
+        sizes = {np.shape(getattr(self, f.name))[0] for f in dataclasses.fields(self)
+                 if getattr(self, f.name) is not None}
         if len(sizes) > 1:
             raise ValueError(f"plant fields disagree on the batch size: {sorted(sizes)}")
         return sizes.pop() if sizes else None
@@ -245,8 +283,9 @@ def simulate(problem: Problem, K, measurement_noise=None, plant: Plant | None = 
     if measurement_noise is not None:
         plant = dataclasses.replace(
             plant, measurement_noise=total_noise(measurement_noise, plant, B, problem.n_steps))
-    J, _, states, inputs, raw = run_closed_loop(problem, K, plant, gradient=False, store=True)
-    return Rollout(states, inputs, raw, J)
+    J, _, states, inputs, raw, seen = run_closed_loop(problem, K, plant, gradient=False,
+                                                      store=True)
+    return Rollout(states, inputs, raw, J, seen)
 
 
 def closed_loop_step(problem: Problem, K, k: int, q, wheel_to_twist=None) -> tuple:

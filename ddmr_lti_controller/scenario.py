@@ -53,7 +53,8 @@ _SYNTHESIS_RULES = {"n_starts": {"integer": True, "low": 1},
                     "seed": {"integer": True, "low": 0}, "gain_bound": {"positive": True},
                     "max_iterations": {"integer": True, "low": 1},
                     "tolerance": {"nonnegative": True}, "step": {"positive": True},
-                    "init_scale": {"positive": True}, "R": {"nonnegative": True}}
+                    "init_scale": {"positive": True}, "R": {"nonnegative": True},
+                    "spectral_radius_max": {"positive": True}}
 
 
 def check_horizon(duration, control_period) -> int:
@@ -116,6 +117,12 @@ class SynthesisConfig:
     warm_start : ndarray or None
         The K of a related scenario (``synthesis.warm_start``: a gains file for the same
         feature map), one more start of ``lbfgs`` (:mod:`ddmr_lti_controller.starts`).
+    spectral_radius_max : float or None
+        ``lbfgs`` on a map that uses a reference: the largest spectral radius of the
+        nominal loop linearised along the reference that the synthesis keeps
+        (:class:`stability.MarginPenalty`; None: no margin). A scenario file gives
+        :data:`constants.SPECTRAL_RADIUS_MAX` to a synthesis over an ensemble (the
+        default one included) and none to the nominal synthesis unless it says so.
 
     """
 
@@ -131,6 +138,7 @@ class SynthesisConfig:
     R: float = 0.0
     ensemble: EnsembleSpec | None = None
     warm_start: np.ndarray | None = None
+    spectral_radius_max: float | None = None
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -166,6 +174,9 @@ class Scenario:
     feedforward: str | None = None
     source: str | None = None
     document: dict | None = field(default=None, repr=False, compare=False)
+    #: ``feedback.latency_compensation`` [s] in ``[0, control_period]``
+    #: (:class:`rollout.Problem`); 0: none.
+    latency_compensation: float = 0.0
 
     def __post_init__(self):
         """
@@ -192,6 +203,10 @@ class Scenario:
         if self.feedforward is not None and self.feedforward not in FEEDFORWARD_MODES:
             _fail("feedback.feedforward", f"expected one of {', '.join(FEEDFORWARD_MODES)}, "
                                           f"got {self.feedforward!r}")
+        if not 0.0 <= self.latency_compensation <= self.control_period:
+            _fail("feedback.latency_compensation",
+                  f"must be within [0, control_period = {self.control_period}] s, got "
+                  f"{self.latency_compensation}")
         latency = getattr(self.synthesis.ensemble, "actuation_latency", None)
         if latency is not None and latency[1] > self.control_period:
             _fail("synthesis.ensemble.actuation_latency",

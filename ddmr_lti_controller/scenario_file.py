@@ -20,6 +20,8 @@ from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .feedforward import FEEDFORWARD_MODES
 from .model import ROBOT_RANGES, SATURATION_MODES, RobotParams
 from .scenario import METHODS, Scenario, ScenarioError, SynthesisConfig, _fail, check_horizon
+from .constants import SPECTRAL_RADIUS_MAX
+from .step_model import MIN_TIME_CONSTANT
 from .trajectory import (TRAJECTORY_TYPES, Circle, FigureEight, Line, Point, Samples, Trajectory,
                          load_samples_csv)
 from .validation import MAX_MAGNITUDE, number, yaml_error_summary
@@ -149,7 +151,8 @@ def parse_weights(node, path="weights"):
 
 
 def parse_feedback(node, path="feedback"):
-    node = _mapping(node, path, ("features", "saturation", "observed", "feedforward"))
+    node = _mapping(node, path, ("features", "saturation", "observed", "feedforward",
+                                 "latency_compensation"))
     kind = _choice(node.get("features", "pose"), f"{path}.features", FEATURE_KINDS)
     saturation = _choice(node.get("saturation", "clip"), f"{path}.saturation", SATURATION_MODES)
     feedforward = None
@@ -160,14 +163,23 @@ def parse_feedback(node, path="feedback"):
     except ValueError as exc:  # "observed[1]: reason" -> "feedback.observed[1]: reason"
         where, _, reason = str(exc).partition(": ")
         _fail(f"{path}.{where}", reason)
-    return features, saturation, feedforward
+    compensation = _number(node.get("latency_compensation", 0.0),
+                           f"{path}.latency_compensation", nonnegative=True)
+    return features, saturation, feedforward, compensation
 
 
 def parse_synthesis(node, path="synthesis", n_features=3,
-                    features: Features | None = None, base_dir: str = ".") -> SynthesisConfig:
+                    features: Features | None = None, base_dir: str = ".",
+                    control_period: float | None = None) -> SynthesisConfig:
+    """
+    Validate a ``synthesis`` block (:class:`scenario.SynthesisConfig`).
+
+    Without ``ensemble``, ``lbfgs`` with a ``control_period`` is synthesised over
+    :func:`ensemble.default_ensemble`; ``ensemble: none`` (or null) is the nominal robot.
+    """
     node = _mapping(node, path, ("method", "n_starts", "seed", "gain_bound", "max_iterations",
                                  "tolerance", "step", "initial_gain", "init_scale", "R",
-                                 "ensemble", "warm_start"))
+                                 "ensemble", "warm_start", "spectral_radius_max"))
     d = SynthesisConfig()
     kw = {"method": _choice(node.get("method", d.method), f"{path}.method", METHODS)}
     if node.get("n_starts") is not None:
@@ -190,10 +202,22 @@ def parse_synthesis(node, path="synthesis", n_features=3,
     if node.get("initial_gain") is not None:
         kw["initial_gain"] = parse_gain_matrix(node["initial_gain"], f"{path}.initial_gain",
                                                n_features)  # the box: Scenario.__post_init__
-    if node.get("ensemble") is not None:
+    block = node.get("ensemble", "default")
+    if block == "default":
+        if kw["method"] == "lbfgs" and control_period is not None:
+            from .ensemble import default_ensemble  # noqa: PLC0415
+            kw["ensemble"] = default_ensemble(control_period)
+    elif block is not None and block != "none":
         if kw["method"] != "lbfgs":  # before the block is parsed (SynthesisConfig checks too)
             _fail(f"{path}.ensemble", f"needs method lbfgs, got {kw['method']!r}")
-        kw["ensemble"] = parse_ensemble(node["ensemble"], f"{path}.ensemble", base_dir)
+        kw["ensemble"] = parse_ensemble(block, f"{path}.ensemble", base_dir)
+    if "spectral_radius_max" in node:  # none (or null): no margin
+        value = node["spectral_radius_max"]
+        kw["spectral_radius_max"] = (None if value is None or value == "none" else
+                                     _number(value, f"{path}.spectral_radius_max",
+                                             positive=True))
+    elif kw.get("ensemble") is not None:  # the robust synthesis keeps the margin
+        kw["spectral_radius_max"] = SPECTRAL_RADIUS_MAX
     if node.get("warm_start") is not None:
         kw["warm_start"] = _warm_start(node["warm_start"], f"{path}.warm_start", features,
                                        base_dir)
@@ -229,8 +253,9 @@ def parse_ensemble(node, path="synthesis.ensemble", base_dir=".") -> EnsembleSpe
     from .ensemble import MAX_MEMBERS, OBJECTIVES, EnsembleSpec
     node = _mapping(node, path, ("members", "seed", "include_nominal", "initial_poses",
                                  "wheel_radius_scale", "wheel_base_scale", "odometry_noise",
-                                 "actuation_latency", "wheel_slip", "objective", "alpha",
-                                 "held_out", "trajectories"))
+                                 "actuation_latency", "wheel_slip", "motor_time_constant",
+                                 "encoder_resolution", "objective", "alpha", "held_out",
+                                 "trajectories"))
     d = EnsembleSpec()
     kw = {"members": _number(node.get("members", d.members), f"{path}.members", integer=True,
                              low=1, high=MAX_MEMBERS),
@@ -285,6 +310,22 @@ def parse_ensemble(node, path="synthesis.ensemble", base_dir=".") -> EnsembleSpe
             _fail(f"{path}.wheel_slip", f"expected [low, high] with 0 <= low <= high < 1, got "
                                         f"{node['wheel_slip']!r}")
         kw["wheel_slip"] = (float(lo), float(hi))
+    if node.get("motor_time_constant") is not None:
+        lo, hi = _vector(node["motor_time_constant"], f"{path}.motor_time_constant", 2,
+                         nonnegative=True)
+        if not MIN_TIME_CONSTANT <= lo <= hi:
+            _fail(f"{path}.motor_time_constant", f"expected [low, high] [s] with "
+                                                 f"{MIN_TIME_CONSTANT} <= low <= high, got "
+                                                 f"{node['motor_time_constant']!r}")
+        kw["motor_time_constant"] = (float(lo), float(hi))
+    if node.get("encoder_resolution") is not None:
+        lo, hi = _vector(node["encoder_resolution"], f"{path}.encoder_resolution", 2,
+                         integer=True, low=1, high=10**9)
+        if lo > hi:
+            _fail(f"{path}.encoder_resolution", f"expected [low, high] counts per revolution "
+                                                f"with low <= high, got "
+                                                f"{node['encoder_resolution']!r}")
+        kw["encoder_resolution"] = (int(lo), int(hi))
     if node.get("trajectories") is not None:
         items = node["trajectories"]
         if not isinstance(items, list) or not items:
@@ -328,13 +369,13 @@ def parse_scenario(doc, source: str | None = None) -> Scenario:
     h = _number(doc["control_period"], "control_period", positive=True)
     check_horizon(duration, h)  # before anything else is read (Scenario checks it again)
     P, Q = parse_weights(doc["weights"])
-    features, saturation, feedforward = parse_feedback(doc.get("feedback", {}))
+    features, saturation, feedforward, compensation = parse_feedback(doc.get("feedback", {}))
     synthesis = parse_synthesis(doc.get("synthesis", {}), n_features=features.dim,
-                                features=features,
-                                base_dir=base_dir)
+                                features=features, base_dir=base_dir, control_period=h)
     return Scenario(robot=robot, trajectory=trajectory, initial_pose=q0, duration=duration,
                     control_period=h, P=P, Q=Q, features=features, saturation=saturation,
-                    synthesis=synthesis, source=source, document=doc, feedforward=feedforward)
+                    synthesis=synthesis, source=source, document=doc, feedforward=feedforward,
+                    latency_compensation=compensation)
 
 
 def load_scenario(path: str) -> Scenario:

@@ -131,6 +131,139 @@ def arc_jacobian(v, omega, h, sigma, cm, sm):
     return -dy, dx, hs * cm, hs * sm, dchord * cm - (0.5 * h) * dy, dchord * sm + (0.5 * h) * dx
 
 
+#: Nodes and weights of the 5-point Gauss-Legendre rule on [-1, 1] (exact for degree 9).
+GAUSS_NODES = (-0.9061798459386640, -0.5384693101056831, 0.0, 0.5384693101056831,
+               0.9061798459386640)
+GAUSS_WEIGHTS = (0.2369268850561891, 0.4786286704993665, 0.5688888888888889,
+                 0.4786286704993665, 0.2369268850561891)
+#: Shortest wheel-speed time constant T_m [s] of the lag model (:func:`lag_step`).
+MIN_TIME_CONSTANT = 0.005
+#: A lag segment is integrated in panels no longer than this many time constants ...
+LAG_PANEL_TIME_CONSTANTS = 1.5
+#: ... and no longer than this [s]; over the e-puck's speeds (|v| <= 0.13 m/s,
+#: |omega| <= 5 rad/s) and T_m >= 5 ms the pose is then within 1e-9 m of the exact one.
+LAG_PANEL_MAX = 0.1
+
+
+def lag_panels(tm, dt):
+    """Panels of one lag segment of ``dt`` [s] with time constant ``tm`` [s] (at least 1)."""
+    panel = min(LAG_PANEL_TIME_CONSTANTS * tm, LAG_PANEL_MAX)
+    return max(1, int(math.ceil(dt / panel - 1e-9)))
+
+
+def lag_decay(tm, dt):
+    """``E = exp(-dt / T_m)``: the share of the initial wheel speed left after ``dt``."""
+    return math.exp(-dt / tm)
+
+
+def lag_motor(m0, target, decay):
+    """Wheel speed [rad/s] after a segment of first-order lag: ``u + (m_0 - u) E``."""
+    return target + (m0 - target) * decay
+
+
+def lag_angle(m0, target, tm, dt, decay):
+    """Wheel angle turned [rad] over the segment: ``u dt + (m_0 - u) T_m (1 - E)``."""
+    return target * dt + (m0 - target) * (tm * (1.0 - decay))
+
+
+def lag_step(x, y, theta, v0, w0, vu, wu, tm, dt):
+    r"""
+    Pose after ``dt`` [s] while the twist relaxes from ``(v0, w0)`` to ``(vu, wu)``.
+
+    A first-order wheel-speed lag ``T_m m' = u - m`` with ``u`` held gives, by the
+    linearity of (1), the twist ``v(t) = v_u + (v_0 - v_u) E(t)``, ``omega(t)`` alike,
+    ``E(t) = exp(-t / T_m)``. The heading is exact,
+    ``Theta(t) = omega_u t + (omega_0 - omega_u) T_m (1 - E(t))``, and in the frame of the
+    start
+
+    .. math::
+
+        C = \int_0^{dt} v \cos\Theta\, dt, \quad S = \int_0^{dt} v \sin\Theta\, dt,
+        \quad [x', y'] = [x, y] + R(\theta) [C, S], \quad \theta' = \theta + \Theta(dt),
+
+    by 5-point Gauss-Legendre on :func:`lag_panels` panels (within 1e-9 m). As
+    ``T_m -> 0`` it tends to :func:`arc_step`.
+    """
+    n = lag_panels(tm, dt)
+    width = dt / n
+    C = 0.0
+    S = 0.0
+    for j in range(n):
+        for i in range(5):
+            t = width * (j + 0.5 + 0.5 * GAUSS_NODES[i])
+            decay = math.exp(-t / tm)
+            v = vu + (v0 - vu) * decay
+            turn = wu * t + (w0 - wu) * (tm * (1.0 - decay))
+            weight = 0.5 * width * GAUSS_WEIGHTS[i]
+            C += weight * v * math.cos(turn)
+            S += weight * v * math.sin(turn)
+    turn = wu * dt + (w0 - wu) * (tm * (1.0 - math.exp(-dt / tm)))
+    c = math.cos(theta)
+    s = math.sin(theta)
+    return x + c * C - s * S, y + s * C + c * S, theta + turn
+
+
+def lag_vjp(theta, v0, w0, vu, wu, tm, dt, l0, l1, l2):
+    r"""
+    Pull the costate ``lambda = (l0, l1, l2)`` of :func:`lag_step`'s pose back (exact).
+
+    With ``Lambda_C = [cos th, sin th] . l``, ``Lambda_S = [-sin th, cos th] . l``,
+    ``G_0(t) = T_m (1 - E)`` and ``G_u(t) = t - G_0(t)`` (``dTheta/domega_0`` and
+    ``dTheta/domega_u``), by the same quadrature as the step:
+
+    ``dJ/dv_0 = int E (Lambda_C cos Theta + Lambda_S sin Theta)``, ``dJ/dv_u`` with
+    ``1 - E``, ``dJ/domega_0 = int v (Lambda_S cos Theta - Lambda_C sin Theta) G_0 +
+    l2 G_0(dt)``, ``dJ/domega_u`` with ``G_u``.
+
+    Returns
+    -------
+    a : float
+        ``(dq'/dtheta)^T lambda - l2 = -S_y l0 + S_x l1`` with ``S = R(theta) [C, S]``.
+    gv0, gw0, gvu, gwu : float
+        ``dJ/dv_0``, ``dJ/domega_0``, ``dJ/dv_u``, ``dJ/domega_u``.
+
+    """
+    c = math.cos(theta)
+    s = math.sin(theta)
+    lc = c * l0 + s * l1
+    ls = -s * l0 + c * l1
+    n = lag_panels(tm, dt)
+    width = dt / n
+    C = 0.0
+    S = 0.0
+    gv0 = 0.0
+    gw0 = 0.0
+    gvu = 0.0
+    gwu = 0.0
+    for j in range(n):
+        for i in range(5):
+            t = width * (j + 0.5 + 0.5 * GAUSS_NODES[i])
+            decay = math.exp(-t / tm)
+            v = vu + (v0 - vu) * decay
+            g0 = tm * (1.0 - decay)
+            turn = wu * t + (w0 - wu) * g0
+            weight = 0.5 * width * GAUSS_WEIGHTS[i]
+            ct = math.cos(turn)
+            st = math.sin(turn)
+            C += weight * v * ct
+            S += weight * v * st
+            along = weight * (lc * ct + ls * st)
+            gv0 += along * decay
+            gvu += along * (1.0 - decay)
+            across = weight * v * (ls * ct - lc * st)
+            gw0 += across * g0
+            gwu += across * (t - g0)
+    g0 = tm * (1.0 - math.exp(-dt / tm))
+    gw0 += l2 * g0
+    gwu += l2 * (dt - g0)
+    return -(s * C + c * S) * l0 + (c * C - s * S) * l1, gv0, gw0, gvu, gwu
+
+
+def encoder_counts(angle, step):
+    """Whole encoder counts of a wheel angle [rad] with ``step = 2 pi / N`` [rad]: floor."""
+    return float(math.floor(angle / step))
+
+
 def saturate(z0, z1, umax, scale):
     """
     Apply the wheel-speed constraint (2), ``|u_R|, |u_L| <= u_max``; give its Jacobian.
@@ -205,6 +338,29 @@ def arc_twist(x0, y0, theta0, x1, y1, theta1, h):
     if not abs(sigma) > MIN_SIGMA:
         return 0.0, omega
     return along / (h * sigma), omega
+
+
+def predict_pose(s0, s1, s2, u0, u1, r, base, tau):
+    r"""
+    Latency compensation: the pose ``tau`` [s] ahead under the command in force ``u``.
+
+    The controller knows only the nominal robot: ``[v, omega]`` of ``u`` by (1), then the
+    exact arc (:func:`arc_step`) from the measured pose ``s``. Returns the pose and the
+    arc's parts (for :func:`arc_jacobian` with ``h = tau``).
+    """
+    v, omega = wheels_to_twist(u0, u1, r, base)
+    return arc_step(s0, s1, s2, v, omega, tau)
+
+
+def row_ahead(row, tau, out):
+    """
+    Write the reference row ``tau`` [s] after ``row`` into ``out`` (5,).
+
+    The pose moves along the row's own arc (its twist ``v_r, omega_r`` for ``tau``), the
+    twist is kept: the row the latency-compensated law compares the predicted pose with.
+    """
+    x, y, theta, *_ = arc_step(row[0], row[1], row[2], row[3], row[4], tau)
+    out[0], out[1], out[2], out[3], out[4] = x, y, theta, row[3], row[4]
 
 
 # ----------------------------------------------------------------------------- feature maps

@@ -34,6 +34,7 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
+from . import stability
 from .kernel import value_and_grad
 from .ensemble import EnsembleObjective, held_out_report, member_problems
 from .gains import Gains, write_gains
@@ -110,7 +111,7 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
                     gain_bound: float = 50.0, max_iterations: int = 300,
                     tolerance: float | None = None, init_scale: float = 2.0,
                     polish: bool = False, progress=None, extra_starts=(),
-                    objective=None, prune_after: int = PRUNE_AFTER,
+                    objective=None, recorded=None, prune_after: int = PRUNE_AFTER,
                     prune_ratio: float = PRUNE_RATIO,
                     merge_tol: float = MERGE_TOL) -> SynthesisResult:
     """
@@ -120,7 +121,9 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
     of these, uniform random gains), clipped into the box; all share one batched rollout
     per evaluation. With ``polish=True`` the best start is then polished by SciPy's
     L-BFGS-B in the same box. ``objective`` (``K (B, 2, m) -> (f (B,), df/dK)``) replaces
-    the nominal J, e.g. :class:`ensemble.EnsembleObjective`. ``prune_after`` and
+    the nominal J, e.g. :class:`ensemble.EnsembleObjective`; ``recorded`` (same signature,
+    default ``objective``) is what the starts' initial J are recorded in (the objective
+    without a penalty). ``prune_after`` and
     ``prune_ratio`` are those of :func:`optim.batched_projected_lbfgs`.
     """
     t0 = time.perf_counter()
@@ -137,7 +140,8 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
         J, G = evaluate(X.reshape((-1,) + shape))
         return J, G.reshape(X.shape[0], n)
 
-    J0, _ = fun(X0[:1 + len(extra_starts)])  # K0 and the principled starts, for the record
+    record = recorded or evaluate
+    J0, _ = record(X0[:1 + len(extra_starts)].reshape((-1,) + shape))  # for the record
     try:
         opt = batched_projected_lbfgs(fun, X0, gain_bound, max_iterations=max_iterations,
                                       gtol=gtol, progress=progress, prune_after=prune_after,
@@ -228,6 +232,61 @@ def start_box(scenario, starts) -> tuple[float, list]:
     return bound, [label for label, K in starts if np.max(np.abs(K)) > bound]
 
 
+#: Starts of the second search that keeps the stability margin (:func:`_keep_margin`).
+MARGIN_STARTS = 16
+
+
+def _keep_margin(problem: Problem, result, ensemble, rho_max, gain_bound, max_it, tolerance,
+                 progress):
+    """
+    Keep the spectral radius of the nominal loop at or below ``rho_max`` (a continuation).
+
+    The search runs first without the margin; only when its K is above ``rho_max`` is it
+    searched again from there (and :data:`MARGIN_STARTS` log-normal perturbations of it)
+    with :class:`stability.MarginPenalty` added: a penalty from the start would face the
+    principled starts far outside the margin with a term that dwarfs J. J is then the
+    objective without the penalty; the first result stays when no K inside was found.
+    """
+    if rho_max is None or not stability.applies_to(problem):
+        return result
+    if stability.largest_spectral_radius(problem, result.K) <= rho_max:
+        return result
+    plain = ensemble or (lambda K: value_and_grad(problem, K))
+    margin = stability.MarginPenalty(problem, plain, rho_max)
+    kept = lbfgs_synthesis(problem, result.K, n_starts=MARGIN_STARTS, seed=1,
+                           gain_bound=gain_bound, max_iterations=max_it, tolerance=tolerance,
+                           progress=progress, extra_starts=[result.K], objective=margin,
+                           recorded=plain)
+    if stability.largest_spectral_radius(problem, kept.K) > rho_max:
+        result.message += "; the search that keeps the stability margin found no K inside it"
+        return result
+    J = float(plain(np.asarray(kept.K)[None])[0][0]) if ensemble is not None else \
+        float(simulate(problem, kept.K).J[0])
+    before = stability.largest_spectral_radius(problem, result.K)
+    result.message += (f"; spectral radius {before:.4g} > {rho_max}: searched again with the "
+                       f"margin (J {result.J:.6g} -> {J:.6g})")
+    result.K, result.J = np.asarray(kept.K), J
+    result.rollouts += kept.rollouts
+    result.wall_s += kept.wall_s
+    result.iterations += kept.iterations
+    return result
+
+
+def margin_report(problem: Problem, K, bound: float | None) -> dict:
+    """
+    Return the stability margin of ``K`` as a report.
+
+    ``spectral_radius``, ``spectral_radius_max`` and ``spectral_radius_exceeded``
+    (:mod:`stability`; the radius is None on a map without a reference).
+    """
+    if not stability.applies_to(problem):
+        return {"spectral_radius": None, "spectral_radius_max": bound,
+                "spectral_radius_exceeded": False}
+    rho = stability.largest_spectral_radius(problem, K)
+    return {"spectral_radius": rho, "spectral_radius_max": bound,
+            "spectral_radius_exceeded": bool(bound is not None and rho > bound)}
+
+
 def synthesize(scenario, method: str | None = None, *, progress=None, starts=None,
                n_starts: int | None = None, seed: int | None = None,
                max_iterations: int | None = None, step: float | None = None
@@ -268,20 +327,22 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
                     "above_kanayama": False, "no_start_improved": False}
     if method == "lbfgs":
         problems = None if cfg.ensemble is None else member_problems(scenario, problem)
-        objective = (None if cfg.ensemble is None
-                     else EnsembleObjective(problem, cfg.ensemble, problems=problems))
+        ensemble = (None if cfg.ensemble is None
+                    else EnsembleObjective(problem, cfg.ensemble, problems=problems))
         extra = principled_starts(scenario, problem=problem) if starts is None else list(starts)
         bound, clipped = start_box(scenario, extra)
         if n_starts is None:
             n_starts = cfg.n_starts
         if n_starts is None:  # the default search
-            n_starts = default_starts(1 if objective is None else objective.members.count)
+            n_starts = default_starts(1 if ensemble is None else ensemble.members.count)
         result = lbfgs_synthesis(problem, K0, n_starts=n_starts,
                                  seed=cfg.seed if seed is None else seed,
                                  gain_bound=bound, max_iterations=max_it,
                                  tolerance=cfg.tolerance, init_scale=cfg.init_scale,
                                  progress=progress, extra_starts=[K for _, K in extra],
-                                 objective=objective)
+                                 objective=ensemble)
+        result = _keep_margin(problem, result, ensemble, cfg.spectral_radius_max, bound,
+                              max_it, cfg.tolerance, progress)
         labels = ["initial_gain"] + [label for label, _ in extra]
         result.start_labels = labels
         report.update(result.report, gain_bound=bound,
@@ -296,7 +357,7 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
             if clipped:
                 result.message += (f"; starts clipped to synthesis.gain_bound = {bound:.6g}: "
                                    + ", ".join(clipped))
-            J_kan = (None if objective is not None
+            J_kan = (None if ensemble is not None
                      else _kanayama_comparison(scenario, problem, extra))
             if J_kan is not None:  # (the ensemble's J is another quantity)
                 report.update(kanayama_twist_J=J_kan, above_kanayama=bool(result.J > J_kan))
@@ -305,13 +366,13 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
                     result.message += (f"; WARNING: J is above it by {result.J / J_kan - 1:.2%} "
                                        "(with feedforward twist or arc the synthesis cannot end "
                                        "above it)")
-        if objective is not None:
+        if ensemble is not None:
             spec = cfg.ensemble
             result.ensemble = {"objective": spec.objective, "alpha": spec.alpha,
-                               "members": objective.members.count, "seed": spec.seed,
+                               "members": ensemble.members.count, "seed": spec.seed,
                                "objective_value": result.J,
                                "held_out": held_out_report(problem, result.K, spec, problems)}
-            result.message += (f"; ensemble of {objective.members.count} members, "
+            result.message += (f"; ensemble of {ensemble.members.count} members, "
                                f"{spec.objective} J = {result.J:.6g}")
     elif method in ("paper_gd", "paper_vectorized"):
         step = step or cfg.step or default_step(method, problem.robot)
@@ -324,6 +385,13 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
         raise ValueError(f"unknown synthesis method {method!r}")
     if not np.all(np.isfinite(result.K)) or not np.isfinite(result.J):
         raise SynthesisError(f"{method}: non-finite result")
+    report.update(margin_report(problem, result.K, cfg.spectral_radius_max))
+    if report["spectral_radius"] is not None:
+        result.message += f"; spectral radius {report['spectral_radius']:.4g}"
+        if report["spectral_radius_exceeded"]:
+            result.message += (f"; WARNING: above spectral_radius_max = "
+                               f"{cfg.spectral_radius_max} (the margin could not be kept: "
+                               "errors along the reference decay slower than asked, or grow)")
     result.report, result.problem = report, problem
     return result
 
@@ -355,14 +423,23 @@ def run_synthesis(scenario, gains_path: str | None = None, method: str | None = 
     if not all(np.isfinite([summary["J"], summary["E"]])):
         raise SynthesisError("synthesis produced a gain whose cost is not finite")
     if gains_path:
-        header = (f"ddmr_lti_controller gains: method {result.method}, J = {summary['J']:.6g}, "
-                  f"E = {summary['E']:.6g} m s\nscenario: {scenario.source or '-'}")
+        header = (f"ddmr_lti_controller gains: method {result.method}, nominal J = "
+                  f"{summary['J']:.6g}, E = {summary['E']:.6g} m s\nscenario: "
+                  f"{scenario.source or '-'}")
         if result.ensemble is not None:
             ens, held = result.ensemble, result.ensemble["held_out"]
             header += (f"\nensemble: {ens['objective']} J = {ens['objective_value']:.6g} over "
                        f"{ens['members']} members; held-out {held['members']}: mean "
                        f"{held['mean_J']:.6g}, p95 {held['p95_J']:.6g}, worst "
-                       f"{held['worst_J']:.6g}, spectral radius {held['spectral_radius']:.3g}")
+                       f"{held['worst_J']:.6g}, {held['divergences']} diverged")
+        else:
+            header += "\nnominal synthesis (synthesis.ensemble: none): no held-out robots"
+        if summary.get("spectral_radius") is not None:
+            header += (f"\nspectral radius of the nominal loop along the reference: "
+                       f"{summary['spectral_radius']:.4g}"
+                       + (f"; WARNING: above spectral_radius_max = "
+                          f"{summary['spectral_radius_max']}"
+                          if summary.get("spectral_radius_exceeded") else ""))
         write_gains(gains_path, Gains.for_scenario(scenario, result.K), header=header)
         summary["gains_file"] = gains_path
     return summary, result, problem

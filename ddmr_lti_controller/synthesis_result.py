@@ -59,6 +59,9 @@ class SynthesisResult:
                "iterations": self.iterations, "rollouts": self.rollouts, "wall_s": self.wall_s,
                "converged": self.converged, "message": self.message,
                "cost_history": [float(c) for c in self.cost_history]}
+        for key in ("spectral_radius", "spectral_radius_max", "spectral_radius_exceeded"):
+            if key in self.report:
+                out[key] = self.report[key]
         if self.ensemble is not None:
             out["ensemble"] = self.ensemble
         return out

@@ -22,6 +22,14 @@ Real time (wall clock)
 
 Odometry noise (``odom_noise = [sigma_position m, sigma_heading rad]``) is added to
 the *measured* pose only (:meth:`measured_pose`); the true heading stays continuous.
+With ``encoder_resolution`` the measured pose is the encoders' odometry instead of the
+true pose: the wheels' rotation floored to whole counts, integrated by exact arcs (per
+lockstep step, or per real-time tick) with the robot's own geometry, so that the
+quantisation is its only error (:class:`rollout.Plant`).
+
+Plant effects (each the one model's, :class:`rollout.Plant`): ``actuation_latency``,
+``wheel_slip``, ``motor_time_constant`` (first-order wheel-speed lag,
+:func:`step_model.lag_step`; the robot starts at rest) and ``encoder_resolution``.
 """
 from __future__ import annotations
 
@@ -55,6 +63,11 @@ def _checked_saturation(mode) -> str:
 def slip_generator(seed: int) -> np.random.Generator:
     """Return the seeded generator of the slip factors (a stream apart from the noise's)."""
     return np.random.default_rng(np.random.SeedSequence([int(seed), 1]))
+
+
+def encoder_phase(seed: int) -> np.ndarray:
+    """Return the initial wheel angles in counts, in [0, 1) (R, L), seeded apart from the rest."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), 2])).uniform(0.0, 1.0, 2)
 
 
 def slip_factors(seed: int, steps: int, low: float, high: float) -> np.ndarray:
@@ -141,6 +154,12 @@ class Simulator:
         ``[low, high]`` in ``[0, 1)``: at each step (lockstep) or tick (real time) each
         wheel turns at ``f = 1 - s`` times its command, ``s`` drawn uniformly from the
         range by :func:`slip_factors` (seeded with ``seed``). ``[0, 0]``: no slip.
+    motor_time_constant : float
+        ``T_m`` [s] of a first-order lag of each wheel's speed behind its command, 0 or at
+        least :data:`step_model.MIN_TIME_CONSTANT`. 0: none.
+    encoder_resolution : int
+        Counts per wheel revolution of the encoders the odometry integrates (initial angles
+        within one count from :func:`encoder_phase`). 0: the odometry is the true pose.
 
     """
 
@@ -151,8 +170,18 @@ class Simulator:
                  initial_pose=(-1.5, 0.0, 0.0), control_period: float = 0.4, rate: float = 50.0,
                  max_time_step: float = 0.1, cmd_timeout: float = 0.5, odom_noise=(0.0, 0.0),
                  seed: int = 0, wheel_radius_scale=(1.0, 1.0), wheel_base_scale: float = 1.0,
-                 actuation_latency: float = 0.0, wheel_slip=(0.0, 0.0)):
+                 actuation_latency: float = 0.0, wheel_slip=(0.0, 0.0),
+                 motor_time_constant: float = 0.0, encoder_resolution: int = 0):
         self.robot = robot
+        self.motor_time_constant = float(motor_time_constant)  # [s]
+        if not (self.motor_time_constant == 0.0
+                or self.motor_time_constant >= sm.MIN_TIME_CONSTANT):
+            raise ValueError(f"motor_time_constant must be 0 (none) or at least "
+                             f"{sm.MIN_TIME_CONSTANT} s, got {motor_time_constant}")
+        self.encoder_resolution = int(encoder_resolution)
+        if self.encoder_resolution < 0 or self.encoder_resolution != encoder_resolution:
+            raise ValueError(f"encoder_resolution must be a whole number of counts per "
+                             f"revolution >= 0 (0: none), got {encoder_resolution}")
         self.wheel_slip = tuple(float(s) for s in wheel_slip)
         if not 0.0 <= self.wheel_slip[0] <= self.wheel_slip[1] < 1.0:
             raise ValueError(f"wheel_slip must be [low, high] with 0 <= low <= high < 1, got "
@@ -187,7 +216,7 @@ class Simulator:
                    p["saturation"], p["initial_pose"], p["control_period"], p["rate"],
                    p["max_time_step"], p["cmd_timeout"], p["odom_noise"], p["seed"],
                    p["wheel_radius_scale"], p["wheel_base_scale"], p["actuation_latency"],
-                   p["wheel_slip"])
+                   p["wheel_slip"], p["motor_time_constant"], p["encoder_resolution"])
 
     def describe(self) -> str:
         """One line: the robot, the saturation, the initial pose and any plant mismatch."""
@@ -199,7 +228,11 @@ class Simulator:
                    f"x{self.wheel_base_scale}")
                 + (f"; actuation latency {self.actuation_latency} s"
                    if self.actuation_latency > 0.0 else "")
-                + (f"; wheel slip {list(self.wheel_slip)}" if self.wheel_slip[1] > 0.0 else ""))
+                + (f"; wheel slip {list(self.wheel_slip)}" if self.wheel_slip[1] > 0.0 else "")
+                + (f"; wheel-speed lag T_m = {self.motor_time_constant} s"
+                   if self.motor_time_constant > 0.0 else "")
+                + (f"; encoders {self.encoder_resolution} counts/rev"
+                   if self.encoder_resolution > 0 else ""))
 
     # -------------------------------------------------------------- state
 
@@ -218,6 +251,12 @@ class Simulator:
         self.rng = np.random.default_rng(self.seed)
         self.slip_rng = slip_generator(self.seed)
         self.slip: Optional[np.ndarray] = None  # this step's slip factors (None: no slip)
+        self.wheel_speed = np.zeros(2)     # lag: the wheels' speeds [rad/s], at rest
+        self.odom = self.q.copy()          # encoders: the odometry's pose
+        self.count_step = 2.0 * math.pi / max(self.encoder_resolution, 1)  # [rad]
+        self.wheel_angle = encoder_phase(self.seed) * self.count_step  # [rad] (R, L)
+        self.counts = np.array([sm.encoder_counts(a, self.count_step)
+                                for a in self.wheel_angle])
 
     def update(self, **changes) -> None:
         """Apply runtime changes by name (:attr:`RUNTIME`); the values must be valid."""
@@ -258,23 +297,60 @@ class Simulator:
         low, high = self.wheel_slip
         self.slip = None if high == 0.0 else 1.0 - self.slip_rng.uniform(low, high, size=2)
 
-    def move(self, q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-        """
-        Pose after ``dt`` [s] with the wheel speeds ``u`` [rad/s] held: the model's exact arc.
-
-        ``[v, omega] = T u`` of the robot that moves (the mismatched one when set), then
-        :func:`step_model.arc_step`, the function the synthesis compiles.
-        """
-        u0, u1 = float(u[0]), float(u[1])
-        if self.slip is not None:  # the wheels turn at f u over this step
+    def twist_of(self, u0: float, u1: float) -> tuple:
+        """Return the body twist of wheel speeds [rad/s] on the robot that moves, with slip."""
+        if self.slip is not None:  # the wheels move the robot at f u over this step
             u0, u1 = float(self.slip[0]) * u0, float(self.slip[1]) * u1
         if self.plant is None:
-            v, omega = sm.wheels_to_twist(u0, u1, self.robot.wheel_radius, self.robot.wheel_base)
+            return sm.wheels_to_twist(u0, u1, self.robot.wheel_radius, self.robot.wheel_base)
+        T = self.plant
+        return sm.wheels_to_twist_by(u0, u1, T[0, 0], T[0, 1], T[1, 0], T[1, 1])
+
+    def move(self, q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """
+        Pose after ``dt`` [s] with the command ``u`` [rad/s] held: the model's step.
+
+        ``[v, omega] = T u`` of the robot that moves (the mismatched one when set), then
+        :func:`step_model.arc_step`; with ``motor_time_constant`` the wheels' speeds relax
+        to ``u`` (:func:`step_model.lag_step`). The functions the synthesis compiles. The
+        wheels' speeds and angles advance with it.
+        """
+        u0, u1 = float(u[0]), float(u[1])
+        v, omega = self.twist_of(u0, u1)
+        x0, x1, x2 = float(q[0]), float(q[1]), float(q[2])
+        tm = self.motor_time_constant
+        f0, f1 = (1.0, 1.0) if self.slip is None else (float(self.slip[0]), float(self.slip[1]))
+        if tm == 0.0:
+            x, y, theta, *_ = sm.arc_step(x0, x1, x2, v, omega, dt)
+            self.wheel_angle += (f0 * u0 * dt, f1 * u1 * dt)
+            return np.array([x, y, theta])
+        m0, m1 = float(self.wheel_speed[0]), float(self.wheel_speed[1])
+        va, wa = self.twist_of(m0, m1)
+        x, y, theta = sm.lag_step(x0, x1, x2, va, wa, v, omega, tm, dt)
+        decay = sm.lag_decay(tm, dt)
+        self.wheel_angle += (f0 * sm.lag_angle(m0, u0, tm, dt, decay),
+                             f1 * sm.lag_angle(m1, u1, tm, dt, decay))
+        self.wheel_speed = np.array([sm.lag_motor(m0, u0, decay), sm.lag_motor(m1, u1, decay)])
+        return np.array([x, y, theta])
+
+    def integrate_odometry(self, dt: float) -> None:
+        """Integrate the encoders' counts turned since the last call over ``dt`` [s]."""
+        if self.encoder_resolution == 0 or dt <= 0.0:
+            return
+        step = self.count_step
+        n_r = sm.encoder_counts(float(self.wheel_angle[0]), step)
+        n_l = sm.encoder_counts(float(self.wheel_angle[1]), step)
+        d_r = (n_r - float(self.counts[0])) * step / dt
+        d_l = (n_l - float(self.counts[1])) * step / dt
+        if self.plant is None:
+            v, omega = sm.wheels_to_twist(d_r, d_l, self.robot.wheel_radius, self.robot.wheel_base)
         else:
             T = self.plant
-            v, omega = sm.wheels_to_twist_by(u0, u1, T[0, 0], T[0, 1], T[1, 0], T[1, 1])
-        x, y, theta, *_ = sm.arc_step(float(q[0]), float(q[1]), float(q[2]), v, omega, dt)
-        return np.array([x, y, theta])
+            v, omega = sm.wheels_to_twist_by(d_r, d_l, T[0, 0], T[0, 1], T[1, 0], T[1, 1])
+        self.counts = np.array([n_r, n_l])
+        x, y, theta, *_ = sm.arc_step(float(self.odom[0]), float(self.odom[1]),
+                                      float(self.odom[2]), v, omega, dt)
+        self.odom = np.array([x, y, theta])
 
     def set_command(self, v: float, omega: float, now: float) -> bool:
         """
@@ -332,6 +408,7 @@ class Simulator:
             self.q = self.move(self.q, self.u, tau)
         self.u = u if finite else np.zeros(2)
         self.q = self.move(self.q, self.u, self.control_period - tau)
+        self.integrate_odometry(self.control_period)
         self.steps += 1
         return finite
 
@@ -387,6 +464,7 @@ class Simulator:
             self.q = self.move(self.q, u, seconds * scale)
             dt -= seconds * scale
         self.q = self.move(self.q, tick.u, max(dt, 0.0))
+        self.integrate_odometry(tick.dt)
         return tick
 
     def tick_warnings(self, tick: Tick) -> list:
@@ -413,9 +491,10 @@ class Simulator:
         """
         Return the pose odometry reports.
 
-        It is the true pose plus Gaussian noise of ``odom_noise``.
+        It is the true pose (with ``encoder_resolution``: the encoders' odometry) plus
+        Gaussian noise of ``odom_noise``.
         """
-        x, y, theta = (float(c) for c in self.q)
+        x, y, theta = (float(c) for c in (self.odom if self.encoder_resolution else self.q))
         sigma_p, sigma_th = (float(s) for s in self.odom_noise)
         if sigma_p > 0.0 or sigma_th > 0.0:
             n = self.rng.standard_normal(3)

@@ -26,7 +26,7 @@ duration: %(duration)s
 control_period: 0.4
 weights: {P: [2, 2, 80], Q: [40, 40, 60]}
 feedback: {features: "pose", saturation: "clip"}
-synthesis: {method: "lbfgs", n_starts: %(n_starts)s}
+synthesis: {method: "lbfgs", n_starts: %(n_starts)s, ensemble: none}
 """
 
 

@@ -86,7 +86,8 @@ class LtiControllerNode(GuardedNode):
         self._odom_sub = self.create_subscription(Odometry, "odom", self._on_odom,
                                                   reliable_qos(depth))
         self.gains_reload = GainsReload(self, lambda: (
-            self._features, self._core.robot, self._period, self._core.feedforward))
+            self._features, self._core.robot, self._period, self._core.feedforward,
+            self._core.latency_compensation))
         self._tracking = (TrackingOutput(self) if self._scenario or self._reference_topic
                           else None)
         self._reference_input = (

@@ -24,7 +24,11 @@ RELOADED = ("gain_matrix", "saturation", "max_wheel_speed")
 
 
 class GainsReload:
-    """The service of ``node``; ``running()`` gives (features, robot, period, feedforward)."""
+    """
+    The service of ``node``.
+
+    ``running()`` gives the running (features, robot, period, feed-forward, compensation).
+    """
 
     def __init__(self, node, running):
         self._node, self._running = node, running

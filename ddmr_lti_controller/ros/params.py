@@ -20,6 +20,7 @@ from ..features import FEATURE_KINDS, POSE_COMPONENTS, check_observed
 from ..feedforward import FEEDFORWARD_MODES
 from ..model import ROBOT_RANGES, SATURATION_MODES, RobotParams
 from ..scenario import METHODS
+from ..step_model import MIN_TIME_CONSTANT
 from .param_table import Param, ParamTable, frame_name, node_names, path_value, with_tables
 
 
@@ -85,6 +86,14 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
           "or tick (real time) each wheel turns at 1 - s times its command, s drawn uniformly "
           "in the range from a generator seeded with seed. [0, 0]: no slip.", True, length=2,
           range=(0.0, 0.999)),
+    Param("motor_time_constant", 0.0, "Plant effect: time constant T_m [s] of a first-order "
+          "lag of each wheel's speed behind its command (the robot starts at rest); 0 or at "
+          f"least {MIN_TIME_CONSTANT}. 0: none.", True, range=(0.0, 10.0)),
+    Param("encoder_resolution", 0, "Plant effect: counts per wheel revolution of the encoders "
+          "the published odometry integrates (the wheels' rotation floored to whole counts, "
+          "exact arcs with the simulated geometry, so the quantisation is its one error; "
+          "e-puck: 1000). 0: the odometry is the true pose.", True,
+          range=(0, 10**6)),
     Param("cmd_timeout", 0.5, "Real time: a command older than this [s] stops the wheels.",
           True, range=(1e-3, 3600.0)),
     Param("use_stamped", False, "Subscribe geometry_msgs/TwistStamped instead of Twist on "
@@ -97,14 +106,17 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
 
 def simulator_rule(node, param) -> str | None:
     """
-    Judge what no single range can: actuation_latency <= control_period; slip low <= high.
+    Judge what no single range can: latency <= control_period, slip low <= high, T_m 0 or >= min.
 
     None leaves the parameter to the table's rules (a reason refuses it).
     """
-    if param.name not in ("actuation_latency", "wheel_slip"):
+    if param.name not in ("actuation_latency", "wheel_slip", "motor_time_constant"):
         return None
     if SIMULATOR[param.name].problem(param.value) is not None:
         return None  # the table's own rule says why
+    if param.name == "motor_time_constant" and 0.0 < param.value < MIN_TIME_CONSTANT:
+        return (f"motor_time_constant must be 0 (no lag) or at least {MIN_TIME_CONSTANT} s, "
+                f"got {param.value}")
     if param.name == "wheel_slip" and param.value[0] > param.value[1]:
         return f"wheel_slip must be [low, high] with low <= high, got {list(param.value)}"
     if param.name == "actuation_latency" and node.has_parameter("control_period"):
@@ -118,10 +130,10 @@ def simulator_rule(node, param) -> str | None:
 CONTROLLER = ParamTable("lti_controller", _robot() + [
     Param("gains_file", "", "Gains file (written by ddmr-synthesize or gain_synthesis; "
           "package://<pkg>/<path> and ~/ are resolved). At start its gain_matrix, features, "
-          "observed, feedforward, saturation, wheel_radius, wheel_base, max_wheel_speed and "
-          "control_period override these parameters; ~/reload_gains re-reads it. Without "
-          "gains_file, gain_matrix must be given. Fixed at start; a symbolic link to a file "
-          "outside its folder is refused.", True, check=path_value),
+          "observed, feedforward, saturation, wheel_radius, wheel_base, max_wheel_speed, "
+          "control_period and latency_compensation override these parameters; ~/reload_gains "
+          "re-reads it. Without gains_file, gain_matrix must be given. Fixed at start; a "
+          "symbolic link to a file outside its folder is refused.", True, check=path_value),
     Param("features", "pose", "Feature map phi: 'pose' (phi = C q), 'pose_affine' "
           "(phi = [C q, 1]), 'tracking_error' ([e_x, e_y, e_theta] in the robot frame) or "
           "'tracking_error_kanayama' (with v_r e_y, v_r sin e_theta, v_r (cos e_theta - 1)); the "
@@ -144,6 +156,10 @@ CONTROLLER = ParamTable("lti_controller", _robot() + [
           constraint="2 * features.dim finite numbers"),
     Param("control_period", 0.4, "Control period h [s] (the period K was synthesized for; "
           "timer trigger period).", True, range=(1e-3, 100.0)),
+    Param("latency_compensation", 0.0, "Actuation latency tau_c [s] the law compensates: it is "
+          "evaluated at the pose predicted tau_c ahead by the exact arc of the command in force, "
+          "against the reference tau_c ahead; at most control_period. A gains file sets it to "
+          "the value K was synthesized with. 0: none.", True, range=(0.0, 100.0)),
     Param("use_stamped", False, "Publish geometry_msgs/TwistStamped on cmd_vel instead of "
           "Twist (as the Jazzy diff_drive_controller expects).", True),
     Param("trigger", "odom", "'odom': answer every odometry message with exactly one command "

@@ -56,6 +56,30 @@ def _print_summary(summary: dict, as_json: bool):
         if key in summary:
             print(f"{key:22s} {summary[key]}")
     print(f"{'K':22s} {np.array2string(np.asarray(summary['K']), precision=6)}")
+    for line in robustness_lines(summary):
+        print(line)
+
+
+def robustness_lines(summary: dict) -> list:
+    """
+    Lines on what K is worth on robots it was not fitted to, from a synthesis summary.
+
+    The nominal J; with an ensemble, the held-out members' mean, 95th percentile and worst
+    J and divergences; the spectral radius of the nominal loop linearised along the
+    reference, and a warning when it is above the bound the synthesis was given.
+    """
+    out = [f"{'nominal J':22s} {summary['J']:.6g}"]
+    held = (summary.get("ensemble") or {}).get("held_out")
+    if held:
+        out.append(f"{'held-out robots':22s} {held['members']} (seed {held['seed']}, stream "
+                   f"{held['stream']}): mean J {held['mean_J']:.6g}, p95 {held['p95_J']:.6g}, "
+                   f"worst {held['worst_J']:.6g}, {held['divergences']} diverged")
+    rho = summary.get("spectral_radius")
+    if rho is not None:
+        out.append(f"{'spectral radius':22s} {rho:.4g}"
+                   + (f" (WARNING: above spectral_radius_max = {summary['spectral_radius_max']})"
+                      if summary.get("spectral_radius_exceeded") else ""))
+    return out
 
 
 def synthesize_main(argv=None) -> int:

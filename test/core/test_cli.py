@@ -84,7 +84,7 @@ def test_progress_is_one_updating_line_on_a_terminal(tmp_path):
         pytest.skip("ddmr-synthesize is not installed next to this interpreter")
     doc = yaml.safe_load(open(CONFIG))
     doc["duration"] = 8.0
-    doc["synthesis"] = {"n_starts": 2}
+    doc["synthesis"] = {"n_starts": 2, "ensemble": "none"}
     sc = tmp_path / "s.yaml"
     sc.write_text(yaml.safe_dump(doc))
     outputs = {}

@@ -226,7 +226,8 @@ def robust_and_nominal():
     doc = yaml.safe_load(open(f"{SUITE}/circle.yaml", encoding="utf-8"))
     doc.update(duration=20.0, initial_pose=[-0.45, -0.5, 0.2],
                feedback={"features": "tracking_error_kanayama"})
-    doc["synthesis"] = {"method": "lbfgs", "n_starts": 8, "max_iterations": 150}
+    doc["synthesis"] = {"method": "lbfgs", "n_starts": 8, "max_iterations": 150,
+                        "ensemble": "none"}
     nominal_sc = loads_scenario(yaml.safe_dump(doc))
     ensemble = {"members": 24, "seed": 3, "wheel_radius_scale": [0.95, 1.05],
                 "wheel_base_scale": [0.9, 1.1], "odometry_noise": [0.01, 0.0175],

@@ -152,8 +152,8 @@ def test_a_scenario_latency_range_beyond_the_period_is_refused(tmp_path):
     text = open(f"{SUITE}/circle.yaml", encoding="utf-8").read()
     path = tmp_path / "circle.yaml"
     block = 'synthesis: {method: "lbfgs", ensemble: {members: 4, actuation_latency: [0.1, 0.5]}}'
-    assert 'synthesis: {method: "lbfgs"}' in text
-    path.write_text(text.replace('synthesis: {method: "lbfgs"}', block), encoding="utf-8")
+    line = next(li for li in text.splitlines() if li.startswith("synthesis:"))
+    path.write_text(text.replace(line, block), encoding="utf-8")
     with pytest.raises(ScenarioError, match="synthesis.ensemble.actuation_latency"):
         load_scenario(str(path))
 

@@ -55,7 +55,8 @@ NODE_MODULES = {
     "ddmr_sim.sim_node": CORE_OF | ROS_OF,
     # the offline layer: the synthesis and what it needs, and the node's plumbing only
     "ddmr_lti_controller.ros.synthesis_node": CORE_OF | {
-        "costate", "ensemble", "kernel", "optim", "paper_method", "resources", "starts",
+        "costate", "ensemble", "kernel", "optim", "paper_method", "resources", "stability",
+        "starts",
         "synthesis", "synthesis_result", "ros", "ros.param_table", "ros.parameter_service",
         "ros.params", "ros.run", "ros.synthesis_node", "ros.throttle"},
 }

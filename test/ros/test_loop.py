@@ -13,6 +13,8 @@ executor, nodes destroyed before the context is shut down, every wait bounded).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import os
 
@@ -69,7 +71,8 @@ def test_lockstep_with_error_features_reproduces_offline_prediction(ros_context,
     doc = yaml.safe_load(open(os.path.join(SUITE, "circle.yaml"), encoding="utf-8"))
     doc.update(initial_pose=[-0.5, -0.5, 0.0], duration=20.0,
                feedback={"features": kind, "feedforward": feedforward},
-               synthesis={"method": "lbfgs", "n_starts": 4, "max_iterations": 40})
+               synthesis={"method": "lbfgs", "n_starts": 4, "max_iterations": 40,
+                          "ensemble": "none"})
     path = tmp_path / f"{kind}.yaml"
     path.write_text(yaml.safe_dump(doc))
     scenario = load_scenario(str(path))
@@ -106,16 +109,21 @@ def test_lockstep_against_a_mismatched_simulator_reproduces_the_member_predictio
     assert np.max(np.linalg.norm(run.states[:, :2] - nominal[:, :2], axis=1)) > 0.01
 
 
-@pytest.mark.parametrize("effect", ["actuation_latency", "wheel_slip"])
+@pytest.mark.parametrize("effect", ["actuation_latency", "wheel_slip", "motor_time_constant",
+                                    "encoder_resolution"])
 def test_lockstep_with_a_plant_effect_reproduces_the_member_prediction(ros_context, tmp_path,
                                                                        effect):
     """
-    The simulator's ``actuation_latency`` and ``wheel_slip`` are the plant's.
+    The simulator's plant effects are the model's.
+
+    ``actuation_latency``, ``wheel_slip``, ``motor_time_constant`` and
+    ``encoder_resolution``.
 
     The DDS loop follows the offline rollout with that effect (:class:`rollout.Plant`; the
-    slip factors replayed from the simulator's seed) to 1e-6 m, and not the one without.
+    slip factors and the encoders' initial angles replayed from the simulator's seed) to
+    1e-6 m, and not the one without.
     """
-    from ddmr_sim.simulator import slip_factors  # noqa: PLC0415
+    from ddmr_sim.simulator import encoder_phase, slip_factors  # noqa: PLC0415
 
     scenario = load_scenario(write_scenario(tmp_path, duration=20.0, n_starts=4))
     gains_path, gains = synthesized(scenario, tmp_path)
@@ -123,16 +131,52 @@ def test_lockstep_with_a_plant_effect_reproduces_the_member_prediction(ros_conte
     if effect == "actuation_latency":
         tau = 0.25 * scenario.control_period
         overrides, plant = {effect: tau}, Plant(actuation_latency=np.array([tau]))
-    else:
+    elif effect == "wheel_slip":
         overrides = {effect: [0.0, 0.15], "seed": 7}
         plant = Plant(wheel_slip=slip_factors(7, pb.n_steps, 0.0, 0.15)[None])
+    elif effect == "motor_time_constant":
+        overrides, plant = {effect: 0.1}, Plant(motor_time_constant=np.array([0.1]))
+    else:  # coarse encoders, so that their odometry moves the run by more than 1e-3 m
+        overrides = {effect: 50, "seed": 7}
+        plant = Plant(encoder_resolution=np.array([50.0]), encoder_phase=encoder_phase(7)[None])
     run = run_loop(scenario, gains_path, context=ros_context, namespace=f"/test_{effect}",
                    simulator_overrides=overrides)
-    member = simulate(pb, gains.K, plant=plant).states[0]
-    nominal = simulate(pb, gains.K).states[0]
+    # the loop records the odometry: the true pose, or with encoders the poses the law saw
+    prediction = simulate(pb, gains.K, plant=plant)
+    recorded, member = run.states, prediction.states[0]
+    if effect == "encoder_resolution":
+        recorded, member = run.states[:-1], prediction.observed[0]
+    nominal = simulate(pb, gains.K).states[0][:len(recorded)]
     assert run.steps == scenario.n_steps
+    assert np.max(np.linalg.norm(recorded[:, :2] - member[:, :2], axis=1)) < 1e-6
+    assert np.max(np.linalg.norm(recorded[:, :2] - nominal[:, :2], axis=1)) > 1e-3
+
+
+def test_lockstep_with_latency_compensation_from_the_gains_file(ros_context, tmp_path):
+    """
+    The gains file carries ``latency_compensation``, the controller node takes it.
+
+    Synthesised for the compensated loop, K runs over DDS against a simulator whose
+    commands act a quarter period late; the run is the compensated rollout to 1e-6 m.
+    """
+    path = write_scenario(tmp_path, duration=20.0, n_starts=4)
+    text = open(path, encoding="utf-8").read()
+    block = 'feedback: {features: "pose", saturation: "clip"}'
+    assert block in text
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(text.replace(block, block[:-1] + ", latency_compensation: 0.1}"))
+    scenario = load_scenario(path)
+    gains_path, gains = synthesized(scenario, tmp_path)
+    assert gains.latency_compensation == 0.1
+    run = run_loop(scenario, gains_path, context=ros_context, namespace="/test_compensated",
+                   simulator_overrides={"actuation_latency": 0.1})
+    late = Plant(actuation_latency=np.array([0.1]))
+    pb = Problem.from_scenario(scenario)
+    member = simulate(pb, gains.K, plant=late).states[0]
+    uncompensated = simulate(dataclasses.replace(pb, latency_compensation=0.0), gains.K,
+                             plant=late).states[0]
     assert np.max(np.linalg.norm(run.states[:, :2] - member[:, :2], axis=1)) < 1e-6
-    assert np.max(np.linalg.norm(run.states[:, :2] - nominal[:, :2], axis=1)) > 1e-3
+    assert np.max(np.linalg.norm(run.states[:, :2] - uncompensated[:, :2], axis=1)) > 1e-3
 
 
 def test_realtime_final_position_within_2cm_of_prediction(ros_context, tmp_path):

@@ -54,7 +54,7 @@ duration: {duration}
 control_period: {H}
 weights: {{P: [2, 2, 80], Q: [40, 40, 60]}}
 feedback: {{features: "{features}"}}
-synthesis: {{n_starts: 4, max_iterations: 40}}
+synthesis: {{n_starts: 4, max_iterations: 40, ensemble: none}}
 """
     return loads_scenario(text)
 

@@ -82,7 +82,7 @@ def test_shipped_parameter_files_are_read_by_rcl_as_by_pyyaml(path):
 
 def test_gains_file_of_the_cli_is_read_by_rcl_as_by_pyyaml(tmp_path):
     doc = yaml.safe_load(open(PAPER, encoding="utf-8"))
-    doc["duration"], doc["synthesis"] = 8.0, {"n_starts": 2}
+    doc["duration"], doc["synthesis"] = 8.0, {"n_starts": 2, "ensemble": "none"}
     doc["feedback"] = {"features": "pose_affine", "observed": ["x", "y"], "saturation": "scale"}
     scenario = tmp_path / "s.yaml"
     scenario.write_text(yaml.safe_dump(doc))

@@ -409,6 +409,9 @@ def test_realtime_stops_after_cmd_timeout(sim_harness):
     ("actuation_latency", 0.5),  # beyond control_period (0.4 s): the rule between the two
     ("wheel_slip", [0.2, 0.1]),
     ("wheel_slip", [0.0, 1.0]),
+    ("motor_time_constant", 0.001),  # below the lag model's least: the rule says why
+    ("motor_time_constant", -0.1),
+    ("encoder_resolution", -1),
 ])
 def test_bad_parameter_at_start_raises_naming_it(ros_context, name, value):
     with pytest.raises(InvalidParameterValueException) as info:

@@ -7,4 +7,4 @@ duration: 60.0
 control_period: 0.4
 weights: {P: [2, 2, 80], Q: [40, 40, 60]}
 feedback: {features: "pose", saturation: "clip"}
-synthesis: {method: "lbfgs"}
+synthesis: {method: "lbfgs", ensemble: none}  # the nominal robot: the reference case

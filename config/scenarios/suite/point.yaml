@@ -7,4 +7,4 @@ duration: 30.0
 control_period: 0.4
 weights: {P: [200, 200, 80], Q: [40, 40, 10]}
 feedback: {features: "pose_affine", saturation: "clip"}
-synthesis: {method: "lbfgs"}
+synthesis: {method: "lbfgs", ensemble: none}  # the nominal robot: the reference case
