@@ -104,7 +104,8 @@ def scenario_docs():
                      "duration": float(duration), "control_period": h,
                      "weights": {"P": np.exp(rng.uniform(0.0, np.log(100.0), 3)).tolist(),
                                  "Q": np.exp(rng.uniform(0.0, np.log(100.0), 3)).tolist()},
-                     "feedback": feedback, "synthesis": {"method": "lbfgs"}})
+                     "feedback": feedback,
+                     "synthesis": {"method": "lbfgs", "ensemble": "none"}})
     return json.loads(json.dumps(docs, default=float))  # plain floats, for YAML and hashing
 
 

@@ -47,7 +47,9 @@ Latency compensation (``latency_compensation = tau_c`` [s])
     arc of the command in force (the last one this core issued, zero before the first;
     :func:`step_model.predict_pose`), against the reference row ``tau_c`` ahead
     (:func:`step_model.row_ahead`): the loop :class:`rollout.Problem` models with the
-    same ``latency_compensation``, so a K synthesised for it is optimal for it.
+    same ``latency_compensation``, so a K synthesised for it is optimal for it. The core
+    knows only what it issued: a stop by the robot's own command timeout, or a reset of a
+    simulator, is not seen until the next command.
 """
 from __future__ import annotations
 

@@ -312,7 +312,7 @@ def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int =
 def member_problems(scenario, problem: Problem | None = None) -> list:
     """Return the compiled problems of the scenario's and ``ensemble.trajectories``' paths."""
     problem = problem or Problem.from_scenario(scenario)
-    spec = scenario.synthesis.ensemble
+    spec = scenario.ensemble_for()
     extra = () if spec is None or not spec.trajectories else spec.trajectories
     return [problem] + [Problem.from_scenario(scenario.with_changes(trajectory=t))
                         for t in extra]
@@ -441,9 +441,14 @@ def held_out_report(problem: Problem, K, spec: EnsembleSpec, problems=None) -> d
     report = {"nominal_J": metrics(problem, K)["J"], "seed": spec.seed, "stream": 1}
     report.update(distribution(ev["J"], ev["final_position_error"]))
     gain = as_batch(K, problem.features)[0]
-    radius = (stability.largest_spectral_radius if stability.applies_to(problem)
-              else largest_linearised_spectral_radius)
-    report["spectral_radius"] = max(radius(pb, gain) for pb in problems)
+    if stability.applies_to(problem):
+        report["spectral_radius"] = max(stability.largest_spectral_radius(pb, gain)
+                                        for pb in problems)
+    elif problem.latency_compensation == 0.0:
+        report["spectral_radius"] = max(largest_linearised_spectral_radius(pb, gain)
+                                        for pb in problems)
+    else:  # a pose map with a prediction has a loop with memory: not linearised here
+        report["spectral_radius"] = None
     if len(problems) > 1:
         report["trajectories"] = len(problems)
     return report

@@ -436,6 +436,9 @@ def _wrap_kernel():
     return numba.njit(cache=True, error_model="numpy")(wrap_flat)
 
 
+#: Most encoder counts per wheel revolution a plant may have (a count of at least 6e-9 rad).
+MAX_ENCODER_RESOLUTION = 1e9
+
 _CLOSED_LOOPS = {}
 _OPEN_LOOP = []
 _WRAP = []
@@ -518,9 +521,10 @@ def run_closed_loop(problem, K, plant=None, gradient: bool = True, store: bool =
     quantised = plant.encoder_resolution is not None
     resolution = (np.broadcast_to(np.asarray(plant.encoder_resolution, float), (B,))
                   if quantised else np.zeros(1))
-    if not np.all((resolution >= 0.0) & (resolution == np.round(resolution))):
-        raise ValueError("encoder_resolution must be a whole number of counts per revolution "
-                         "(0: none)")
+    if not np.all((resolution >= 0.0) & (resolution <= MAX_ENCODER_RESOLUTION)
+                  & (resolution == np.round(resolution))):
+        raise ValueError(f"encoder_resolution must be a whole number of counts per revolution "
+                         f"in [0, {MAX_ENCODER_RESOLUTION:g}] (0: none)")
     phase = (np.zeros((B, 2)) if plant.encoder_phase is None
              else np.broadcast_to(np.asarray(plant.encoder_phase, float), (B, 2)))
     if not np.all((phase >= 0.0) & (phase < 1.0)):

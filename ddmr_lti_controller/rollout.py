@@ -196,11 +196,13 @@ class Plant:
         take each command at once.
     encoder_resolution : ndarray (B,) or None
         Counts per wheel revolution N of each rollout: the law sees the odometry of the
-        wheels' rotation floored to whole counts of ``2 pi / N`` (exact arc per period),
-        not the true pose. The encoders count the rotation that moves the robot (slip
-        included) and the odometry uses the robot's own geometry, so its one error is the
-        quantisation: an odometry that drifts by a wrong geometry or by slip is an error
-        no feedback on it can see. 0 or None: it sees the true pose.
+        wheels' rotation floored to whole counts of ``2 pi / N``, integrated once per
+        period (one exact arc of the period's count differences), not the true pose. The
+        encoders count the rotation that moves the robot (slip included) and the
+        odometry uses the robot's own geometry: its errors are the quantisation and the
+        one arc per period where the robot drove two (latency) or a lag's spiral (below
+        1 mm over these runs), not a drift by a wrong geometry or by slip, an error no
+        feedback on the odometry could see. 0 or None: it sees the true pose.
     encoder_phase : ndarray (B, 2) or None
         Initial wheel angles in counts, in ``[0, 1)`` (None: 0).
 

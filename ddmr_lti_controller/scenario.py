@@ -22,6 +22,7 @@ import numpy as np
 
 from .features import Features
 from .feedforward import FEEDFORWARD_MODES
+from .constants import SPECTRAL_RADIUS_MAX
 from .model import SATURATION_MODES, RobotParams
 from .trajectory import Trajectory
 from .validation import number_problem
@@ -111,18 +112,22 @@ class SynthesisConfig:
         Half-width of the uniform distribution of the random starts' gains.
     R : float
         Weight of the ``kbar^T R kbar`` term of (10) (``paper_vectorized``), ``R = R I``.
-    ensemble : EnsembleSpec or None
+    ensemble : EnsembleSpec, "default" or None
         ``lbfgs`` only: optimise one K over an ensemble of perturbed robots
-        (:mod:`ddmr_lti_controller.ensemble`); None: the nominal robot only.
+        (:mod:`ddmr_lti_controller.ensemble`); :data:`DEFAULT`: the default ensemble,
+        built for the scenario's period when it is synthesised
+        (:meth:`Scenario.ensemble_for`; a scenario file without the key); None: the
+        nominal robot only.
     warm_start : ndarray or None
         The K of a related scenario (``synthesis.warm_start``: a gains file for the same
         feature map), one more start of ``lbfgs`` (:mod:`ddmr_lti_controller.starts`).
     spectral_radius_max : float or None
         ``lbfgs`` on a map that uses a reference: the largest spectral radius of the
         nominal loop linearised along the reference that the synthesis keeps
-        (:class:`stability.MarginPenalty`; None: no margin). A scenario file gives
-        :data:`constants.SPECTRAL_RADIUS_MAX` to a synthesis over an ensemble (the
-        default one included) and none to the nominal synthesis unless it says so.
+        (:class:`stability.MarginPenalty`; None: no margin). :data:`DEFAULT` (a
+        scenario file without the key): :data:`constants.SPECTRAL_RADIUS_MAX` for a
+        synthesis over an ensemble, none for the nominal one
+        (:meth:`Scenario.margin_for`).
 
     """
 
@@ -136,19 +141,23 @@ class SynthesisConfig:
     initial_gain: np.ndarray | None = None
     init_scale: float = 2.0
     R: float = 0.0
-    ensemble: EnsembleSpec | None = None
+    ensemble: EnsembleSpec | str | None = None
     warm_start: np.ndarray | None = None
-    spectral_radius_max: float | None = None
+    spectral_radius_max: float | str | None = None
 
     def __post_init__(self):
         if self.method not in METHODS:
             _fail("synthesis.method", f"expected one of {', '.join(METHODS)}, got {self.method!r}")
         for name, rules in _SYNTHESIS_RULES.items():
             value = getattr(self, name)
-            problem = None if value is None else number_problem(value, **rules)
+            problem = (None if value is None or value is DEFAULT
+                       else number_problem(value, **rules))
             if problem is not None:
                 _fail(f"synthesis.{name}", problem)
-        if self.ensemble is not None and self.method != "lbfgs":
+        if isinstance(self.ensemble, str) and self.ensemble is not DEFAULT:
+            _fail("synthesis.ensemble", f"expected a mapping, default or none, got "
+                                        f"{self.ensemble!r}")
+        if self.ensemble not in (None, DEFAULT) and self.method != "lbfgs":
             _fail("synthesis.ensemble", f"needs method lbfgs, got {self.method!r}")
 
 
@@ -207,7 +216,7 @@ class Scenario:
             _fail("feedback.latency_compensation",
                   f"must be within [0, control_period = {self.control_period}] s, got "
                   f"{self.latency_compensation}")
-        latency = getattr(self.synthesis.ensemble, "actuation_latency", None)
+        latency = getattr(self.ensemble_for(), "actuation_latency", None)
         if latency is not None and latency[1] > self.control_period:
             _fail("synthesis.ensemble.actuation_latency",
                   f"must be within [0, control_period = {self.control_period}] s (a command acts "
@@ -246,6 +255,29 @@ class Scenario:
             return self.synthesis.gain_bound
         return default_gain_bound(self.features)
 
+    def ensemble_for(self, method: str | None = None):
+        """
+        Return the ensemble a synthesis by ``method`` (default: the scenario's) runs over.
+
+        The :class:`ensemble.EnsembleSpec` of the file, the default one
+        (:func:`ensemble.default_ensemble` for this control period) for ``lbfgs`` when the
+        file has none, or None: the nominal robot (``ensemble: none``, or a paper method).
+        """
+        spec = self.synthesis.ensemble
+        if spec is not DEFAULT:
+            return spec
+        if (method or self.synthesis.method) != "lbfgs":
+            return None
+        from .ensemble import default_ensemble  # noqa: PLC0415 - offline only
+        return default_ensemble(self.control_period)
+
+    def margin_for(self, method: str | None = None) -> float | None:
+        """Return the spectral radius the synthesis by ``method`` keeps (None: no margin)."""
+        bound = self.synthesis.spectral_radius_max
+        if bound is not DEFAULT:
+            return bound
+        return SPECTRAL_RADIUS_MAX if self.ensemble_for(method) is not None else None
+
     def initial_gain(self) -> np.ndarray:
         """``K_0`` of shape (2, dim): from the file, or the paper's ``1e-6`` matrix."""
         if self.synthesis.initial_gain is not None:
@@ -262,6 +294,11 @@ class Scenario:
         if syn is not None:  # one new Scenario, checked once with all the changes
             changes["synthesis"] = replace(self.synthesis, **syn)
         return replace(self, **changes)
+
+
+#: The value of ``synthesis.ensemble`` and ``spectral_radius_max`` in a file without them:
+#: resolved for the scenario by :meth:`Scenario.ensemble_for` and :meth:`Scenario.margin_for`.
+DEFAULT = "default"
 
 
 def _fail(path: str, message: str):

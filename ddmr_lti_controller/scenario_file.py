@@ -19,8 +19,8 @@ import yaml
 from .features import FEATURE_KINDS, POSE_COMPONENTS, Features
 from .feedforward import FEEDFORWARD_MODES
 from .model import ROBOT_RANGES, SATURATION_MODES, RobotParams
-from .scenario import METHODS, Scenario, ScenarioError, SynthesisConfig, _fail, check_horizon
-from .constants import SPECTRAL_RADIUS_MAX
+from .scenario import (DEFAULT, METHODS, Scenario, ScenarioError, SynthesisConfig, _fail,
+                       check_horizon)
 from .step_model import MIN_TIME_CONSTANT
 from .trajectory import (TRAJECTORY_TYPES, Circle, FigureEight, Line, Point, Samples, Trajectory,
                          load_samples_csv)
@@ -174,8 +174,9 @@ def parse_synthesis(node, path="synthesis", n_features=3,
     """
     Validate a ``synthesis`` block (:class:`scenario.SynthesisConfig`).
 
-    Without ``ensemble``, ``lbfgs`` with a ``control_period`` is synthesised over
-    :func:`ensemble.default_ensemble`; ``ensemble: none`` (or null) is the nominal robot.
+    Without ``ensemble`` (or with ``ensemble: default``) ``lbfgs`` is synthesised over
+    :func:`ensemble.default_ensemble` of the scenario's period (:data:`scenario.DEFAULT`,
+    resolved when it runs); ``ensemble: none`` (or null) is the nominal robot.
     """
     node = _mapping(node, path, ("method", "n_starts", "seed", "gain_bound", "max_iterations",
                                  "tolerance", "step", "initial_gain", "init_scale", "R",
@@ -202,22 +203,17 @@ def parse_synthesis(node, path="synthesis", n_features=3,
     if node.get("initial_gain") is not None:
         kw["initial_gain"] = parse_gain_matrix(node["initial_gain"], f"{path}.initial_gain",
                                                n_features)  # the box: Scenario.__post_init__
-    block = node.get("ensemble", "default")
-    if block == "default":
-        if kw["method"] == "lbfgs" and control_period is not None:
-            from .ensemble import default_ensemble  # noqa: PLC0415
-            kw["ensemble"] = default_ensemble(control_period)
+    block = node.get("ensemble", DEFAULT)
+    if block == DEFAULT:  # built for the scenario when it is synthesised
+        kw["ensemble"] = DEFAULT
     elif block is not None and block != "none":
         if kw["method"] != "lbfgs":  # before the block is parsed (SynthesisConfig checks too)
             _fail(f"{path}.ensemble", f"needs method lbfgs, got {kw['method']!r}")
         kw["ensemble"] = parse_ensemble(block, f"{path}.ensemble", base_dir)
-    if "spectral_radius_max" in node:  # none (or null): no margin
-        value = node["spectral_radius_max"]
-        kw["spectral_radius_max"] = (None if value is None or value == "none" else
-                                     _number(value, f"{path}.spectral_radius_max",
-                                             positive=True))
-    elif kw.get("ensemble") is not None:  # the robust synthesis keeps the margin
-        kw["spectral_radius_max"] = SPECTRAL_RADIUS_MAX
+    value = node.get("spectral_radius_max", DEFAULT)  # none (or null): no margin
+    kw["spectral_radius_max"] = (None if value is None or value == "none" else DEFAULT
+                                 if value == DEFAULT else
+                                 _number(value, f"{path}.spectral_radius_max", positive=True))
     if node.get("warm_start") is not None:
         kw["warm_start"] = _warm_start(node["warm_start"], f"{path}.warm_start", features,
                                        base_dir)

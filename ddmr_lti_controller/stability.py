@@ -28,6 +28,10 @@ above 1 means errors grow by that factor per period.
 ``d rho / dK = Re(conj(lambda) / |lambda| d lambda / dK)``. :class:`MarginPenalty` adds
 ``w sum_k max(0, rho_k - rho_t)^2`` with this gradient to the synthesis objective.
 
+With ``tau_c > 0`` on a curved reference the law's features at the predicted pose are
+not exactly zero, so ``M_k`` is the loop's Jacobian only approximately (relative 2e-3 on
+the figure-eight at ``tau_c = h``, 3e-4 in the radius), within the penalty's margin.
+
 The linearisation point does not depend on K, so this is the maps that use a reference:
 at the reference pose their features vanish (exactly without compensation, where it is
 :func:`lower_bound.linearised_spectral_radius` to its finite differences). The paper's

@@ -320,15 +320,16 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
     problem = Problem.from_scenario(scenario)
     K0 = scenario.initial_gain()
     max_it = max_iterations or cfg.max_iterations or DEFAULT_ITERATIONS[method]
-    if method != "lbfgs" and cfg.ensemble is not None:
+    spec = scenario.ensemble_for(method)
+    if method != "lbfgs" and spec is not None:
         raise SynthesisError(f"synthesis.ensemble needs method lbfgs, not {method}")
     report: dict = {"initial_J_of_starts": {}, "gain_bound": scenario.gain_bound,
                     "gain_bound_raised": False, "clipped_starts": [], "kanayama_twist_J": None,
                     "above_kanayama": False, "no_start_improved": False}
     if method == "lbfgs":
-        problems = None if cfg.ensemble is None else member_problems(scenario, problem)
-        ensemble = (None if cfg.ensemble is None
-                    else EnsembleObjective(problem, cfg.ensemble, problems=problems))
+        problems = None if spec is None else member_problems(scenario, problem)
+        ensemble = (None if spec is None
+                    else EnsembleObjective(problem, spec, problems=problems))
         extra = principled_starts(scenario, problem=problem) if starts is None else list(starts)
         bound, clipped = start_box(scenario, extra)
         if n_starts is None:
@@ -341,7 +342,7 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
                                  tolerance=cfg.tolerance, init_scale=cfg.init_scale,
                                  progress=progress, extra_starts=[K for _, K in extra],
                                  objective=ensemble)
-        result = _keep_margin(problem, result, ensemble, cfg.spectral_radius_max, bound,
+        result = _keep_margin(problem, result, ensemble, scenario.margin_for(method), bound,
                               max_it, cfg.tolerance, progress)
         labels = ["initial_gain"] + [label for label, _ in extra]
         result.start_labels = labels
@@ -367,7 +368,6 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
                                        "(with feedforward twist or arc the synthesis cannot end "
                                        "above it)")
         if ensemble is not None:
-            spec = cfg.ensemble
             result.ensemble = {"objective": spec.objective, "alpha": spec.alpha,
                                "members": ensemble.members.count, "seed": spec.seed,
                                "objective_value": result.J,
@@ -385,13 +385,14 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
         raise ValueError(f"unknown synthesis method {method!r}")
     if not np.all(np.isfinite(result.K)) or not np.isfinite(result.J):
         raise SynthesisError(f"{method}: non-finite result")
-    report.update(margin_report(problem, result.K, cfg.spectral_radius_max))
+    report.update(margin_report(problem, result.K, scenario.margin_for(method)))
     if report["spectral_radius"] is not None:
         result.message += f"; spectral radius {report['spectral_radius']:.4g}"
         if report["spectral_radius_exceeded"]:
             result.message += (f"; WARNING: above spectral_radius_max = "
-                               f"{cfg.spectral_radius_max} (the margin could not be kept: "
-                               "errors along the reference decay slower than asked, or grow)")
+                               f"{scenario.margin_for(method)} (the margin could not be "
+                               "kept: errors along the reference decay slower than asked, or "
+                               "grow)")
     result.report, result.problem = report, problem
     return result
 

@@ -23,9 +23,9 @@ Real time (wall clock)
 Odometry noise (``odom_noise = [sigma_position m, sigma_heading rad]``) is added to
 the *measured* pose only (:meth:`measured_pose`); the true heading stays continuous.
 With ``encoder_resolution`` the measured pose is the encoders' odometry instead of the
-true pose: the wheels' rotation floored to whole counts, integrated by exact arcs (per
-lockstep step, or per real-time tick) with the robot's own geometry, so that the
-quantisation is its only error (:class:`rollout.Plant`).
+true pose: the wheels' rotation floored to whole counts, integrated by one exact arc per
+lockstep step (as :class:`rollout.Plant` does) or per real-time tick, with the robot's
+own geometry (no drift by geometry or slip).
 
 Plant effects (each the one model's, :class:`rollout.Plant`): ``actuation_latency``,
 ``wheel_slip``, ``motor_time_constant`` (first-order wheel-speed lag,

@@ -64,3 +64,44 @@ def kanayama_closed_form(q, row, gains, robot, saturation="clip"):
     if saturation == "clip":
         return np.clip(z, -umax, umax), z
     return z / np.maximum(1.0, np.max(np.abs(z), axis=-1, keepdims=True) / umax), z
+
+
+def kanayama_circle():
+    """
+    Return ``(scenario, problem, K)``: the suite's circle, 20 s from an offset start.
+
+    Kanayama's problem (its features, the twist feed-forward) and 0.3 times its textbook
+    gain: a moderate loop, not a chaotic one, for gradient checks of the plant effects.
+    """
+    from ddmr_lti_controller.kanayama import (kanayama_gain_matrix, kanayama_problem,
+                                              textbook_gains_of)
+    from ddmr_lti_controller.rollout import Problem
+    from ddmr_lti_controller.scenario import load_scenario
+
+    sc = load_scenario(os.path.join(SUITE, "circle.yaml")).with_changes(
+        duration=20.0, initial_pose=(-0.45, -0.5, 0.2))
+    pb = kanayama_problem(Problem.from_scenario(sc))
+    return sc, pb, 0.3 * kanayama_gain_matrix(textbook_gains_of(pb), pb.robot)
+
+
+def central_differences(pb, K, plant=None):
+    """``dJ/dK`` of the compiled loop by central differences, entry by entry."""
+    from ddmr_lti_controller import kernel
+
+    fd = np.zeros_like(K)
+    for i in range(2):
+        for j in range(K.shape[1]):
+            d = 1e-6 * max(1.0, abs(K[i, j]))
+            step = np.zeros_like(K)
+            step[i, j] = d
+            fd[i, j] = (kernel.value_and_grad(pb, K + step, plant=plant)[0][0]
+                        - kernel.value_and_grad(pb, K - step, plant=plant)[0][0]) / (2 * d)
+    return fd
+
+
+def relative_gradient_error(pb, K, plant=None):
+    """``max |dJ/dK - central differences| / max |dJ/dK|`` of the compiled loop."""
+    from ddmr_lti_controller import kernel
+
+    _, G = kernel.value_and_grad(pb, K, plant=plant)
+    return np.max(np.abs(central_differences(pb, K, plant) - G[0])) / np.max(np.abs(G[0]))

@@ -90,9 +90,9 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
           "lag of each wheel's speed behind its command (the robot starts at rest); 0 or at "
           f"least {MIN_TIME_CONSTANT}. 0: none.", True, range=(0.0, 10.0)),
     Param("encoder_resolution", 0, "Plant effect: counts per wheel revolution of the encoders "
-          "the published odometry integrates (the wheels' rotation floored to whole counts, "
-          "exact arcs with the simulated geometry, so the quantisation is its one error; "
-          "e-puck: 1000). 0: the odometry is the true pose.", True,
+          "the published odometry integrates (the wheels' rotation floored to whole counts, one "
+          "exact arc per step or tick with the simulated geometry: no drift by geometry or "
+          "slip; e-puck: 1000). 0: the odometry is the true pose.", True,
           range=(0, 10**6)),
     Param("cmd_timeout", 0.5, "Real time: a command older than this [s] stops the wheels.",
           True, range=(1e-3, 3600.0)),

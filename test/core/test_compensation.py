@@ -17,34 +17,16 @@ from ddmr_lti_controller import kernel, model
 from ddmr_lti_controller import step_model as sm
 from ddmr_lti_controller.controller import ControllerCore, SettingError
 from ddmr_lti_controller.gains import Gains, GainsFileError, gains_from_parameters
-from ddmr_lti_controller.kanayama import kanayama_gain_matrix, kanayama_problem, textbook_gains_of
 from ddmr_lti_controller.reference import ScenarioReference
 from ddmr_lti_controller.rollout import Plant, Problem, simulate
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_sim.simulator import Simulator, slip_factors
-from helpers import SUITE
+from helpers import SUITE, kanayama_circle, relative_gradient_error
 
 
 @pytest.fixture(scope="module")
 def circle():
-    sc = load_scenario(f"{SUITE}/circle.yaml").with_changes(
-        duration=20.0, initial_pose=(-0.45, -0.5, 0.2))
-    pb = kanayama_problem(Problem.from_scenario(sc))
-    K = 0.3 * kanayama_gain_matrix(textbook_gains_of(pb), pb.robot)  # moderate: not chaotic
-    return sc, pb, K
-
-
-def relative_gradient_error(pb, K, plant):
-    _, G = kernel.value_and_grad(pb, K, plant=plant)
-    fd = np.zeros_like(K)
-    for i in range(2):
-        for j in range(K.shape[1]):
-            d = 1e-6 * max(1.0, abs(K[i, j]))
-            step = np.zeros_like(K)
-            step[i, j] = d
-            fd[i, j] = (kernel.value_and_grad(pb, K + step, plant=plant)[0][0]
-                        - kernel.value_and_grad(pb, K - step, plant=plant)[0][0]) / (2 * d)
-    return np.max(np.abs(fd - G[0])) / np.max(np.abs(G[0]))
+    return kanayama_circle()
 
 
 def test_the_row_ahead_moves_along_the_row_s_own_arc(circle):

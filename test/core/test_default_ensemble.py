@@ -20,6 +20,7 @@ from ddmr_lti_controller import gains as gains_module
 from ddmr_lti_controller.ensemble import DEFAULT_MEMBERS, default_ensemble
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.scenario_file import loads_scenario
+from ddmr_lti_controller.synthesis import synthesize
 from ddmr_lti_controller.tools import cli
 from helpers import PAPER, SCENARIOS, SUITE
 
@@ -43,17 +44,27 @@ def test_the_default_ensemble_holds_every_plant_effect_of_a_real_e_puck():
 def test_a_scenario_without_an_ensemble_gets_the_default_and_none_is_nominal():
     doc = doc_of(f"{SCENARIOS}/epuck_circle.yaml")
     assert "ensemble" not in doc["synthesis"]
-    assert load_scenario(f"{SCENARIOS}/epuck_circle.yaml").synthesis.ensemble == \
-        default_ensemble(doc["control_period"])
-    assert load_scenario(f"{SCENARIOS}/epuck_circle.yaml").synthesis.spectral_radius_max == 0.98
+    sc = load_scenario(f"{SCENARIOS}/epuck_circle.yaml")
+    assert sc.ensemble_for() == default_ensemble(doc["control_period"])
+    assert sc.margin_for() == 0.98
     for nominal in ("none", None):  # the paper's problem: no ensemble and no margin
         doc["synthesis"]["ensemble"] = nominal
-        synthesis = loads_scenario(yaml.safe_dump(doc)).synthesis
-        assert synthesis.ensemble is None and synthesis.spectral_radius_max is None
+        nominal_sc = loads_scenario(yaml.safe_dump(doc))
+        assert nominal_sc.ensemble_for() is None and nominal_sc.margin_for() is None
     doc["synthesis"]["spectral_radius_max"] = 0.9  # unless it asks for one
-    assert loads_scenario(yaml.safe_dump(doc)).synthesis.spectral_radius_max == 0.9
+    assert loads_scenario(yaml.safe_dump(doc)).margin_for() == 0.9
     doc["synthesis"] = {"method": "paper_gd"}  # the paper's methods are nominal
-    assert loads_scenario(yaml.safe_dump(doc)).synthesis.ensemble is None
+    assert loads_scenario(yaml.safe_dump(doc)).ensemble_for() is None
+
+
+def test_the_default_is_built_for_the_period_and_the_method_it_runs_with():
+    sc = load_scenario(f"{SCENARIOS}/epuck_circle.yaml")
+    faster = sc.with_changes(control_period=0.1)  # its latency range follows the period
+    assert faster.ensemble_for().actuation_latency == (0.0, 0.1)
+    assert sc.ensemble_for("paper_gd") is None and sc.margin_for("paper_gd") is None
+    short = sc.with_changes(duration=4.0)
+    result = synthesize(short, method="paper_gd", max_iterations=3)  # no ensemble to refuse
+    assert result.method == "paper_gd" and result.ensemble is None
 
 
 def test_the_shipped_paper_scenario_and_the_suite_are_nominal():
@@ -69,7 +80,7 @@ def test_the_cli_and_the_header_report_the_held_out_robots_and_the_margin(tmp_pa
     path = tmp_path / "circle.yaml"
     path.write_text(yaml.safe_dump(doc))
     sc = load_scenario(str(path))
-    small = dataclasses.replace(sc.synthesis.ensemble, members=3, held_out=8)
+    small = dataclasses.replace(sc.ensemble_for(), members=3, held_out=8)
     doc["synthesis"]["ensemble"] = {
         k: (list(v) if isinstance(v, tuple) else v)
         for k, v in dataclasses.asdict(small).items()

@@ -21,36 +21,17 @@ from ddmr_lti_controller import kernel, model
 from ddmr_lti_controller import step_model as sm
 from ddmr_lti_controller.controller import ControllerCore
 from ddmr_lti_controller.ensemble import EnsembleSpec, draw_members
-from ddmr_lti_controller.kanayama import kanayama_gain_matrix, kanayama_problem, textbook_gains_of
 from ddmr_lti_controller.reference import ScenarioReference
-from ddmr_lti_controller.rollout import Plant, Problem, simulate
+from ddmr_lti_controller.rollout import Plant, simulate
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.scenario_file import ScenarioError, parse_ensemble
 from ddmr_sim.simulator import Simulator, encoder_phase, slip_factors
-from helpers import SUITE
+from helpers import SUITE, kanayama_circle, relative_gradient_error
 
 
 @pytest.fixture(scope="module")
 def circle():
-    sc = load_scenario(f"{SUITE}/circle.yaml").with_changes(
-        duration=20.0, initial_pose=(-0.45, -0.5, 0.2))
-    pb = kanayama_problem(Problem.from_scenario(sc))
-    K = 0.3 * kanayama_gain_matrix(textbook_gains_of(pb), pb.robot)  # moderate: not chaotic
-    return sc, pb, K
-
-
-def relative_gradient_error(pb, K, plant):
-    """``max |dJ/dK - central differences| / max |dJ/dK|`` of the compiled loop."""
-    _, G = kernel.value_and_grad(pb, K, plant=plant)
-    fd = np.zeros_like(K)
-    for i in range(2):
-        for j in range(K.shape[1]):
-            d = 1e-6 * max(1.0, abs(K[i, j]))
-            step = np.zeros_like(K)
-            step[i, j] = d
-            fd[i, j] = (kernel.value_and_grad(pb, K + step, plant=plant)[0][0]
-                        - kernel.value_and_grad(pb, K - step, plant=plant)[0][0]) / (2 * d)
-    return np.max(np.abs(fd - G[0])) / np.max(np.abs(G[0]))
+    return kanayama_circle()
 
 
 # ----------------------------------------------------------------------- the lag segment
@@ -156,10 +137,13 @@ def test_zero_time_constant_is_no_lag_member_by_member(circle):
     np.testing.assert_array_equal(G1, G0)
 
 
-def test_a_time_constant_below_the_model_s_least_is_refused(circle):
+def test_a_time_constant_or_a_resolution_the_model_cannot_take_is_refused(circle):
     _, pb, K = circle
     with pytest.raises(ValueError, match="motor_time_constant must be 0"):
         simulate(pb, K, plant=Plant(motor_time_constant=np.array([0.001])))
+    for bad in (np.inf, 1e10, 12.5, -1.0):  # inf would make a count of 0 rad
+        with pytest.raises(ValueError, match="encoder_resolution must be a whole number"):
+            simulate(pb, K, plant=Plant(encoder_resolution=np.array([bad])))
 
 
 @pytest.mark.parametrize("extra", [{}, {"motor_time_constant": np.array([0.1]),

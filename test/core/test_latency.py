@@ -15,37 +15,19 @@ import numpy_oracle
 from ddmr_lti_controller import kernel
 from ddmr_lti_controller.controller import ControllerCore
 from ddmr_lti_controller.ensemble import EnsembleSpec, draw_members
-from ddmr_lti_controller.kanayama import kanayama_gain_matrix, kanayama_problem, textbook_gains_of
 from ddmr_lti_controller.reference import ScenarioReference
-from ddmr_lti_controller.rollout import Plant, Problem, simulate
+from ddmr_lti_controller.rollout import Plant, simulate
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.scenario_file import ScenarioError
 from ddmr_sim.simulator import Simulator
-from helpers import SUITE
+from helpers import SUITE, central_differences, kanayama_circle
 
 TAUS = np.array([0.0, 0.05, 0.2, 0.4])  # [s] on the suite's circle, h = 0.4 s
 
 
-def central_differences(pb, K, plant):
-    """``dJ/dK`` of the compiled loop by central differences, entry by entry."""
-    fd = np.zeros_like(K)
-    for i in range(2):
-        for j in range(K.shape[1]):
-            d = 1e-6 * max(1.0, abs(K[i, j]))
-            step = np.zeros_like(K)
-            step[i, j] = d
-            fd[i, j] = (kernel.value_and_grad(pb, K + step, plant=plant)[0][0]
-                        - kernel.value_and_grad(pb, K - step, plant=plant)[0][0]) / (2 * d)
-    return fd
-
-
 @pytest.fixture(scope="module")
 def circle():
-    sc = load_scenario(f"{SUITE}/circle.yaml").with_changes(
-        duration=20.0, initial_pose=(-0.45, -0.5, 0.2))
-    pb = kanayama_problem(Problem.from_scenario(sc))
-    K = 0.3 * kanayama_gain_matrix(textbook_gains_of(pb), pb.robot)  # moderate: not chaotic
-    return sc, pb, K
+    return kanayama_circle()
 
 
 def test_latency_rollout_is_two_arcs_per_period_as_the_oracle_computes(circle):
