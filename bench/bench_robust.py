@@ -23,9 +23,11 @@ not finite. The spectral radius is that of the nominal loop linearised along the
 reference (:mod:`ddmr_lti_controller.stability`).
 
 Writes bench/results/robust.json and robust.md. ``python -m bench.bench_robust
-[--periods 0.4 0.064] [--cases line circle ...]``.
+[--periods 0.4 0.064] [--cases line circle ...]``: a run of some cases replaces those in
+robust.json and keeps the others (``--fresh``: none kept).
 """
 import argparse
+import json
 import math
 import os
 import time
@@ -185,8 +187,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--periods", type=float, nargs="+", default=list(PERIODS))
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    ap.add_argument("--fresh", action="store_true", help="keep no case of robust.json")
     args = ap.parse_args(argv)
     results = {}
+    previous = os.path.join(_common.RESULTS, "robust.json")
+    if not args.fresh and os.path.exists(previous):
+        with open(previous, encoding="utf-8") as fh:
+            results = json.load(fh)["results"]
     for h in args.periods:
         for case in args.cases:
             t0 = time.perf_counter()

@@ -51,8 +51,9 @@ __all__ = ["SPECTRAL_RADIUS_MAX", "Linearisation", "MarginPenalty", "applies_to"
            "spectral_radii_and_grad"]
 #: The penalty aims this far below the bound, so that its optimum lands inside it.
 PENALTY_TARGET_MARGIN = 0.005
-#: Weight ``w`` of the squared excess in units of J.
-PENALTY_WEIGHT = 1.0e4
+#: Weight ``w`` of the squared excess in units of J: 1e4 left the line at h = 0.064 s at
+#: 0.998 (the penalty 3 against J = 46); 1e6 keeps it at 0.975 (bench/bench_robust.py).
+PENALTY_WEIGHT = 1.0e6
 #: Reference steps the margin is sampled at (evenly spread, at most this many).
 MARGIN_SAMPLES = 24
 #: Sampled steps whose parts agree to this share of their largest entry are one step.

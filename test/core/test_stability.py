@@ -98,7 +98,9 @@ def test_the_synthesis_keeps_a_tight_margin_it_is_given_and_reports_it():
     assert not kept.report["spectral_radius_exceeded"]
     assert kept.J == simulate(kept.problem, kept.K).J[0]  # J, without the penalty
     assert f"spectral radius {kept.report['spectral_radius']:.4g}" in kept.message
-    impossible = synthesize(sc.with_changes(synthesis={"n_starts": 4,
-                                                       "spectral_radius_max": 0.05}))
+    # gains within |K_ij| <= 1 cannot make the loop decay by half per period
+    impossible = synthesize(sc.with_changes(synthesis={"n_starts": 4, "gain_bound": 1.0,
+                                                       "spectral_radius_max": 0.5}))
     assert impossible.report["spectral_radius_exceeded"]
-    assert "WARNING: above spectral_radius_max = 0.05" in impossible.message
+    assert "WARNING: above spectral_radius_max = 0.5" in impossible.message
+    assert "found no K inside it" in impossible.message
