@@ -95,6 +95,16 @@ def loop_version(feature) -> str:
     return hashlib.sha256((MODEL_VERSION + inspect.getsource(feature)).encode()).hexdigest()
 
 
+def plant_twist(u0, u1, nominal, r, base, T, b):
+    """``[v, omega]`` of wheel speeds on rollout ``b``'s robot: model (1), or its ``T_b``."""
+    if nominal:
+        return sm.wheels_to_twist(u0, u1, r, base)
+    return sm.wheels_to_twist_by(u0, u1, T[b, 0, 0], T[b, 0, 1], T[b, 1, 0], T[b, 1, 1])
+
+
+register_jitable(plant_twist)
+
+
 def _closed_loop_kernel(feature):
     """Compile the closed loop of one feature map ``feature`` (a :mod:`step_model` function)."""
     version = loop_version(feature)  # the map's function may live outside step_model
@@ -160,26 +170,15 @@ def _closed_loop_kernel(feature):
                 u0, u1, Ss[k, 0], Ss[k, 1], Ss[k, 2], Ss[k, 3] = sm.saturate(z0, z1, umax, scale)
                 f0, f1 = (slip[b, k, 0], slip[b, k, 1]) if slippy else (1.0, 1.0)
                 e0, e1 = (f0 * u0, f1 * u1) if slippy else (u0, u1)  # the wheels' effective
-                if nominal:
-                    v, omega = sm.wheels_to_twist(e0, e1, r, base)
-                else:
-                    v, omega = sm.wheels_to_twist_by(e0, e1, T[b, 0, 0], T[b, 0, 1], T[b, 1, 0],
-                                                     T[b, 1, 1])
+                v, omega = plant_twist(e0, e1, nominal, r, base, T, b)
                 vw[k, 0], vw[k, 1] = v, omega
                 us[k, 0], us[k, 1] = u0, u1
                 if lagged:  # the wheel speeds relax to the command in force (two segments)
                     x0, x1, x2 = states[k, 0], states[k, 1], states[k, 2]
                     m0, m1 = motor[k, 0], motor[k, 1]
                     if delayed:  # towards the previous command for tau
-                        if nominal:
-                            va, wa = sm.wheels_to_twist(f0 * m0, f1 * m1, r, base)
-                            vp, wp = sm.wheels_to_twist(f0 * prev[0], f1 * prev[1], r, base)
-                        else:
-                            va, wa = sm.wheels_to_twist_by(f0 * m0, f1 * m1, T[b, 0, 0],
-                                                           T[b, 0, 1], T[b, 1, 0], T[b, 1, 1])
-                            vp, wp = sm.wheels_to_twist_by(f0 * prev[0], f1 * prev[1],
-                                                           T[b, 0, 0], T[b, 0, 1], T[b, 1, 0],
-                                                           T[b, 1, 1])
+                        va, wa = plant_twist(f0 * m0, f1 * m1, nominal, r, base, T, b)
+                        vp, wp = plant_twist(f0 * prev[0], f1 * prev[1], nominal, r, base, T, b)
                         x0, x1, x2 = sm.lag_step(x0, x1, x2, va, wa, vp, wp, tm, tb)
                         decay = sm.lag_decay(tm, tb)
                         if quantised:
@@ -188,11 +187,7 @@ def _closed_loop_kernel(feature):
                         m0 = sm.lag_motor(m0, prev[0], decay)
                         m1 = sm.lag_motor(m1, prev[1], decay)
                         mid_motor[k, 0], mid_motor[k, 1], mid_heading[k] = m0, m1, x2
-                    if nominal:
-                        va, wa = sm.wheels_to_twist(f0 * m0, f1 * m1, r, base)
-                    else:
-                        va, wa = sm.wheels_to_twist_by(f0 * m0, f1 * m1, T[b, 0, 0], T[b, 0, 1],
-                                                       T[b, 1, 0], T[b, 1, 1])
+                    va, wa = plant_twist(f0 * m0, f1 * m1, nominal, r, base, T, b)
                     states[k + 1, 0], states[k + 1, 1], states[k + 1, 2] = sm.lag_step(
                         x0, x1, x2, va, wa, v, omega, tm, h - tb)
                     decay = sm.lag_decay(tm, h - tb)
@@ -206,11 +201,7 @@ def _closed_loop_kernel(feature):
                         vp, wp = 0.0, 0.0
                     elif slippy:  # the previous command, slipping as the wheels do now
                         pu0, pu1 = f0 * prev[0], f1 * prev[1]
-                        if nominal:
-                            vp, wp = sm.wheels_to_twist(pu0, pu1, r, base)
-                        else:
-                            vp, wp = sm.wheels_to_twist_by(pu0, pu1, T[b, 0, 0], T[b, 0, 1],
-                                                           T[b, 1, 0], T[b, 1, 1])
+                        vp, wp = plant_twist(pu0, pu1, nominal, r, base, T, b)
                     else:
                         vp, wp = vw[k - 1, 0], vw[k - 1, 1]
                     vwp[k, 0], vwp[k, 1] = vp, wp
@@ -232,11 +223,7 @@ def _closed_loop_kernel(feature):
                     n_r = sm.encoder_counts(angle[0], tick)
                     n_l = sm.encoder_counts(angle[1], tick)
                     d_r, d_l = (n_r - counts[0]) * tick / h, (n_l - counts[1]) * tick / h
-                    if nominal:
-                        ov, ow = sm.wheels_to_twist(d_r, d_l, r, base)
-                    else:
-                        ov, ow = sm.wheels_to_twist_by(d_r, d_l, T[b, 0, 0], T[b, 0, 1],
-                                                       T[b, 1, 0], T[b, 1, 1])
+                    ov, ow = plant_twist(d_r, d_l, nominal, r, base, T, b)
                     counts[0], counts[1] = n_r, n_l
                     odo[0], odo[1], odo[2], _, _, _ = sm.arc_step(odo[0], odo[1], odo[2], ov,
                                                                   ow, h)
@@ -270,11 +257,7 @@ def _closed_loop_kernel(feature):
                     else:
                         m0, m1 = motor[k, 0], motor[k, 1]
                     heading = mid_heading[k] if delayed else states[k, 2]
-                    if nominal:
-                        va, wa = sm.wheels_to_twist(f0 * m0, f1 * m1, r, base)
-                    else:
-                        va, wa = sm.wheels_to_twist_by(f0 * m0, f1 * m1, T[b, 0, 0], T[b, 0, 1],
-                                                       T[b, 1, 0], T[b, 1, 1])
+                    va, wa = plant_twist(f0 * m0, f1 * m1, nominal, r, base, T, b)
                     a, gv0, gw0, gvu, gwu = sm.lag_vjp(heading, va, wa, vw[k, 0], vw[k, 1], tm,
                                                        hk, lam0, lam1, lam2)
                     decay = sm.lag_decay(tm, hk)
@@ -287,16 +270,9 @@ def _closed_loop_kernel(feature):
                         t0 += c0
                         t1 += c1
                         p0, p1 = (us[k - 1, 0], us[k - 1, 1]) if k > 0 else (0.0, 0.0)
-                        if nominal:
-                            va, wa = sm.wheels_to_twist(f0 * motor[k, 0], f1 * motor[k, 1], r,
-                                                        base)
-                            vp, wp = sm.wheels_to_twist(f0 * p0, f1 * p1, r, base)
-                        else:
-                            va, wa = sm.wheels_to_twist_by(f0 * motor[k, 0], f1 * motor[k, 1],
-                                                           T[b, 0, 0], T[b, 0, 1], T[b, 1, 0],
-                                                           T[b, 1, 1])
-                            vp, wp = sm.wheels_to_twist_by(f0 * p0, f1 * p1, T[b, 0, 0],
-                                                           T[b, 0, 1], T[b, 1, 0], T[b, 1, 1])
+                        va, wa = plant_twist(f0 * motor[k, 0], f1 * motor[k, 1], nominal, r,
+                                             base, T, b)
+                        vp, wp = plant_twist(f0 * p0, f1 * p1, nominal, r, base, T, b)
                         a, gv0, gw0, gvu, gwu = sm.lag_vjp(states[k, 2], va, wa, vp, wp, tm, tb,
                                                            lam0, lam1, lam2)
                         decay = sm.lag_decay(tm, tb)
