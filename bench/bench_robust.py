@@ -12,7 +12,12 @@ judged side by side on the same held-out robots:
 - ``default K, compensated``: the same with ``latency_compensation = h / 2``;
 - ``nominal K``: the same law, synthesised on the nominal robot (``ensemble: none``), the
   nominal-only optimum the price of robustness is measured against;
-- ``Kanayama tuned``: Kanayama's law with gains tuned on the nominal J.
+- ``Kanayama tuned``: Kanayama's law with gains tuned on the nominal J;
+- ``LTV default`` and ``LTV tuned``: WPILib's ``LTVUnicycleController``,
+  ``[v, omega] = [v_r, omega_r] + K_LQR(v_r) e`` with ``K_LQR`` from the DARE of the
+  discretised unicycle error model at each reference speed (:mod:`ddmr_lti_controller.ltv`,
+  a gain table every 0.01 m/s interpolated linearly), with WPILib's default weights
+  (0.0625 m, 0.125 m, 2 rad; 1 m/s, 2 rad/s) and with weights tuned on the same nominal J.
 
 Each class has :data:`HELD_OUT` robots drawn from seed :data:`HELD_OUT_SEED` (the
 default ensemble trains on seed 0): mismatch + noise (wheel radii x[0.95, 1.05], wheel
@@ -24,7 +29,8 @@ reference (:mod:`ddmr_lti_controller.stability`).
 
 Writes bench/results/robust.json and robust.md. ``python -m bench.bench_robust
 [--periods 0.4 0.064] [--cases line circle ...]``: a run of some cases replaces those in
-robust.json and keeps the others (``--fresh``: none kept).
+robust.json and keeps the others (``--fresh``: none kept); ``--only "LTV tuned" ...`` reruns
+just those peers' rows.
 """
 import argparse
 import json
@@ -36,6 +42,7 @@ from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
 from ddmr_lti_controller import kanayama as kan
+from ddmr_lti_controller import ltv
 from ddmr_lti_controller import stability
 from ddmr_lti_controller.ensemble import (EnsembleSpec, default_ensemble, distribution,
                                           draw_members, evaluate_members)
@@ -62,8 +69,20 @@ CLASSES = {
     "latency": "latency",  # [0, h]: per period
     "all together": "all",
 }
-CONTROLLERS = ("default K", "default K, compensated", "nominal K", "Kanayama tuned")
+CONTROLLERS = ("default K", "default K, compensated", "nominal K", "Kanayama tuned",
+               "LTV default", "LTV tuned")
+#: The rows that need no synthesis (``--only`` reruns some of them alone).
+PEERS = ("Kanayama tuned", "LTV default", "LTV tuned")
+#: The peer the default K must beat in every class: fewer divergences (none) and a lower mean J.
+PEER = "LTV default"
 GOALS = {"mean_over_nominal": 1.2, "worst_over_nominal": 1.5, "price": 1.10}
+
+
+def classes_record():
+    """Return :data:`CLASSES` as robust.json records them (ranges as lists)."""
+    return {k: (v if isinstance(v, str) else {a: list(b) if isinstance(b, tuple) else b
+                                              for a, b in v.items()})
+            for k, v in CLASSES.items()}
 
 
 def whole_periods(duration, h):
@@ -110,17 +129,33 @@ def judge(pb, K, held):
     return out
 
 
-def run_case(case, h):
+def run_case(case, h, only=None, previous=None):
+    """
+    Judge every controller of :data:`CONTROLLERS` on one case at period ``h``.
+
+    ``only`` (names of :data:`PEERS`) reruns just those rows and takes the others from
+    ``previous`` (the case's rows of an earlier run): the peers need no synthesis.
+    """
     nominal_sc = scenario_of(case, h, ensemble=False)
     pb = Problem.from_scenario(nominal_sc)
-    textbook = kan.textbook_gains_of(pb, standstill=True)
-    tuned = kan.tune_kanayama(pb, textbook=textbook).gains
-    starts = principled_starts(nominal_sc, textbook=textbook, tuned=tuned)
     held = {name: draw_members(class_spec(name, h), pb, HELD_OUT, stream=1)
             for name in CLASSES}
     rows = {}
+    if only:
+        rows = {name: r for name, r in previous["controllers"].items() if name not in only}
+        missing = [name for name in CONTROLLERS if name not in rows and name not in only]
+        if missing:
+            raise SystemExit(f"--only: {case} h={h} in robust.json has no rows {missing}; "
+                             "rerun the case whole")
+    if not only or "Kanayama tuned" in only:
+        textbook = kan.textbook_gains_of(pb, standstill=True)
+        tuned = kan.tune_kanayama(pb, textbook=textbook).gains
+    if not only:
+        starts = principled_starts(nominal_sc, textbook=textbook, tuned=tuned)
     for name, sc in (("nominal K", nominal_sc), ("default K", scenario_of(case, h, True)),
                      ("default K, compensated", scenario_of(case, h, True, 0.5 * h))):
+        if only:
+            break
         t0 = time.perf_counter()
         res = synthesize(sc, starts=starts)
         wall = time.perf_counter() - t0
@@ -129,11 +164,26 @@ def run_case(case, h):
                           spectral_radius=stability.largest_spectral_radius(pbc, res.K),
                           K=np.asarray(res.K).tolist(), message=res.message)
         print(f"  {case} h={h}: {name} synthesised in {wall:.1f} s", flush=True)
-    pk = kan.kanayama_problem(pb)
-    K = kan.kanayama_gain_matrix(tuned, pb.robot)
-    rows["Kanayama tuned"] = dict(judge(pk, K, held),
-                                  spectral_radius=stability.largest_spectral_radius(pk, K),
-                                  gains=np.asarray(tuned).tolist())
+    if not only or "Kanayama tuned" in only:
+        pk = kan.kanayama_problem(pb)
+        K = kan.kanayama_gain_matrix(tuned, pb.robot)
+        rows["Kanayama tuned"] = dict(judge(pk, K, held),
+                                      spectral_radius=stability.largest_spectral_radius(pk, K),
+                                      gains=np.asarray(tuned).tolist())
+    pl = ltv.ltv_problem(pb)
+    tuning = ltv.tune_ltv(pb) if not only or "LTV tuned" in only else None
+    for name, q, r in (("LTV default", ltv.DEFAULT_Q, ltv.DEFAULT_R),
+                       ("LTV tuned", None if tuning is None else tuning.q,
+                        None if tuning is None else tuning.r)):
+        if only and name not in only:
+            continue
+        K = ltv.ltv_gain_matrix(h, pb.robot, q, r)
+        rows[name] = dict(judge(pl, K, held),
+                          spectral_radius=stability.largest_spectral_radius(pl, K),
+                          q=np.asarray(q, float).tolist(), r=np.asarray(r, float).tolist(),
+                          table_error=ltv.interpolation_error(h, pb.reference_rows[:-1, 3], q, r))
+    if tuning is not None:
+        rows["LTV tuned"].update(tuning_s=tuning.seconds, tuning_evaluations=tuning.evaluations)
     for name in ("default K", "default K, compensated"):
         rows[name]["price"] = rows[name]["nominal_J"] / rows["nominal K"]["nominal_J"]
     return {"scenario": CASES[case][0], "initial_pose": CASES[case][1], "control_period": h,
@@ -156,6 +206,13 @@ def goals(results):
                                         <= GOALS["worst_over_nominal"])})
             out.append({"case": key, "controller": name, "class": "price",
                         "price": r["price"], "met": bool(r["price"] <= GOALS["price"])})
+            peer = res["controllers"].get(PEER)
+            for cls, d in (r["classes"].items() if peer else ()):
+                p = peer["classes"][cls]
+                out.append({"case": key, "controller": name, "class": f"{cls} against {PEER}",
+                            "divergences": d["divergences"], "peer_divergences": p["divergences"],
+                            "mean_J": d["mean_J"], "peer_mean_J": p["mean_J"],
+                            "met": bool(d["divergences"] == 0 and d["mean_J"] < p["mean_J"])})
     return out
 
 
@@ -165,6 +222,8 @@ def markdown(results, checks):
          + " |", "|---" * (5 + len(CLASSES)) + "|"]
     for res in results.values():
         for name in CONTROLLERS:
+            if name not in res["controllers"]:
+                continue
             r = res["controllers"][name]
             cells = [f"{d['mean_over_nominal']:.2f}, {d['worst_over_nominal']:.2f}, "
                      f"{d['divergences']}" for d in r["classes"].values()]
@@ -174,12 +233,30 @@ def markdown(results, checks):
     met = sum(g["met"] for g in checks)
     L += ["", f"Goals of the default K (0 divergences, mean <= {GOALS['mean_over_nominal']} x and "
           f"worst <= {GOALS['worst_over_nominal']} x its own nominal J per class; nominal J <= "
-          f"{GOALS['price']} x the nominal K's): {met} of {len(checks)} met.", "",
+          f"{GOALS['price']} x the nominal K's; no divergence and a lower mean J than "
+          f"{PEER} in every class): {met} of {len(checks)} met.", "",
           "| case | controller | price of robustness (nominal J / nominal K's) |",
           "|---|---|---|"]
     for g in checks:
         if g["class"] == "price":
             L.append(f"| {g['case']} | {g['controller']} | {g['price']:.3f} |")
+    L += ["", f"Against {PEER}: mean J of the default K / mean J of {PEER}, per class "
+          "(below 1: the default K is ahead).", "",
+          "| case | controller | " + " | ".join(CLASSES) + " |", "|---" * (2 + len(CLASSES)) + "|"]
+    by = {}
+    for g in checks:
+        if g["class"].endswith(f" against {PEER}"):
+            by.setdefault((g["case"], g["controller"]), []).append(
+                f"{g['mean_J'] / g['peer_mean_J']:.3f}" + ("" if g["met"] else " (missed)"))
+    for (case, name), cells in by.items():
+        L.append(f"| {case} | {name} | " + " | ".join(cells) + " |")
+    L += ["", "Nominal J of each controller / the nominal K's (the nominal-only optimum):", "",
+          "| case | " + " | ".join(CONTROLLERS) + " |", "|---" * (1 + len(CONTROLLERS)) + "|"]
+    for key, res in results.items():
+        c = res["controllers"]
+        L.append(f"| {key} | " + " | ".join(
+            f"{c[n]['nominal_J'] / c['nominal K']['nominal_J']:.3f}" if n in c else "-"
+            for n in CONTROLLERS) + " |")
     return "\n".join(L) + "\n"
 
 
@@ -188,17 +265,31 @@ def main(argv=None):
     ap.add_argument("--periods", type=float, nargs="+", default=list(PERIODS))
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     ap.add_argument("--fresh", action="store_true", help="keep no case of robust.json")
+    ap.add_argument("--only", nargs="+", choices=PEERS,
+                    help="rerun only these peers' rows of the cases in robust.json")
     args = ap.parse_args(argv)
+    if args.only and args.fresh:
+        ap.error("--only reruns rows of robust.json: not with --fresh")
     results = {}
     previous = os.path.join(_common.RESULTS, "robust.json")
     if not args.fresh and os.path.exists(previous):
         with open(previous, encoding="utf-8") as fh:
-            results = json.load(fh)["results"]
+            kept = json.load(fh)
+        same = (kept.get("held_out") == HELD_OUT and kept.get("held_out_seed") == HELD_OUT_SEED
+                and kept.get("classes") == classes_record())
+        if not same:  # other held-out robots: nothing of it can stand beside this run's
+            print("robust.json judged other held-out robots: none of its cases kept")
+            if args.only:
+                ap.error("--only needs a robust.json of the same held-out robots")
+        results = kept["results"] if same else {}
     for h in args.periods:
         for case in args.cases:
             t0 = time.perf_counter()
             key = f"{case} h={h}"
-            results[key] = dict(run_case(case, h), case=case)
+            if args.only and key not in results:
+                print(f"{key}: not in robust.json, skipped (--only)", flush=True)
+                continue
+            results[key] = dict(run_case(case, h, args.only, results.get(key)), case=case)
             for name in CONTROLLERS:
                 r = results[key]["controllers"][name]
                 worst = max(d["worst_over_nominal"] for d in r["classes"].values())
@@ -211,10 +302,7 @@ def main(argv=None):
             _common.write_text("robust.md", markdown(results, checks))
             _common.write_json("robust.json", {
                 "machine": _common.machine(), "held_out": HELD_OUT,
-                "held_out_seed": HELD_OUT_SEED, "classes": {
-                    k: (v if isinstance(v, str) else {a: list(b) if isinstance(b, tuple) else b
-                                                      for a, b in v.items()})
-                    for k, v in CLASSES.items()},
+                "held_out_seed": HELD_OUT_SEED, "classes": classes_record(),
                 "results": results, "goals": checks})
     for g in goals(results):
         if not g["met"]:

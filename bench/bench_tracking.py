@@ -19,7 +19,9 @@ wall time, and the case's J*: the open-loop optimum over all wheel-speed sequenc
 limits (:func:`lower_bound.chunked_lower_bound`), warm-started from the inputs of the case's
 best controller, so J* <= every J. Odometry noise (the suite's ``noise`` block: sigma and
 seeded realisations) is applied on every trajectory's offset case, at both periods, to every
-controller's noise-free gains.
+controller's noise-free gains, and to ``default K``: ``lti_error_kanayama`` synthesised as a
+scenario without ``synthesis.ensemble`` is (the default ensemble, CVaR, the margin 0.98), the
+K the package hands out by default.
 
 Writes bench/results/tracking.json, tracking.md and tracking_<trajectory>.png (h = 0.4 s).
 ``python -m bench.bench_tracking [--periods 0.4 0.064]``
@@ -35,6 +37,8 @@ import yaml
 
 from ddmr_lti_controller import kanayama as kan
 from ddmr_lti_controller import lower_bound as lb
+from ddmr_lti_controller import stability
+from ddmr_lti_controller.ensemble import default_ensemble
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.rollout import (Problem, final_position_error, position_error_integral,
                                          simulate)
@@ -49,6 +53,8 @@ LTI = (("lti_pose", "pose", XYZ), ("lti_affine", "pose_affine", XYZ),
        ("lti_partial_xy", "pose", ("x", "y")), ("lti_error", "tracking_error", XYZ),
        ("lti_error_kanayama", "tracking_error_kanayama", XYZ))
 CONTROLLERS = [name for name, _, _ in LTI] + ["kanayama", "kanayama_textbook"]
+#: The robust default K, in the odometry-noise rows only (the offset cases).
+DEFAULT_K = "default K"
 PERIODS = (0.4, 0.064)
 POSE_ORDER = ("offset", "on_track", "heading_90")
 # J*: L-BFGS-B in chunks of `chunk_iterations`, each restarted from the previous optimum (one
@@ -147,6 +153,24 @@ def run_controllers(sc):
     return out
 
 
+def default_controller(sc, ctrl):
+    """Synthesise the default K (default ensemble, margin) on Kanayama's features for ``sc``."""
+    h = sc.control_period
+    s = sc.with_changes(features=Features("tracking_error_kanayama"), feedforward="arc",
+                        synthesis={"initial_gain": None, "ensemble": default_ensemble(h),
+                                   "spectral_radius_max": stability.SPECTRAL_RADIUS_MAX})
+    t0 = time.perf_counter()
+    starts = principled_starts(s, textbook=ctrl["kanayama_textbook"]["gains"],
+                               tuned=ctrl["kanayama"]["gains"])
+    res = synthesize(s, starts=starts)
+    pb = Problem.from_scenario(s)
+    K = np.asarray(res.K)
+    ro = simulate(pb, K)
+    return dict(first(summarise(pb, ro)), synthesis_s=time.perf_counter() - t0, problem=pb,
+                law=K, rollout=lambda noise, R, K=K, p=pb: simulate(
+                    p, np.repeat(K[None], R, axis=0), measurement_noise=noise))
+
+
 def ratio(J, J_star):
     return None if J_star < JSTAR_ZERO else J / J_star
 
@@ -165,7 +189,7 @@ def noise_rows(case, ctrl, noise, h):
     pb = ctrl["lti_pose"]["problem"]
     n = np.random.default_rng(seed).standard_normal((R, pb.n_steps, 3)) * np.array([sp, sp, sth])
     rows = []
-    for name in CONTROLLERS:
+    for name in CONTROLLERS + [DEFAULT_K]:
         c = ctrl[name]
         m = summarise(c["problem"], c["rollout"](n, R))
         rows.append({
@@ -255,8 +279,9 @@ def goals(summary, noise):
                         "period": s["period"], "value": r,
                         "met": r is not None and r <= GOAL_RATIO})
     for r in noise:
-        if r["controller"] == "lti_error_kanayama":
-            out.append({"goal": f"noise: mean J <= {1 + GOAL_NOISE_RISE:.2f} noise-free J",
+        if r["controller"] in ("lti_error_kanayama", DEFAULT_K):
+            out.append({"goal": f"noise, {r['controller']}: mean J <= "
+                                f"{1 + GOAL_NOISE_RISE:.2f} noise-free J",
                         "case": r["case"], "period": r["period"], "value": 1.0 + r["J_rise"],
                         "met": r["J_rise"] <= GOAL_NOISE_RISE})
     return out
@@ -315,13 +340,13 @@ def markdown(rows, summary, noise, checks, meta):
           f"{noise[0]['realisations']} realisations (seed {noise[0]['seed']}), the same for every "
           "controller. Mean J / noise-free J; in brackets the spectral radius of the sampled loop "
           "linearised on the reference at step 10 (> 1: locally unstable).", "",
-          "| case | h [s] | " + " | ".join(CONTROLLERS) + " |",
-          "|---|---|" + "---|" * len(CONTROLLERS)]
+          "| case | h [s] | " + " | ".join(CONTROLLERS + [DEFAULT_K]) + " |",
+          "|---|---|" + "---|" * (len(CONTROLLERS) + 1)]
     for case, h in dict.fromkeys((r["case"], r["period"]) for r in noise):
         by = {r["controller"]: r for r in noise if r["case"] == case and r["period"] == h}
         L.append(f"| {case} | {h:g} | " + " | ".join(
             f"{1 + by[c]['J_rise']:.2f} ({by[c]['linearised_spectral_radius']:.2f})"
-            for c in CONTROLLERS) + " |")
+            for c in CONTROLLERS + [DEFAULT_K]) + " |")
     sensitive = [r for r in rows if r["controller"] == "kanayama"
                  and r.get("roundoff_rel", 0.0) > 1e-9]
     L += ["", "## Round-off sensitivity of tuned Kanayama", "",
@@ -400,6 +425,7 @@ def main(argv=None):
                     "ratios": {c: ratio(ctrl[c]["J"], opt.J_star) for c in CONTROLLERS},
                     "ff": {n: lb.feedforward_residual(sc, Features(k, o)) for n, k, o in LTI}})
                 if pose_name == "offset":
+                    ctrl[DEFAULT_K] = default_controller(sc, ctrl)
                     noisy += noise_rows(case, ctrl, noise, h)
                 if h == args.periods[0]:
                     by_traj.setdefault(traj, {})[pose_name] = {

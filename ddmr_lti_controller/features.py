@@ -22,8 +22,13 @@ Maps on the tracking error in the robot's frame (REP 103: x forward, y left)
     ``tracking_error``: ``phi = [e_x, e_y, e_theta]``; ``tracking_error_kanayama``:
     ``phi = [e_x, e_y, e_theta, v_r e_y, v_r sin e_theta, v_r (cos e_theta - 1)]``, in
     which Kanayama's law with constant gains is one particular K
-    (:func:`ddmr_lti_controller.kanayama.kanayama_gain_matrix`). Both need the whole
-    pose (every error component depends on theta), so they refuse partial observation.
+    (:func:`ddmr_lti_controller.kanayama.kanayama_gain_matrix`);
+    ``tracking_error_scheduled``: ``phi = [lambda_0(v_r) e, ..., lambda_32(v_r) e]``, the
+    error weighted by the hat functions of the reference speed on the nodes -0.16 to
+    0.16 m/s every 0.01 m/s (:func:`step_model.scheduled_features`), in which a gain table
+    ``K(v_r)`` interpolated linearly (WPILib's LTV unicycle law,
+    :mod:`ddmr_lti_controller.ltv`) is one constant K (2 x 99). They need the whole pose
+    (every error component depends on theta), so they refuse partial observation.
 
 A map is one registry entry (:class:`FeatureMap` in :data:`MAPS`): its labels, its
 flags, and one scalar function of :mod:`ddmr_lti_controller.step_model` that writes
@@ -99,6 +104,18 @@ class FeatureMap:
 
 
 _ERRORS = ["e_x", "e_y", "e_theta"]
+
+
+def schedule_speeds() -> np.ndarray:
+    """Return the nodes [m/s] of the speed schedule of ``tracking_error_scheduled``."""
+    return (step_model.SCHEDULE_FIRST
+            + step_model.SCHEDULE_STEP * np.arange(step_model.SCHEDULE_NODES))
+
+
+def _scheduled_labels():
+    return [f"{e} @ {v:+.2f} m/s" for v in schedule_speeds() for e in _ERRORS]
+
+
 #: Every feature map, by name. A new map: its scalar function in :mod:`step_model` and an
 #: entry here; the controller, the kernel and the oracle then run it.
 MAPS = {m.name: m for m in (
@@ -110,6 +127,8 @@ MAPS = {m.name: m for m in (
     FeatureMap("tracking_error_kanayama", step_model.kanayama_features,
                lambda observed: _ERRORS + ["v_r e_y", "v_r sin e_theta", "v_r (cos e_theta - 1)"],
                uses_reference=True, feedforward="arc"),
+    FeatureMap("tracking_error_scheduled", step_model.scheduled_features,
+               lambda observed: _scheduled_labels(), uses_reference=True, feedforward="arc"),
 )}
 FEATURE_KINDS = tuple(MAPS)
 

@@ -74,7 +74,7 @@ def trajectory_cost(states, rows, w, Q, P, e):
 for _function in (sm.wrap, sm.sinc_half, sm.sinc_half_derivative, sm.arc_step, sm.arc_jacobian,
                   sm.predict_pose, sm.lag_panels, sm.lag_decay, sm.lag_motor, sm.lag_angle,
                   sm.lag_step, sm.lag_vjp, sm.encoder_counts, sm.saturate, sm.wheels_to_twist,
-                  sm.wheels_to_twist_by, sm.law_input, trajectory_cost,
+                  sm.wheels_to_twist_by, sm.law_input, sm.schedule_node, trajectory_cost,
                   *(m.function for m in MAPS.values())):
     register_jitable(_function)
 

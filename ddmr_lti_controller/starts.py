@@ -27,8 +27,11 @@ these starts do.
     Kanayama's law with textbook gains and with gains tuned on the same J
     (:func:`kanayama.tune_kanayama`), as the K of ``tracking_error_kanayama``
     (:func:`kanayama.kanayama_gain_matrix`) or linearised at the reference's mean speed
-    for ``tracking_error`` (:func:`kanayama.linearised_kanayama_matrix`). Since L-BFGS
-    only accepts decreasing steps, the synthesised J is never above the J of these gains.
+    for ``tracking_error`` (:func:`kanayama.linearised_kanayama_matrix`), the same at every
+    node for ``tracking_error_scheduled``. Since L-BFGS only accepts decreasing steps, the
+    synthesised J is never above the J of these gains.
+``ltv_default`` (``tracking_error_scheduled``)
+    WPILib's LTV unicycle law with its default weights (:func:`ltv.ltv_gain_matrix`).
 ``warm_start``
     The K of a related scenario's gains file, when ``synthesis.warm_start`` names one.
 """
@@ -173,7 +176,7 @@ def principled_starts(scenario, textbook=None, tuned=None, problem=None,
         if L is not None:
             out.append((f"lqr_{rho:g}", imitation_fit(problem, L)))
     kind = scenario.features.kind
-    if kind not in ("tracking_error", "tracking_error_kanayama"):
+    if kind not in ("tracking_error", "tracking_error_kanayama", "tracking_error_scheduled"):
         return out
     if textbook is None:
         textbook = kanayama.textbook_gains_of(problem, standstill=True)
@@ -184,6 +187,12 @@ def principled_starts(scenario, textbook=None, tuned=None, problem=None,
         return out + [(label, kanayama.kanayama_gain_matrix(g, scenario.robot))
                       for label, g in laws]
     v_bar = float(np.mean(problem.reference_rows[:-1, 3]))  # v_r at t_0 .. t_{N-1}
-    return out + [(f"{label}_linearised",
-                   kanayama.linearised_kanayama_matrix(g, v_bar, scenario.robot))
-                  for label, g in laws]
+    nodes = sm.SCHEDULE_NODES if kind == "tracking_error_scheduled" else 1
+    out += [(f"{label}_linearised",
+             np.tile(kanayama.linearised_kanayama_matrix(g, v_bar, scenario.robot), nodes))
+            for label, g in laws]
+    if kind == "tracking_error_scheduled":
+        from . import ltv  # noqa: PLC0415 - ltv imports rollout, which imports nothing here
+
+        out.append(("ltv_default", ltv.ltv_gain_matrix(problem.h, scenario.robot)))
+    return out

@@ -14,7 +14,8 @@ arc ``F`` (:func:`arc_step`, :func:`arc_jacobian`), the saturation of constraint
 (:func:`wheels_to_twist`, :func:`twist_to_wheels`; :func:`wheels_to_twist_by` for a robot
 whose geometry differs), every feature map ``phi`` with
 ``dphi/dq`` (:func:`pose_features`, :func:`tracking_error_features`,
-:func:`kanayama_features`) and the arc feed-forward (:func:`arc_twist`).
+:func:`kanayama_features`, :func:`scheduled_features`) and the arc feed-forward
+(:func:`arc_twist`).
 
 The functions use the standard library's :mod:`math` on Python floats and write into the
 small arrays they are given, so the same source serves twice:
@@ -36,6 +37,12 @@ SERIES_THRESHOLD = 1e-2
 #: Below this ``|sigma(omega h)|`` (a turn of about 2 pi per period) an arc has no chord to
 #: fit and :func:`arc_twist` gives ``v = 0``.
 MIN_SIGMA = 1e-6
+#: The speed schedule of :func:`scheduled_features`: nodes ``v_j = SCHEDULE_FIRST + j
+#: SCHEDULE_STEP`` [m/s], ``j = 0 .. SCHEDULE_NODES - 1`` (-0.16 to 0.16 m/s every 0.01 m/s,
+#: beyond the e-puck's 0.1435 m/s either way).
+SCHEDULE_FIRST = -0.16
+SCHEDULE_STEP = 0.01
+SCHEDULE_NODES = 33
 
 
 def wrap(angle):
@@ -433,6 +440,57 @@ def kanayama_features(s0, s1, s2, row, index, phi, D):
         D[3, i] = v_r * D[1, i]
     D[4, 0], D[4, 1], D[4, 2] = 0.0, 0.0, -v_r * math.cos(e_th)
     D[5, 0], D[5, 1], D[5, 2] = 0.0, 0.0, v_r * math.sin(e_th)
+
+
+def schedule_node(v_r):
+    """
+    Return ``(j, w)``: ``v_r`` [m/s] lies between the schedule's nodes ``j`` and ``j + 1``.
+
+    The hat functions of :func:`scheduled_features` are ``1 - w`` on node ``j`` and ``w`` on
+    node ``j + 1``, ``w in [0, 1]``; beyond the first and last node the end node's weight
+    is 1 (the schedule is held, not extrapolated).
+    """
+    s = (v_r - SCHEDULE_FIRST) / SCHEDULE_STEP
+    if not s > 0.0:  # also a NaN speed: the first node
+        return 0, 0.0
+    if s >= SCHEDULE_NODES - 1:
+        return SCHEDULE_NODES - 2, 1.0
+    j = int(math.floor(s))
+    return j, s - j
+
+
+def scheduled_features(s0, s1, s2, row, index, phi, D):
+    r"""
+    Write the tracking error gain-scheduled on the reference speed, and its Jacobian.
+
+    With the hat functions ``lambda_j(v_r)`` of the nodes ``v_j`` (:func:`schedule_node`:
+    piecewise linear, ``sum_j lambda_j = 1``),
+
+    .. math::
+
+        \phi = [\lambda_0 e, \lambda_1 e, \dots, \lambda_{n-1} e], \qquad
+        K \phi = \sum_j \lambda_j(v_r) K_j e,
+
+    so one constant K (2 x 3n, blocks ``K_j``) is a gain ``K(v_r)`` interpolated linearly
+    between the nodes: the law of a gain table over the reference speed, e.g. WPILib's
+    ``LTVUnicycleController`` (:mod:`ddmr_lti_controller.ltv`). ``e`` is
+    :func:`tracking_error_features`; ``D`` is ``lambda_j de/dq`` by block (``v_r`` is the
+    reference's, so the weights do not depend on the pose).
+    """
+    tracking_error_features(s0, s1, s2, row, index, phi, D)
+    e0, e1, e2 = phi[0], phi[1], phi[2]
+    d00, d01, d02 = D[0, 0], D[0, 1], D[0, 2]
+    d10, d11, d12 = D[1, 0], D[1, 1], D[1, 2]
+    j, w = schedule_node(row[3])
+    for i in range(phi.shape[0]):
+        phi[i] = 0.0
+        D[i, 0], D[i, 1], D[i, 2] = 0.0, 0.0, 0.0
+    for node, lam in ((j, 1.0 - w), (j + 1, w)):
+        c = 3 * node
+        phi[c], phi[c + 1], phi[c + 2] = lam * e0, lam * e1, lam * e2
+        D[c, 0], D[c, 1], D[c, 2] = lam * d00, lam * d01, lam * d02
+        D[c + 1, 0], D[c + 1, 1], D[c + 1, 2] = lam * d10, lam * d11, lam * d12
+        D[c + 2, 2] = -lam
 
 
 def law_input(K, phi, ff0, ff1):

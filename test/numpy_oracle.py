@@ -195,6 +195,12 @@ def arc_step_with_jacobians(q, v, omega, h: float, jacobians: bool = True):
 
 # --------------------------------------------------------------------------- feature maps
 
+#: The nodes [m/s] of the speed schedule of ``tracking_error_scheduled``: -0.16 m/s and
+#: on every 0.01 m/s.
+SCHEDULE_FIRST, SCHEDULE_STEP = -0.16, 0.01
+SCHEDULE = SCHEDULE_FIRST + SCHEDULE_STEP * np.arange(33)
+
+
 def tracking_errors(q, reference):
     """Return ``(e_x, e_y, e_theta)`` in the robot's frame for poses and reference rows."""
     q = np.asarray(q, dtype=float)
@@ -235,6 +241,16 @@ def feature_value_and_jacobian(features, q, reference):
         jac[..., 3, :] = v_r[..., None] * jac[..., 1, :]
         jac[..., 4, 2] = -v_r * np.cos(e_th)
         jac[..., 5, 2] = v_r * np.sin(e_th)
+    if kind == "tracking_error_scheduled":  # e times each node's hat function of v_r
+        n = len(SCHEDULE)
+        s_ = np.broadcast_to((reference[..., 3] - SCHEDULE_FIRST) / SCHEDULE_STEP, shape)
+        j = np.clip(np.floor(s_), 0, n - 2).astype(int)
+        w = np.clip(s_ - j, 0.0, 1.0)
+        lam = ((np.arange(n) == j[..., None]) * (1.0 - w)[..., None]
+               + (np.arange(n) == j[..., None] + 1) * w[..., None])
+        phi = (lam[..., :, None] * phi[..., None, :]).reshape(shape + (3 * len(SCHEDULE),))
+        jac = (lam[..., :, None, None] * jac[..., None, :, :]).reshape(
+            shape + (3 * len(SCHEDULE), 3))
     return phi, jac
 
 

@@ -310,7 +310,7 @@ def test_property_no_unsafe_command_from_any_odometry(messages, kind, mode, feed
     """
     features = Features(kind)
     robot = model.RobotParams(ROBOT.wheel_radius, ROBOT.wheel_base, umax)
-    K = np.array(gains[:2 * features.dim]).reshape(2, features.dim)
+    K = np.resize(np.array(gains), 2 * features.dim).reshape(2, features.dim)
     c = ControllerCore(K, features, robot, mode, jump, reference=ScenarioReference(LINE),
                        mode=law, kanayama_gains=[abs(g) % 1e3 for g in gains[:3]],
                        feedforward=feedforward)

@@ -29,6 +29,7 @@ from ddmr_lti_controller.controller import ControllerCore
 from ddmr_lti_controller.features import MAPS, FeatureMap, Features
 from ddmr_lti_controller.kanayama import (kanayama_gain_matrix, linearised_kanayama_matrix,
                                           textbook_gains_of)
+from ddmr_lti_controller.ltv import ltv_gain_matrix
 from ddmr_lti_controller.model import SATURATION_MODES, mismatched_wheel_to_twist
 from ddmr_lti_controller.odometry import planar_odometry
 from ddmr_lti_controller.reference import ScenarioReference
@@ -60,12 +61,18 @@ def _kanayama_gain(problem):
     return kanayama_gain_matrix(textbook_gains_of(problem), problem.robot)
 
 
+def _ltv_gain(problem):
+    return ltv_gain_matrix(problem.h, problem.robot)
+
+
 #: For every built-in map: scenario, initial pose (None: the file's) and a stabilising
 #: gain of it (the paper's optimum K for the pose maps, Kanayama's textbook law for the
-#: tracking-error maps), around which the comparisons run.
+#: tracking-error maps, WPILib's LTV law for the scheduled one), around which the
+#: comparisons run.
 CASE_OF = {"pose": (PAPER, None, _pose_gain), "pose_affine": (PAPER, None, _affine_gain),
            "tracking_error": (CIRCLE, OFF_THE_CIRCLE, _error_gain),
-           "tracking_error_kanayama": (CIRCLE, OFF_THE_CIRCLE, _kanayama_gain)}
+           "tracking_error_kanayama": (CIRCLE, OFF_THE_CIRCLE, _kanayama_gain),
+           "tracking_error_scheduled": (CIRCLE, OFF_THE_CIRCLE, _ltv_gain)}
 #: Every map, and one with partial observation (the index of the observed components).
 FEATURE_CASES = [Features(kind) for kind in MAPS] + [Features("pose_affine", ("x", "theta"))]
 

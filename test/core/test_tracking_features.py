@@ -31,7 +31,21 @@ from ddmr_lti_controller.trajectory import Samples
 from helpers import PAPER, SUITE, kanayama_closed_form
 
 ROBOT = model.RobotParams()
-ERROR_MAPS = ("tracking_error", "tracking_error_kanayama")
+ERROR_MAPS = ("tracking_error", "tracking_error_kanayama", "tracking_error_scheduled")
+
+
+def error_map_gain(kind, gains, v_r):
+    """
+    Return Kanayama's law ``(k_x, k_y, k_theta)`` as a K of the error map ``kind``.
+
+    Exact on ``tracking_error_kanayama``; linearised at ``v_r`` [m/s] on the plain error,
+    and on the scheduled error the same 2x3 gain at every node (the hat functions sum to 1,
+    so that K is the plain map's law).
+    """
+    if kind == "tracking_error_kanayama":
+        return kan.kanayama_gain_matrix(gains, ROBOT)
+    K = kan.linearised_kanayama_matrix(gains, v_r, ROBOT)
+    return np.tile(K, sm.SCHEDULE_NODES) if kind == "tracking_error_scheduled" else K
 
 
 def scenario(name: str, **changes):
@@ -123,9 +137,7 @@ def test_arc_feedforward_keeps_a_robot_on_an_arc_reference_exactly(name, kind):
     pb = Problem.from_scenario(sc)
     # stabilising gains (Kanayama's, as K of the map), scaled: under an unstable K the
     # round-off of the arc would grow, however exact the feed-forward
-    K = kan.kanayama_gain_matrix([1.4, 450.0, 29.7], ROBOT)
-    if kind == "tracking_error":
-        K = kan.linearised_kanayama_matrix([1.4, 450.0, 29.7], 0.05, ROBOT)
+    K = error_map_gain(kind, [1.4, 450.0, 29.7], 0.05)
     ro = simulate(pb, np.stack([0.5 * K, K, 2.0 * K]))
     np.testing.assert_allclose(ro.states, np.broadcast_to(pb.reference, ro.states.shape),
                                rtol=0, atol=1e-12)
@@ -226,8 +238,7 @@ def test_adjoint_matches_finite_differences_on_the_error_maps(kind, ff, saturati
                   duration=20.0, initial_pose=np.array([-0.4, -0.5, 0.3]))
     pb = Problem.from_scenario(sc)
     v_bar = mean_speed(sc)
-    base = (kan.kanayama_gain_matrix([0.4, 50.0, 78.0], ROBOT) if kind.endswith("kanayama")
-            else kan.linearised_kanayama_matrix([0.4, 50.0, 78.0], v_bar, ROBOT))
+    base = error_map_gain(kind, [0.4, 50.0, 78.0], v_bar)
     rng = np.random.default_rng(7)
     assert_adjoint_in_both_regimes(pb, [
         scale * base * np.exp(rng.normal(0.0, 0.3, base.shape)) + rng.normal(0, 0.5, base.shape)
@@ -258,8 +269,7 @@ def test_paper_costate_generalises_to_the_error_maps(kind):
     base = scenario("circle", features=Features(kind), duration=12.0,
                     initial_pose=np.array([-0.3, -0.5, 0.2]))
     v_bar = mean_speed(base)
-    K = (kan.kanayama_gain_matrix([0.4, 30.0, 40.0], ROBOT) if kind.endswith("kanayama")
-         else kan.linearised_kanayama_matrix([0.4, 30.0, 40.0], v_bar, ROBOT))
+    K = error_map_gain(kind, [0.4, 30.0, 40.0], v_bar)
     errors = []
     for h in (0.4, 0.1, 0.025):
         pb = Problem.from_scenario(base.with_changes(control_period=h))
