@@ -4,14 +4,17 @@
 #       $(ros2 pkg prefix --share ddmr_lti_controller)/config/params/lti_controller.yaml
 # K comes from gains_file, which gain_synthesis (config/params/gain_synthesis.yaml) or
 # `ddmr-synthesize SCENARIO -o FILE` writes; its gain_matrix, features, observed, feedforward,
-# saturation, wheel_radius, wheel_base, max_wheel_speed and control_period override the values
-# below. The tracking-error features need a reference: scenario_file or reference_topic.
+# saturation and control_period override the values below. Its wheel_radius, wheel_base and
+# max_wheel_speed are the robot K was synthesised for: the values below must be the same, or
+# the controller refuses to start (and names both). The tracking-error features need a
+# reference: scenario_file or reference_topic.
 # Without a gains file (gains_file: "") gain_matrix must be given, else the node does not start.
 # "/**/lti_controller" applies in every namespace; strings are quoted for rcl's YAML parser.
 /**/lti_controller:
   ros__parameters:
     gains_file: "~/.ros/ddmr_lti_controller/epuck_line_gains.yaml"
-    features: "pose"               # "pose" | "pose_affine" | "tracking_error" | "tracking_error_kanayama"
+    features: "pose"               # "pose" | "pose_affine" | "tracking_error"
+                                   # | "tracking_error_kanayama" | "tracking_error_scheduled"
     feedforward: "auto"            # "auto" (the features' default) | "none" | "twist" | "arc"
     reference_topic: false         # true: track ~/reference (nav_msgs/Path, absolute stamps)
     observed: ["x", "y", "theta"]  # observed pose components (read-only)

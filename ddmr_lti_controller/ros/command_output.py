@@ -19,6 +19,22 @@ from .qos import reliable_qos
 from ..controller import Command
 
 
+#: Characters of a name from the ROS graph (another participant's) a log line shows at most.
+NAME_SHOWN = 64
+
+
+def shown(text: str) -> str:
+    """Return ``text`` from another participant as a log line may show it: quoted, bounded."""
+    return repr(text[:NAME_SHOWN]) + ("..." if len(text) > NAME_SHOWN else "")
+
+
+def endpoint_name(info) -> str:
+    """Return the node of a graph endpoint as ``/namespace/name``, or that it is unknown."""
+    if not info.node_name or info.node_name == "_NODE_NAME_UNKNOWN_":
+        return "(a participant without a ROS node)"
+    return info.node_namespace.rstrip("/") + "/" + info.node_name
+
+
 class CommandOutput:
     """Publishers of ``node``'s commands, with the counters the tests and tools read."""
 
@@ -31,6 +47,24 @@ class CommandOutput:
         self.command_count = 0  # commands published (keep-alives not counted)
         self.keepalive_count = 0  # keep-alive re-publications (trigger timer)
         self.last_command: Optional[Command] = None
+
+    @property
+    def message_type(self) -> str:
+        """Name the type this controller publishes on ``cmd_vel`` (``pkg/msg/Type``)."""
+        return "geometry_msgs/msg/TwistStamped" if self._stamped else "geometry_msgs/msg/Twist"
+
+    def other_type_subscribers(self) -> list:
+        """
+        Return ``(node, type)`` of every ``cmd_vel`` subscriber that takes another type.
+
+        Such a subscriber (a Jazzy diff_drive_controller wants TwistStamped, the e-puck2
+        driver Twist) shares the topic name but never matches, so it receives nothing.
+        """
+        out = []
+        for info in self._node.get_subscriptions_info_by_topic(self._cmd_pub.topic_name):
+            if info.topic_type != self.message_type:
+                out.append((endpoint_name(info), info.topic_type))
+        return out
 
     def matched(self) -> bool:
         """Tell whether both topics have at least one subscriber (DDS discovery done)."""

@@ -30,7 +30,7 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 
 from . import conversions as cv
-from .command_output import CommandOutput
+from .command_output import CommandOutput, endpoint_name, shown
 from .controller_setup import configure
 from .gains_reload import GainsReload
 from .params import CONTROLLER
@@ -46,6 +46,38 @@ from ..gains import validate_gain_vector
 NODE_NAME = "lti_controller"
 #: Period [s] of the odometry watchdog (resolution of ``odom_timeout``).
 WATCHDOG_PERIOD = 0.05
+#: [s] How often the controller looks for cmd_vel subscribers of the other Twist type.
+GRAPH_CHECK_PERIOD = 1.0
+#: [s] Without any odometry for this long since the start, the controller says so (once).
+NO_ODOMETRY_WARNING = 5.0
+#: cmd_vel subscribers of another type named in the log at most (then one line says so).
+MAX_MISMATCHES_SAID = 16
+TWIST_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
+
+
+def keepalive_plan(trigger: str, control_period: float, keepalive: float):
+    """
+    Return ``(period [s] of the keep-alive timer or None, what the start log says of it)``.
+
+    The keep-alive re-publishes the command in force between two control updates of
+    ``trigger: timer``. It runs only when ``0 < cmd_keepalive_period < control_period``:
+    at or above the period every control update already re-publishes the command, every
+    ``control_period``; with ``trigger: odom`` each odometry message gets one command and
+    nothing is re-published.
+    """
+    if keepalive <= 0.0:
+        return None, "keep-alive off (cmd_keepalive_period 0)"
+    if trigger != "timer":
+        return None, (f"no keep-alive: cmd_keepalive_period = {keepalive:g} s applies to "
+                      "trigger timer only; with trigger odom each odometry message gets one "
+                      "command")
+    if keepalive >= control_period:
+        return None, (f"no keep-alive timer: cmd_keepalive_period = {keepalive:g} s is not below "
+                      f"control_period = {control_period:g} s, so every control update "
+                      f"re-publishes the command, every {control_period:g} s")
+    return keepalive, f"keep-alive every {keepalive:g} s"
+
+
 #: Minimum interval [s] between two warnings about rejected odometry.
 WARN_THROTTLE = 1.0
 #: Node settings that may change at runtime -> attribute (the core takes its own).
@@ -76,6 +108,11 @@ class LtiControllerNode(GuardedNode):
         # time.monotonic() of the last valid odometry
         self._last_valid_wall: Optional[float] = None
         self._holding = False           # timed out: zero published, waiting for odometry
+        #: the odometry's (frame, child frame) when they first differed from the parameters
+        self.frame_mismatch: Optional[tuple] = None
+        self.odometry_count = 0         # odometry messages taken (valid or not)
+        self.no_odometry_said = False   # the warning that no odometry came was given
+        self._started_wall = time.monotonic()
         # timer trigger: (pose, stamp_ns) of the latest odometry
         self._latest: Optional[tuple] = None
         self.watchdog_ticks = 0         # watchdog runs (tests wait on it instead of on time)
@@ -97,17 +134,23 @@ class LtiControllerNode(GuardedNode):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=wall)
         self._control_timer = self._keepalive_timer = None
-        keepalive = float(self.get_parameter("cmd_keepalive_period").value)
+        keepalive, self.keepalive_note = keepalive_plan(
+            self._trigger, self._period, float(self.get_parameter("cmd_keepalive_period").value))
         if self._trigger == "timer":
             self._control_timer = self.create_timer(self._period, self._on_control_tick,
                                                     clock=wall)
-            if 0.0 < keepalive < self._period:
+            if keepalive is not None:
                 self._keepalive_timer = self.create_timer(keepalive, self._on_keepalive,
                                                           clock=wall)
+        #: (node, type) -> the warning, of the cmd_vel subscribers of another type reported
+        self.type_mismatches: dict = {}
+        self._warn_graph = Throttled(self.get_logger(), WARN_THROTTLE)
+        self._graph_check = self.create_timer(GRAPH_CHECK_PERIOD, self._on_graph_check,
+                                              clock=wall)
         self.get_logger().info(
-            f"LTI controller ready ({self._core.mode}, trigger {self._trigger}, h={self._period} s"
-            + (f", keep-alive every {keepalive} s" if self._keepalive_timer else "") + "); "
-            f"K from {self._gains_source} = {self._core.describe()}")
+            f"LTI controller ready ({self._core.mode}, trigger {self._trigger}, "
+            f"h={self._period} s, {self.keepalive_note}); K from {self._gains_source} = "
+            f"{self._core.describe()}")
 
     def _configure(self) -> None:
         """Declare the parameters (a gains file's values win) and build the core."""
@@ -185,6 +228,10 @@ class LtiControllerNode(GuardedNode):
             self._take_odom(msg)
 
     def _take_odom(self, msg: Odometry) -> None:
+        self.odometry_count += 1
+        if self.frame_mismatch is None and (msg.header.frame_id != self._odom_frame
+                                            or msg.child_frame_id != self._base_frame):
+            self._warn_frames(msg.header.frame_id, msg.child_frame_id)
         stamp_ns = cv.stamp_to_ns(msg.header.stamp)
         pose, reason = self._core.measure(cv.odometry_values(msg), stamp_ns,
                                           self.get_clock().now().nanoseconds)
@@ -201,6 +248,17 @@ class LtiControllerNode(GuardedNode):
             self._command_from(pose, stamp_ns)
         else:
             self._latest = (pose, stamp_ns)
+
+    def _warn_frames(self, frame: str, child: str) -> None:
+        """Say once that the odometry's frames are not odom_frame -> base_frame (kept going)."""
+        frames = (shown(frame), shown(child))
+        self.frame_mismatch = frames
+        self.get_logger().warning(
+            f"odom: the odometry is {frames[0]} -> {frames[1]}, but odom_frame is "
+            f"'{self._odom_frame}' and base_frame '{self._base_frame}': the reference, the paths "
+            "and a TwistStamped are in these frames. Set the parameters odom_frame and "
+            "base_frame to the driver's frames if the odometry is right (said once; the pose is "
+            "used as it comes)")
 
     def _on_control_tick(self) -> None:
         with self._lock:
@@ -227,6 +285,52 @@ class LtiControllerNode(GuardedNode):
         if self._tracking is not None:
             self._tracking.publish(pose, stamp_ns, self._core.first_stamp_ns,
                                    self._core.reference, self._odom_frame)
+
+    def _on_graph_check(self) -> None:
+        """Say once when no odometry came, and once per cmd_vel subscriber of the other type."""
+        try:
+            self._check_graph()
+        except Exception as exc:  # a diagnostic: its fault must never stop the robot
+            self._warn_graph(f"the ROS graph check failed ({type(exc).__name__}: "
+                             f"{str(exc)[:200]}); the control loop is not affected")
+
+    def _check_graph(self) -> None:
+        if (not self.no_odometry_said and self._last_valid_wall is None
+                and self.odometry_count == 0
+                and time.monotonic() - self._started_wall > NO_ODOMETRY_WARNING):
+            self.no_odometry_said = True
+            topic = self._odom_sub.topic_name
+            found = [f"{shown(endpoint_name(i))} ({shown(i.topic_type)})"
+                     for i in self.get_publishers_info_by_topic(topic)]
+            self.get_logger().warning(
+                f"no odometry on {topic} for {NO_ODOMETRY_WARNING:g} s since the start; "
+                + (f"its publishers: {', '.join(found[:5])} (check their QoS and type)"
+                   if found else "it has no publisher")
+                + ": start the robot's driver, or remap the topic to the driver's "
+                "(--ros-args -r odom:=/the/drivers/odom)")
+        if len(self.type_mismatches) >= MAX_MISMATCHES_SAID:
+            return
+        for name, wanted in self.output.other_type_subscribers():
+            if (name, wanted) in self.type_mismatches:
+                continue
+            if len(self.type_mismatches) >= MAX_MISMATCHES_SAID:
+                self.get_logger().warning(
+                    f"cmd_vel: more subscribers of other types; the first "
+                    f"{MAX_MISMATCHES_SAID} are named above, no more will be")
+                self.type_mismatches[("...", "...")] = "no more named"
+                return
+            if wanted in TWIST_TYPES:
+                fix = "true" if wanted.endswith("TwistStamped") else "false"
+                text = (f"cmd_vel: {shown(name)} subscribes {wanted}, but this controller "
+                        f"publishes {self.output.message_type}, so it receives no command: set "
+                        f"the parameter use_stamped: {fix} (a Jazzy diff_drive_controller takes "
+                        "TwistStamped, the e-puck2 driver Twist)")
+            else:
+                text = (f"cmd_vel: {shown(name)} subscribes {shown(wanted)}, which is no "
+                        f"command type: this controller publishes {self.output.message_type} "
+                        "(use_stamped chooses Twist or TwistStamped); it receives nothing")
+            self.type_mismatches[(name, wanted)] = text
+            self.get_logger().warning(text)
 
     def _on_watchdog(self) -> None:
         with self._lock:

@@ -1,9 +1,11 @@
 """
 The ``lti_controller``'s start: its parameters declared and its core built.
 
-The gains file is read first: its K, features, observed, saturation, robot, period and
+The gains file is read first: its K, features, observed, saturation, period and
 feed-forward are declared as the parameters' values and fixed (an override of them is
-refused). Then the reference (``scenario_file``) and the
+ignored). Its robot (``wheel_radius``, ``wheel_base``, ``max_wheel_speed``) is the one K
+was synthesised for: a parameter that gives this controller another value refuses the
+start, naming both. Then the reference (``scenario_file``) and the
 :class:`~ddmr_lti_controller.controller.ControllerCore`. Every failure is an
 :class:`rclpy.exceptions.InvalidParameterValueException` naming the parameter, so that
 the node does not start (exit code 2 from its executable).
@@ -16,6 +18,7 @@ from typing import Callable, Optional
 from rclpy.exceptions import InvalidParameterValueException
 
 from .params import CONTROLLER
+from .. import model
 from ..controller import ControllerCore, SettingError
 from ..features import Features
 from ..gains import GainsFileError, load_gains
@@ -49,7 +52,16 @@ def configure(node, features_declared: Callable[[Features], None]) -> Setup:
     features = Features(node.get_parameter("features").value,
                         list(node.get_parameter("observed").value))
     features_declared(features)
-    CONTROLLER.declare(node, values=from_file, fixed=from_file)
+    robot = {name: from_file[name] for name in model.ROBOT_RANGES if name in from_file}
+    CONTROLLER.declare(node, values=from_file, fixed=set(from_file) - set(robot))
+    for name, synthesised in robot.items():  # a robot is what it is: no silent override
+        running = node.get_parameter(name).value
+        if running != synthesised:
+            raise InvalidParameterValueException(
+                name, running, f"{name}: the gains file {path} holds a K synthesised for "
+                f"{name} = {synthesised!r}, but this controller is given {name} = {running!r}: "
+                f"synthesise K for this robot (the scenario's robot.{name}), or drop {name} "
+                "from the controller's parameters to take the file's")
     p = CONTROLLER.values(node)
     if p["feedforward"] == "auto":
         p["feedforward"] = features.default_feedforward

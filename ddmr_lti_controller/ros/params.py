@@ -130,14 +130,18 @@ def simulator_rule(node, param) -> str | None:
 CONTROLLER = ParamTable("lti_controller", _robot() + [
     Param("gains_file", "", "Gains file (written by ddmr-synthesize or gain_synthesis; "
           "package://<pkg>/<path> and ~/ are resolved). At start its gain_matrix, features, "
-          "observed, feedforward, saturation, wheel_radius, wheel_base, max_wheel_speed, "
-          "control_period and latency_compensation override these parameters; ~/reload_gains "
+          "observed, feedforward, saturation, control_period and latency_compensation override "
+          "these parameters; its wheel_radius, wheel_base and max_wheel_speed are the robot K "
+          "was synthesised for: given other values, the controller refuses to start and names "
+          "both; ~/reload_gains "
           "re-reads it. Without gains_file, gain_matrix must be given. Fixed at start; a "
           "symbolic link to a file outside its folder is refused.", True, check=path_value),
     Param("features", "pose", "Feature map phi: 'pose' (phi = C q), 'pose_affine' "
-          "(phi = [C q, 1]), 'tracking_error' ([e_x, e_y, e_theta] in the robot frame) or "
-          "'tracking_error_kanayama' (with v_r e_y, v_r sin e_theta, v_r (cos e_theta - 1)); the "
-          "tracking maps need a reference (scenario_file or reference_topic).", True,
+          "(phi = [C q, 1]), 'tracking_error' ([e_x, e_y, e_theta] in the robot frame), "
+          "'tracking_error_kanayama' (with v_r e_y, v_r sin e_theta, v_r (cos e_theta - 1)) or "
+          "'tracking_error_scheduled' (the error weighted by hat functions of v_r on -0.16 to "
+          "0.16 m/s every 0.01 m/s: a gain table K(v_r), e.g. WPILib's LTV law); the tracking "
+          "maps need a reference (scenario_file or reference_topic).", True,
           choices=FEATURE_KINDS),
     Param("feedforward", "auto", "Feed-forward u_ff of u = sat(u_ff + K phi): 'none', 'twist' "
           "(the reference's twist), 'arc' (the exact arc to the next reference pose) or 'auto' "
@@ -161,14 +165,18 @@ CONTROLLER = ParamTable("lti_controller", _robot() + [
           "against the reference tau_c ahead; at most control_period. A gains file sets it to "
           "the value K was synthesized with. 0: none.", True, range=(0.0, 100.0)),
     Param("use_stamped", False, "Publish geometry_msgs/TwistStamped on cmd_vel instead of "
-          "Twist (as the Jazzy diff_drive_controller expects).", True),
+          "Twist (as the Jazzy diff_drive_controller expects; the e-puck2 driver takes Twist). "
+          "A cmd_vel subscriber of the other type is named in a warning, once.", True),
     Param("trigger", "odom", "'odom': answer every odometry message with exactly one command "
           "(lockstep); 'timer': a command every control_period from the latest odometry (real "
           "time).", True, choices=("odom", "timer")),
     Param("cmd_keepalive_period", 0.1, "trigger timer: re-publish the command in force every "
           "this many seconds between two control updates, so that a receiver's command timeout "
           "(epuck_sim cmd_timeout, diff_drive_controller cmd_vel_timeout) does not stop the "
-          "robot while the controller runs; 0 disables.", True, range=(0.0, 100.0)),
+          "robot while the controller runs. Only below control_period: at or above it every "
+          "control update re-publishes the command, every control_period, and no keep-alive "
+          "runs (the start log says which); trigger odom never re-publishes; 0 disables.",
+          True, range=(0.0, 100.0)),
     Param("controller_mode", "lti", "Control law: 'lti' (u = sat(u_ff + K phi)) or 'kanayama' "
           "(baseline; needs scenario_file or reference_topic).", True, choices=CONTROL_LAWS),
     Param("kanayama_gains", list(DEFAULT_KANAYAMA_GAINS), "Kanayama law gains [k_x 1/s, "

@@ -94,7 +94,7 @@ def test_gains_file_overrides_parameters(harness, tmp_path):
     feats = Features("pose_affine")
     K = np.array([[-10.0, 5.0, 2.0, 3.0], [-5.0, -7.0, 1.0, -2.0]])
     write_gains(path, Gains(K, feats, "scale", model.RobotParams(0.0205, 0.052, 5.0), 0.4))
-    ctrl = harness.start(gains_file=path, max_wheel_speed=7.0, saturation="clip",
+    ctrl = harness.start(gains_file=path, max_wheel_speed=5.0, saturation="clip",
                          extra=gains_params(K_A))
     np.testing.assert_array_equal(ctrl.K, K)
     assert ctrl.get_parameter("features").value == "pose_affine"
@@ -105,6 +105,33 @@ def test_gains_file_overrides_parameters(harness, tmp_path):
     u, _ = harness.exchange(odom_msg(*q))
     np.testing.assert_allclose(u, expected_u(K, q, feats, 5.0, "scale"), atol=TOL)
     assert np.max(np.abs(u)) == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize("name, given", [("max_wheel_speed", 6.28), ("wheel_base", 0.05694),
+                                         ("wheel_radius", 0.02)])
+def test_a_gains_file_for_another_robot_is_refused_at_start(harness, tmp_path, name, given):
+    """The robot K was synthesised for is no default to override: both values are named."""
+    from rclpy.exceptions import InvalidParameterValueException
+
+    path = str(tmp_path / "gains.yaml")
+    write_gains(path, Gains(K_A, Features(), "clip", ROBOT, 0.4))
+    with pytest.raises(InvalidParameterValueException) as err:
+        harness.start(gains_file=path, **{name: given})
+    text = str(err.value)
+    assert f"{name} = {getattr(ROBOT, name)!r}" in text and f"{name} = {given!r}" in text, text
+    # the robot's own values are accepted
+    ctrl = harness.start(gains_file=path, node_name="matching", **{name: getattr(ROBOT, name)})
+    assert ctrl.get_parameter(name).value == getattr(ROBOT, name)
+
+
+def test_without_robot_parameters_the_gains_files_robot_is_taken(harness, tmp_path):
+    path = str(tmp_path / "gains.yaml")
+    robot = model.RobotParams(0.02, 0.05685, 7.53)  # the e-puck2's, not the defaults
+    write_gains(path, Gains(K_A, Features(), "clip", robot, 0.064))
+    ctrl = harness.start(gains_file=path)
+    for name in ("wheel_radius", "wheel_base", "max_wheel_speed"):
+        assert ctrl.get_parameter(name).value == getattr(robot, name)
+    assert ctrl.core.robot == robot
 
 
 # ------------------------------------------------------------------------- gain changes
@@ -199,6 +226,98 @@ def test_timer_trigger_commands_the_latest_odometry_and_keeps_it_alive(harness):
     assert spin_until(harness.executor, lambda: len(harness.cmds)
                       == ctrl.output.command_count + ctrl.output.keepalive_count, WAIT)
     assert len(harness.wheels) <= ctrl.output.command_count
+
+
+@pytest.mark.parametrize("trigger, period, keepalive, runs, says", [
+    ("timer", 0.2, 0.05, True, "keep-alive every 0.05 s"),
+    ("timer", 0.064, 0.1, False, "is not below control_period = 0.064 s, so every control "
+     "update re-publishes the command, every 0.064 s"),
+    ("odom", 0.064, 0.1, False, "applies to trigger timer only"),
+    ("timer", 0.064, 0.0, False, "keep-alive off")])
+def test_the_keepalive_is_never_off_silently(harness, trigger, period, keepalive, runs, says):
+    """With the shipped 0.1 s at h = 0.064 s no keep-alive runs, and the start says why."""
+    ctrl = harness.start(trigger=trigger, control_period=period,
+                         cmd_keepalive_period=keepalive, extra=gains_params(K_A))
+    assert (ctrl._keepalive_timer is not None) == runs
+    assert says in ctrl.keepalive_note, ctrl.keepalive_note
+
+
+@pytest.mark.parametrize("stamped", [False, True], ids=["twist", "twist_stamped"])
+@pytest.mark.parametrize("trigger", ["odom", "timer"])
+def test_a_cmd_vel_subscriber_of_the_other_type_is_named_once(harness, stamped, trigger):
+    """A receiver that wants the other Twist type gets a warning naming use_stamped."""
+    ctrl = harness.start(stamped=stamped, trigger=trigger, extra=gains_params(K_A))
+    # a participant of its own, as a driver is (one participant cannot hold one topic name
+    # with two types)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    receiver = rclpy.create_node("wrong_receiver", context=ctx, start_parameter_services=False)
+    try:
+        receiver.create_subscription(Twist if stamped else TwistStamped, "cmd_vel",
+                                     lambda m: None, 1)
+        wanted = "geometry_msgs/msg/" + ("Twist" if stamped else "TwistStamped")
+        assert spin_until(harness.executor, lambda: ctrl.type_mismatches, 10 * WAIT), \
+            "no mismatch found"
+        assert set(ctrl.type_mismatches) == {("/wrong_receiver", wanted)}
+        text = ctrl.type_mismatches[("/wrong_receiver", wanted)]
+        assert f"use_stamped: {'false' if stamped else 'true'}" in text, text
+        # the probe's own subscriber has the controller's type and is not reported
+        assert ctrl.output.other_type_subscribers() == [("/wrong_receiver", wanted)]
+        ticks = ctrl.watchdog_ticks  # two more graph checks (1 s each; the watchdog 50 ms)
+        spin_until(harness.executor, lambda: ctrl.watchdog_ticks > ticks + 50, 20 * WAIT)
+        assert len(ctrl.type_mismatches) == 1  # named once
+    finally:
+        receiver.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def test_a_cmd_vel_subscriber_of_no_command_type_gets_no_use_stamped_advice(harness):
+    from std_msgs.msg import String
+
+    ctrl = harness.start(extra=gains_params(K_A))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    receiver = rclpy.create_node("odd_receiver", context=ctx, start_parameter_services=False)
+    try:
+        receiver.create_subscription(String, "cmd_vel", lambda m: None, 1)
+        assert spin_until(harness.executor, lambda: ctrl.type_mismatches, 10 * WAIT)
+        (text,) = ctrl.type_mismatches.values()
+        assert "'std_msgs/msg/String', which is no command type" in text, text
+        assert "use_stamped: " not in text
+    finally:
+        receiver.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+@pytest.mark.parametrize("odometry", [False, True], ids=["none", "some"])
+def test_no_odometry_at_all_is_said_once(harness, odometry):
+    from ddmr_lti_controller.ros.controller_node import NO_ODOMETRY_WARNING
+
+    ctrl = harness.start(extra=gains_params(K_A))
+    if odometry:
+        harness.exchange(odom_msg(0.1, 0.0, 0.0))
+    ctrl._started_wall -= NO_ODOMETRY_WARNING  # as if the start were that long ago
+    checks = ctrl.watchdog_ticks
+    # the graph check runs every second: wait for two of them (the watchdog counts 50 ms)
+    assert spin_until(harness.executor, lambda: ctrl.no_odometry_said
+                      or ctrl.watchdog_ticks > checks + 50, 20 * WAIT)
+    assert ctrl.no_odometry_said == (not odometry)
+
+
+def test_odometry_in_other_frames_is_named_once_and_still_used(harness):
+    ctrl = harness.start(extra=gains_params(K_A))
+    q = (0.2, 0.1, 0.3)
+    harness.exchange(odom_msg(*q))
+    assert ctrl.frame_mismatch is None  # odom -> base_link, the defaults
+    msg = odom_msg(*q, t=0.4)
+    msg.header.frame_id, msg.child_frame_id = "world", "b" * 10_000
+    u, _ = harness.exchange(msg)
+    np.testing.assert_allclose(u, expected_u(K_A, q), atol=TOL)  # the pose is used
+    assert ctrl.frame_mismatch == ("'world'", "'" + "b" * 64 + "'...")  # bounded in the log
+    msg = odom_msg(*q, t=0.8)
+    msg.header.frame_id = "map"
+    harness.exchange(msg)
+    assert ctrl.frame_mismatch[0] == "'world'"  # said once: the first stays
 
 
 def test_scenario_file_publishes_paths_and_tracking_error(harness, tmp_path):
