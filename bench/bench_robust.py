@@ -17,7 +17,10 @@ judged side by side on the same held-out robots:
   ``[v, omega] = [v_r, omega_r] + K_LQR(v_r) e`` with ``K_LQR`` from the DARE of the
   discretised unicycle error model at each reference speed (:mod:`ddmr_lti_controller.ltv`,
   a gain table every 0.01 m/s interpolated linearly), with WPILib's default weights
-  (0.0625 m, 0.125 m, 2 rad; 1 m/s, 2 rad/s) and with weights tuned on the same nominal J.
+  (0.0625 m, 0.125 m, 2 rad; 1 m/s, 2 rad/s) and with weights tuned on the same nominal J,
+  both saturated as the case (``clip``: each wheel at its limit);
+- ``LTV default, scale``: the same with both wheels scaled by one factor when one is past
+  its limit, as WPILib's ``DifferentialDriveWheelSpeeds.desaturate`` does.
 
 Each class has :data:`HELD_OUT` robots drawn from seed :data:`HELD_OUT_SEED` (the
 default ensemble trains on seed 0): mismatch + noise (wheel radii x[0.95, 1.05], wheel
@@ -33,6 +36,7 @@ robust.json and keeps the others (``--fresh``: none kept); ``--only "LTV tuned" 
 just those peers' rows.
 """
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -70,11 +74,11 @@ CLASSES = {
     "all together": "all",
 }
 CONTROLLERS = ("default K", "default K, compensated", "nominal K", "Kanayama tuned",
-               "LTV default", "LTV tuned")
+               "LTV default", "LTV default, scale", "LTV tuned")
 #: The rows that need no synthesis (``--only`` reruns some of them alone).
-PEERS = ("Kanayama tuned", "LTV default", "LTV tuned")
-#: The peer the default K must beat in every class: fewer divergences (none) and a lower mean J.
-PEER = "LTV default"
+PEERS = ("Kanayama tuned", "LTV default", "LTV default, scale", "LTV tuned")
+#: The peers the default K must beat in every class: no divergence and a lower mean J.
+PEER = ("LTV default", "LTV default, scale")
 GOALS = {"mean_over_nominal": 1.2, "worst_over_nominal": 1.5, "price": 1.10}
 
 
@@ -172,14 +176,17 @@ def run_case(case, h, only=None, previous=None):
                                       gains=np.asarray(tuned).tolist())
     pl = ltv.ltv_problem(pb)
     tuning = ltv.tune_ltv(pb) if not only or "LTV tuned" in only else None
-    for name, q, r in (("LTV default", ltv.DEFAULT_Q, ltv.DEFAULT_R),
-                       ("LTV tuned", None if tuning is None else tuning.q,
-                        None if tuning is None else tuning.r)):
+    for name, q, r, saturation in (
+            ("LTV default", ltv.DEFAULT_Q, ltv.DEFAULT_R, pl.saturation),
+            ("LTV default, scale", ltv.DEFAULT_Q, ltv.DEFAULT_R, "scale"),
+            ("LTV tuned", None if tuning is None else tuning.q,
+             None if tuning is None else tuning.r, pl.saturation)):
         if only and name not in only:
             continue
         K = ltv.ltv_gain_matrix(h, pb.robot, q, r)
-        rows[name] = dict(judge(pl, K, held),
-                          spectral_radius=stability.largest_spectral_radius(pl, K),
+        ps = dataclasses.replace(pl, saturation=saturation)
+        rows[name] = dict(judge(ps, K, held), saturation=saturation,
+                          spectral_radius=stability.largest_spectral_radius(ps, K),
                           q=np.asarray(q, float).tolist(), r=np.asarray(r, float).tolist(),
                           table_error=ltv.interpolation_error(h, pb.reference_rows[:-1, 3], q, r))
     if tuning is not None:
@@ -206,13 +213,17 @@ def goals(results):
                                         <= GOALS["worst_over_nominal"])})
             out.append({"case": key, "controller": name, "class": "price",
                         "price": r["price"], "met": bool(r["price"] <= GOALS["price"])})
-            peer = res["controllers"].get(PEER)
-            for cls, d in (r["classes"].items() if peer else ()):
-                p = peer["classes"][cls]
-                out.append({"case": key, "controller": name, "class": f"{cls} against {PEER}",
-                            "divergences": d["divergences"], "peer_divergences": p["divergences"],
-                            "mean_J": d["mean_J"], "peer_mean_J": p["mean_J"],
-                            "met": bool(d["divergences"] == 0 and d["mean_J"] < p["mean_J"])})
+            for peer_name in PEER:
+                peer = res["controllers"].get(peer_name)
+                for cls, d in (r["classes"].items() if peer else ()):
+                    p = peer["classes"][cls]
+                    out.append({"case": key, "controller": name,
+                                "class": f"{cls} against {peer_name}",
+                                "divergences": d["divergences"],
+                                "peer_divergences": p["divergences"],
+                                "mean_J": d["mean_J"], "peer_mean_J": p["mean_J"],
+                                "met": bool(d["divergences"] == 0
+                                            and d["mean_J"] < p["mean_J"])})
     return out
 
 
@@ -234,22 +245,24 @@ def markdown(results, checks):
     L += ["", f"Goals of the default K (0 divergences, mean <= {GOALS['mean_over_nominal']} x and "
           f"worst <= {GOALS['worst_over_nominal']} x its own nominal J per class; nominal J <= "
           f"{GOALS['price']} x the nominal K's; no divergence and a lower mean J than "
-          f"{PEER} in every class): {met} of {len(checks)} met.", "",
+          f"{' and '.join(PEER)} in every class): {met} of {len(checks)} met.", "",
           "| case | controller | price of robustness (nominal J / nominal K's) |",
           "|---|---|---|"]
     for g in checks:
         if g["class"] == "price":
             L.append(f"| {g['case']} | {g['controller']} | {g['price']:.3f} |")
-    L += ["", f"Against {PEER}: mean J of the default K / mean J of {PEER}, per class "
-          "(below 1: the default K is ahead).", "",
-          "| case | controller | " + " | ".join(CLASSES) + " |", "|---" * (2 + len(CLASSES)) + "|"]
-    by = {}
-    for g in checks:
-        if g["class"].endswith(f" against {PEER}"):
-            by.setdefault((g["case"], g["controller"]), []).append(
-                f"{g['mean_J'] / g['peer_mean_J']:.3f}" + ("" if g["met"] else " (missed)"))
-    for (case, name), cells in by.items():
-        L.append(f"| {case} | {name} | " + " | ".join(cells) + " |")
+    for peer in PEER:
+        L += ["", f"Against {peer}: mean J of the default K / mean J of {peer}, per class "
+              "(below 1: the default K is ahead; missed: a divergence or not ahead).", "",
+              "| case | controller | " + " | ".join(CLASSES) + " |",
+              "|---" * (2 + len(CLASSES)) + "|"]
+        by = {}
+        for g in checks:
+            if g["class"].endswith(f" against {peer}"):
+                by.setdefault((g["case"], g["controller"]), []).append(
+                    f"{g['mean_J'] / g['peer_mean_J']:.3f}" + ("" if g["met"] else " (missed)"))
+        for (case, name), cells in by.items():
+            L.append(f"| {case} | {name} | " + " | ".join(cells) + " |")
     L += ["", "Nominal J of each controller / the nominal K's (the nominal-only optimum):", "",
           "| case | " + " | ".join(CONTROLLERS) + " |", "|---" * (1 + len(CONTROLLERS)) + "|"]
     for key, res in results.items():
