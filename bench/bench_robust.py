@@ -144,22 +144,23 @@ def run_case(case, h, only=None, previous=None):
     pb = Problem.from_scenario(nominal_sc)
     held = {name: draw_members(class_spec(name, h), pb, HELD_OUT, stream=1)
             for name in CLASSES}
+    wanted = set(only) if only else set(CONTROLLERS)
     rows = {}
     if only:
-        rows = {name: r for name, r in previous["controllers"].items() if name not in only}
-        missing = [name for name in CONTROLLERS if name not in rows and name not in only]
+        rows = {name: r for name, r in previous["controllers"].items() if name not in wanted}
+        missing = [name for name in CONTROLLERS if name not in rows and name not in wanted]
         if missing:
             raise SystemExit(f"--only: {case} h={h} in robust.json has no rows {missing}; "
                              "rerun the case whole")
-    if not only or "Kanayama tuned" in only:
+    syntheses = [(name, sc) for name, sc in (
+        ("nominal K", nominal_sc), ("default K", scenario_of(case, h, True)),
+        ("default K, compensated", scenario_of(case, h, True, 0.5 * h))) if name in wanted]
+    if syntheses or "Kanayama tuned" in wanted:
         textbook = kan.textbook_gains_of(pb, standstill=True)
         tuned = kan.tune_kanayama(pb, textbook=textbook).gains
-    if not only:
+    if syntheses:
         starts = principled_starts(nominal_sc, textbook=textbook, tuned=tuned)
-    for name, sc in (("nominal K", nominal_sc), ("default K", scenario_of(case, h, True)),
-                     ("default K, compensated", scenario_of(case, h, True, 0.5 * h))):
-        if only:
-            break
+    for name, sc in syntheses:
         t0 = time.perf_counter()
         res = synthesize(sc, starts=starts)
         wall = time.perf_counter() - t0
@@ -168,20 +169,20 @@ def run_case(case, h, only=None, previous=None):
                           spectral_radius=stability.largest_spectral_radius(pbc, res.K),
                           K=np.asarray(res.K).tolist(), message=res.message)
         print(f"  {case} h={h}: {name} synthesised in {wall:.1f} s", flush=True)
-    if not only or "Kanayama tuned" in only:
+    if "Kanayama tuned" in wanted:
         pk = kan.kanayama_problem(pb)
         K = kan.kanayama_gain_matrix(tuned, pb.robot)
         rows["Kanayama tuned"] = dict(judge(pk, K, held),
                                       spectral_radius=stability.largest_spectral_radius(pk, K),
                                       gains=np.asarray(tuned).tolist())
     pl = ltv.ltv_problem(pb)
-    tuning = ltv.tune_ltv(pb) if not only or "LTV tuned" in only else None
-    for name, q, r, saturation in (
-            ("LTV default", ltv.DEFAULT_Q, ltv.DEFAULT_R, pl.saturation),
-            ("LTV default, scale", ltv.DEFAULT_Q, ltv.DEFAULT_R, "scale"),
-            ("LTV tuned", None if tuning is None else tuning.q,
-             None if tuning is None else tuning.r, pl.saturation)):
-        if only and name not in only:
+    laws = [("LTV default", ltv.DEFAULT_Q, ltv.DEFAULT_R, pl.saturation),
+            ("LTV default, scale", ltv.DEFAULT_Q, ltv.DEFAULT_R, "scale")]
+    tuning = ltv.tune_ltv(pb) if "LTV tuned" in wanted else None
+    if tuning is not None:
+        laws.append(("LTV tuned", tuning.q, tuning.r, pl.saturation))
+    for name, q, r, saturation in laws:
+        if name not in wanted:
             continue
         K = ltv.ltv_gain_matrix(h, pb.robot, q, r)
         ps = dataclasses.replace(pl, saturation=saturation)

@@ -127,18 +127,16 @@ def active_nodes(problem: Problem) -> list:
     used = set()
     for v in problem.reference_rows[:, 3]:
         j, w = sm.schedule_node(float(v))
-        used.update((j, j + 1) if 0.0 < w < 1.0 else ((j + 1,) if w == 1.0 else (j,)))
+        used.update(node for node, weight in ((j, 1.0 - w), (j + 1, w)) if weight > 0.0)
     return sorted(used)
 
 
 def interpolation_error(h: float, speeds, q=DEFAULT_Q, r=DEFAULT_R) -> float:
     """Return ``max |K_table(v) - K_LQR(v)|`` (twist units) over ``speeds`` [m/s]."""
-    nodes = schedule_speeds()
-    table = np.array([lqr_gain(v, h, q, r) for v in nodes])
+    table = np.array([lqr_gain(v, h, q, r) for v in schedule_speeds()])
     worst = 0.0
     for v in np.asarray(speeds, float).ravel():
-        j = int(np.clip(np.searchsorted(nodes, v) - 1, 0, len(nodes) - 2))
-        w = float(np.clip((v - nodes[j]) / (nodes[j + 1] - nodes[j]), 0.0, 1.0))
+        j, w = sm.schedule_node(float(v))  # the law's own hat functions
         Kt = (1.0 - w) * table[j] + w * table[j + 1]
         worst = max(worst, float(np.max(np.abs(Kt - lqr_gain(v, h, q, r)))))
     return worst
@@ -187,28 +185,25 @@ def tune_ltv(problem: Problem, candidates: int = 128, refined: int = 3,
         return np.exp(p[:3]), np.array([DEFAULT_R[0], np.exp(p[3])])
 
     def gain(p):
-        return ltv_gain_matrix(h, robot, *weights(p), nodes=nodes)
+        """Return the K of the weights ``p``, or None where the DARE has no solution."""
+        try:
+            return ltv_gain_matrix(h, robot, *weights(p), nodes=nodes)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
 
     def J_of(p):
-        try:
-            J = float(metrics(pb, gain(p))["J"])
-        except (np.linalg.LinAlgError, ValueError):
-            return np.inf
+        K = gain(p)
+        J = np.inf if K is None else float(metrics(pb, K)["J"])
         return J if np.isfinite(J) else np.inf
 
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     P = np.vstack([p_default, p_default + rng.uniform(-1.0, 1.0, (candidates - 1, 4))
                    * np.log(100.0)])
-    Ks, ok = [], []
-    for p in P:
-        try:
-            Ks.append(gain(p))
-            ok.append(True)
-        except (np.linalg.LinAlgError, ValueError):
-            Ks.append(np.zeros((2, LTV_FEATURES.dim)))
-            ok.append(False)
-    J = np.where(ok, simulate(pb, np.stack(Ks)).J, np.inf)
+    Ks = [gain(p) for p in P]
+    ok = np.array([K is not None for K in Ks])
+    J = np.full(len(P), np.inf)
+    J[ok] = simulate(pb, np.stack([K for K in Ks if K is not None])).J
     J = np.where(np.isfinite(J), J, np.inf)
     evaluations = len(P)
     best_p, best_J = P[int(np.argmin(J))], float(np.min(J))

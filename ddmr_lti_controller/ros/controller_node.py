@@ -50,7 +50,7 @@ WATCHDOG_PERIOD = 0.05
 GRAPH_CHECK_PERIOD = 1.0
 #: [s] Without any odometry for this long since the start, the controller says so (once).
 NO_ODOMETRY_WARNING = 5.0
-#: cmd_vel subscribers of another type named in the log at most (then one line says so).
+#: cmd_vel subscribers of another type named in the log at most (the last line says so).
 MAX_MISMATCHES_SAID = 16
 TWIST_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
 
@@ -313,12 +313,6 @@ class LtiControllerNode(GuardedNode):
         for name, wanted in self.output.other_type_subscribers():
             if (name, wanted) in self.type_mismatches:
                 continue
-            if len(self.type_mismatches) >= MAX_MISMATCHES_SAID:
-                self.get_logger().warning(
-                    f"cmd_vel: more subscribers of other types; the first "
-                    f"{MAX_MISMATCHES_SAID} are named above, no more will be")
-                self.type_mismatches[("...", "...")] = "no more named"
-                return
             if wanted in TWIST_TYPES:
                 fix = "true" if wanted.endswith("TwistStamped") else "false"
                 text = (f"cmd_vel: {shown(name)} subscribes {wanted}, but this controller "
@@ -329,8 +323,12 @@ class LtiControllerNode(GuardedNode):
                 text = (f"cmd_vel: {shown(name)} subscribes {shown(wanted)}, which is no "
                         f"command type: this controller publishes {self.output.message_type} "
                         "(use_stamped chooses Twist or TwistStamped); it receives nothing")
+            if len(self.type_mismatches) == MAX_MISMATCHES_SAID - 1:
+                text += f" ({MAX_MISMATCHES_SAID} such subscribers named: no more will be)"
             self.type_mismatches[(name, wanted)] = text
             self.get_logger().warning(text)
+            if len(self.type_mismatches) >= MAX_MISMATCHES_SAID:
+                return
 
     def _on_watchdog(self) -> None:
         with self._lock:
