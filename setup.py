@@ -19,6 +19,10 @@ def _maintainer_email() -> str:
         return re.search(r'<maintainer email="([^"]+)"', fh.read()).group(1)
 
 
+#: The robot profiles under config/robots/ (each: scenario, gains, simulator and controller files).
+ROBOT_PROFILES = ("epuck2", "webots_epuck", "paper")
+
+
 def _optional_data_files(patterns):
     """``(install_dir, files)`` pairs for the glob patterns that match at least one file."""
     pairs = []
@@ -40,8 +44,10 @@ setup(
         f"share/{PACKAGE_NAME}/config/params": "config/params/*.yaml",
         f"share/{PACKAGE_NAME}/config/scenarios": "config/scenarios/*.yaml",
         f"share/{PACKAGE_NAME}/config/scenarios/suite": "config/scenarios/suite/*.yaml",
+        **{f"share/{PACKAGE_NAME}/config/robots/{robot}": f"config/robots/{robot}/*.yaml"
+           for robot in ROBOT_PROFILES},
     }),
-    install_requires=["numpy", "scipy", "pyyaml", "numba"],
+    install_requires=["numpy", "scipy", "pyyaml", "numba", "matplotlib", "rosbags"],
     zip_safe=True,
     maintainer=_from_package_xml("maintainer"),
     maintainer_email=_maintainer_email(),
@@ -60,6 +66,8 @@ setup(
             "ddmr-demo = ddmr_lti_controller.tools.demo:main",
             "ddmr-trigger = ddmr_lti_controller.tools.trigger:main",
             "ddmr-reference = ddmr_lti_controller.tools.reference:main",
+            "ddmr-record = ddmr_lti_controller.tools.record:main",
+            "ddmr-plot = ddmr_lti_controller.tools.plot_run:main",
         ],
     },
 )

@@ -50,10 +50,24 @@ Latency compensation (``latency_compensation = tau_c`` [s])
     same ``latency_compensation``, so a K synthesised for it is optimal for it. The core
     knows only what it issued: a stop by the robot's own command timeout, or a reset of a
     simulator, is not seen until the next command.
+
+Odometry prediction (``predict_odometry``; :meth:`ControllerCore.law` with ``now_ns``)
+    A real driver's odometry is measured at its stamp ``t_s`` and used at ``t_now``: it
+    arrives late, with jitter, and a timer law uses the latest one whenever it fires. The
+    law is then evaluated at the pose at ``t_now``, predicted from the odometry by the
+    exact arcs of the commands this core issued, each acting from its issue time plus
+    ``tau_c`` (:attr:`issued`; the one acting at ``t_s`` first), against the reference at
+    ``t_now``; with ``tau_c > 0`` the compensation above then predicts on from there.
+    This is the latency model of :class:`rollout.Plant` seen from the other side: the
+    part of the delay the controller can measure it removes, the rest
+    (``actuation_latency``) K is synthesised for. An odometry older than
+    ``max_prediction`` [s] (or stamped after ``t_now``) is used as it is, unpredicted: a
+    simulator's own clock (lockstep), or a driver whose clock is far from ours.
 """
 from __future__ import annotations
 
 import dataclasses
+import collections
 from dataclasses import dataclass
 from typing import Optional
 
@@ -76,6 +90,8 @@ _NO_ROW = np.zeros(5)  # the row a map on the absolute pose is given (it reads n
 DEFAULT_KANAYAMA_GAINS = (1.4, 450.0, 29.7)
 #: Span [s] of the speed guard's anchor (module docstring).
 SPEED_ANCHOR_SPAN = 1.0
+#: Commands kept for the odometry prediction (each with its issue time).
+ISSUED_KEPT = 64
 
 
 @dataclass
@@ -156,6 +172,9 @@ class ControllerCore:
         None: stamps are not compared with a clock.
     latency_compensation : float
         ``tau_c`` [s] in ``[0, control_period]`` (module docstring); 0: none.
+    max_prediction : float
+        Oldest odometry [s] the prediction to ``now`` applies to (module docstring); 0: the
+        law always runs on the odometry as it is.
 
     """
 
@@ -167,7 +186,8 @@ class ControllerCore:
                  mode: str = "lti", kanayama_gains=DEFAULT_KANAYAMA_GAINS,
                  feedforward: str = "none", control_period: float = 0.4,
                  speed_limit: Optional[float] = None, position_noise: float = 0.05,
-                 stamp_lead: Optional[float] = None, latency_compensation: float = 0.0):
+                 stamp_lead: Optional[float] = None, latency_compensation: float = 0.0,
+                 max_prediction: float = 0.0):
         if mode not in CONTROL_LAWS:
             raise ValueError(f"mode must be one of {', '.join(CONTROL_LAWS)}, got {mode!r}")
         if feedforward not in FEEDFORWARD_MODES:
@@ -180,6 +200,11 @@ class ControllerCore:
             raise ValueError(f"latency_compensation must be in [0, control_period = "
                              f"{self.control_period}] s, got {latency_compensation}")
         self.in_force = np.zeros(2)  # the last command issued [rad/s] (compensation)
+        #: ``(issued at [ns], u [rad/s])`` of the latest commands issued with a time
+        self.issued: collections.deque = collections.deque(maxlen=ISSUED_KEPT)
+        self.max_prediction_ns = round(max(0.0, float(max_prediction)) * NS_PER_S)
+        self.predicted = 0     # laws run on a pose predicted to now
+        self.unpredicted = 0   # laws given a time whose odometry was too old (or ahead)
         self.features = features
         self.robot = robot
         self.saturation = saturation
@@ -277,7 +302,9 @@ class ControllerCore:
                    speed_limit=speed_limit,
                    position_noise=float(settings.get("max_position_noise", 0.05)),
                    stamp_lead=None if lead is None else float(lead)
-                   + float(settings["control_period"]), latency_compensation=compensation)
+                   + float(settings["control_period"]), latency_compensation=compensation,
+                   max_prediction=(float(settings.get("odom_timeout", 0.0))
+                                   if settings.get("predict_odometry", False) else 0.0))
 
     # -------------------------------------------------------------- state changes
 
@@ -347,10 +374,49 @@ class ControllerCore:
 
     # -------------------------------------------------------------- computation
 
-    def zero(self, reason: str) -> Command:
-        """Return a zero command that replaces the law's, with the reason."""
+    def zero(self, reason: str, now_ns: Optional[int] = None) -> Command:
+        """Return a zero command that replaces the law's, with the reason (issued at now_ns)."""
         self.in_force = np.zeros(2)
+        if now_ns is not None:
+            self.issued.append((int(now_ns), self.in_force))
         return Command(np.zeros(2), 0.0, 0.0, None, None, reason)
+
+    def predict_to(self, pose, stamp_ns: int, now_ns: int):
+        """
+        Return the pose at ``now_ns`` predicted from ``pose`` at ``stamp_ns``, or None.
+
+        By the exact arcs (:func:`step_model.predict_pose`) of the commands issued before
+        ``now``, each acting from its issue time plus ``latency_compensation`` (the latency
+        the law is told of; the one in force at ``stamp`` first, zero before any). None when
+        the odometry is older than ``max_prediction`` or stamped after ``now`` (module
+        docstring): the law then takes it as it is.
+        """
+        age = int(now_ns) - int(stamp_ns)
+        if self.max_prediction_ns <= 0 or not 0 <= age <= self.max_prediction_ns:
+            return None
+        r, base = self.robot.wheel_radius, self.robot.wheel_base
+        delay = round(self.latency_compensation * NS_PER_S)  # [ns] issue -> acting
+        t = int(stamp_ns)
+        # before the oldest command kept: zero at the start, else the oldest (history full)
+        full = len(self.issued) == self.issued.maxlen
+        u = self.issued[0][1] if full else np.zeros(2)
+        later = []
+        for issued_at, command in self.issued:
+            acts = issued_at + delay
+            if acts <= t:
+                u = command
+            elif acts < int(now_ns):
+                later.append((acts, command))
+        s0, s1, s2 = float(pose[0]), float(pose[1]), float(pose[2])
+        for acts, command in later + [(int(now_ns), None)]:
+            seconds = (acts - t) / NS_PER_S
+            if seconds > 0.0:
+                s0, s1, s2, *_ = sm.predict_pose(s0, s1, s2, float(u[0]), float(u[1]), r,
+                                                 base, seconds)
+            t = acts
+            if command is not None:
+                u = command
+        return np.array([s0, s1, s2])
 
     def measure(self, values, stamp_ns: int, clock_ns: Optional[int] = None):
         """
@@ -419,15 +485,28 @@ class ControllerCore:
                         f"{self.position_noise:g} m of noise)")
         return None
 
-    def law(self, pose: np.ndarray, stamp_ns: int = 0) -> Command:
+    def law(self, pose: np.ndarray, stamp_ns: int = 0, now_ns: Optional[int] = None) -> Command:
         """
         Return the saturated command for an accepted pose measured at ``stamp_ns``.
 
+        With ``now_ns`` (the node's clock when the command is issued) and
+        ``max_prediction``, the law runs at the pose predicted to ``now_ns`` against the
+        reference there (module docstring), and the command is kept with that time.
         Zero (with the reason) before the reference starts, or if the result is not finite.
         The command becomes the one in force (:attr:`in_force`, for the compensation).
         """
-        command = self._law(pose, stamp_ns)
+        at = stamp_ns
+        if now_ns is not None and self.max_prediction_ns > 0:
+            ahead = self.predict_to(pose, stamp_ns, now_ns)
+            if ahead is None:
+                self.unpredicted += 1
+            else:
+                pose, at = ahead, int(now_ns)
+                self.predicted += 1
+        command = self._law(pose, at)
         self.in_force = command.u.copy()
+        if now_ns is not None:
+            self.issued.append((int(now_ns), self.in_force))
         return command
 
     def _law(self, pose: np.ndarray, stamp_ns: int) -> Command:

@@ -106,6 +106,12 @@ class EnsembleSpec:
         Members of the held-out report.
     trajectories : tuple of Trajectory or None
         More trajectories the members are dealt to (after the scenario's own).
+    random_trajectories : int
+        More trajectories drawn by :func:`trajectory_draws.draw_trajectories` from
+        ``(seed, stream 0)`` within the scenario's robot and duration (after the listed ones).
+    held_out_trajectories : int
+        With more than 0, the held-out members are dealt to this many trajectories drawn from
+        ``(seed, stream 1)`` instead of the synthesis' ones, and the report names them.
 
     """
 
@@ -126,6 +132,8 @@ class EnsembleSpec:
     alpha: float = 0.2
     held_out: int = 200
     trajectories: tuple | None = None
+    random_trajectories: int = 0
+    held_out_trajectories: int = 0
 
 
 #: Members of the default ensemble (:func:`default_ensemble`).
@@ -297,10 +305,12 @@ def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int =
         if include_nominal:  # and sees its true pose
             resolution[0] = 0.0
     trajectory = None
-    if problems is not None and len(problems) > 1:
+    if problems is not None and (len(problems) > 1 or problems[0] is not problem):
         trajectory = np.arange(count) % len(problems)
         start = problem.reference[0]
-        for g in range(1, len(problems)):  # the same offset from that trajectory's start
+        for g in range(len(problems)):  # the same offset from that trajectory's start
+            if problems[g] is problem:
+                continue
             on = trajectory == g
             q0[on] = q0[on] - start + problems[g].reference[0]
     return Members(q0=q0, wheel_radius_scale=s, wheel_base_scale=b, noise=noise,
@@ -309,13 +319,40 @@ def draw_members(spec: EnsembleSpec, problem: Problem, count: int, stream: int =
                    encoder_phase=phase)
 
 
-def member_problems(scenario, problem: Problem | None = None) -> list:
-    """Return the compiled problems of the scenario's and ``ensemble.trajectories``' paths."""
-    problem = problem or Problem.from_scenario(scenario)
+def member_trajectories(scenario, held_out: bool = False) -> list:
+    """
+    Return ``(name, Trajectory)`` of the trajectories an ensemble's members are dealt to.
+
+    Synthesis (``held_out`` False): the scenario's own, ``ensemble.trajectories`` and
+    ``random_trajectories`` drawn from stream 0. Held out: the ``held_out_trajectories``
+    drawn from stream 1 when there are any, else the synthesis' own.
+    """
+    from .trajectory_draws import draw_trajectories  # noqa: PLC0415 (offline only)
+
     spec = scenario.ensemble_for()
-    extra = () if spec is None or not spec.trajectories else spec.trajectories
-    return [problem] + [Problem.from_scenario(scenario.with_changes(trajectory=t))
-                        for t in extra]
+    if spec is None:
+        return [("the scenario's", scenario.trajectory)]
+    if held_out and spec.held_out_trajectories > 0:
+        return draw_trajectories(spec.held_out_trajectories, spec.seed, 1, scenario.robot,
+                                 scenario.duration)
+    listed = [(f"listed #{i} {t.kind}", t) for i, t in enumerate(spec.trajectories or ())]
+    drawn = draw_trajectories(spec.random_trajectories, spec.seed, 0, scenario.robot,
+                              scenario.duration)
+    return [("the scenario's", scenario.trajectory)] + listed + drawn
+
+
+def member_problems(scenario, problem: Problem | None = None, held_out: bool = False) -> list:
+    """
+    Return the compiled problems of :func:`member_trajectories` (the same order).
+
+    The scenario's own is ``problem`` (compiled here when None).
+    """
+    problem = problem or Problem.from_scenario(scenario)
+    out = []
+    for name, trajectory in member_trajectories(scenario, held_out):
+        out.append(problem if trajectory is scenario.trajectory
+                   else Problem.from_scenario(scenario.with_changes(trajectory=trajectory)))
+    return out
 
 
 def risk_weights(J: np.ndarray, objective: str, alpha: float = 1.0) -> np.ndarray:
@@ -420,9 +457,14 @@ def distribution(J: np.ndarray, final_error: np.ndarray) -> dict:
             "divergences": int(np.sum(~(np.asarray(final_error) <= DIVERGENCE_DISTANCE)))}
 
 
-def held_out_report(problem: Problem, K, spec: EnsembleSpec, problems=None) -> dict:
+def held_out_report(problem: Problem, K, spec: EnsembleSpec, problems=None,
+                    trajectory_names=None) -> dict:
     """
     Judge one K on ``spec.held_out`` members of the held-out stream.
+
+    ``problems`` are the trajectories the members are dealt to (default: ``problem``);
+    ``trajectory_names`` their names, which the report lists as ``held_out_trajectories``
+    (:func:`member_trajectories` with ``held_out``).
 
     Returns the nominal J (no perturbation), the distribution over held-out members
     (:func:`distribution`), their seed and stream, and the largest spectral radius of the
@@ -449,6 +491,8 @@ def held_out_report(problem: Problem, K, spec: EnsembleSpec, problems=None) -> d
                                         for pb in problems)
     else:  # a pose map with a prediction has a loop with memory: not linearised here
         report["spectral_radius"] = None
-    if len(problems) > 1:
+    if len(problems) > 1 or problems[0] is not problem:
         report["trajectories"] = len(problems)
+    if trajectory_names is not None:
+        report["held_out_trajectories"] = list(trajectory_names)
     return report

@@ -273,6 +273,32 @@ def load_gains(path: str, node_name: str = NODE_NAME) -> Gains:
     return gains_from_parameters(params, where=path)
 
 
+#: Most header lines :func:`gains_header` returns, and most characters of each.
+MAX_HEADER_LINES, MAX_HEADER_LINE = 64, 400
+
+
+def gains_header(path: str) -> str:
+    """
+    Return the comment lines that open a gains file (what made K and what K gives).
+
+    At most :data:`MAX_HEADER_LINES` lines of at most :data:`MAX_HEADER_LINE` characters,
+    ``#`` and one space removed; "" when the file cannot be read or has none.
+    """
+    lines = []
+    try:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            while len(lines) < MAX_HEADER_LINES:
+                raw = fh.readline(4 * MAX_HEADER_LINE)  # a line without an end: cut, not read
+                if not raw.startswith("#"):
+                    break
+                lines.append(raw[1:].rstrip("\n")[:MAX_HEADER_LINE].removeprefix(" "))
+                if not raw.endswith("\n"):
+                    break
+    except OSError:
+        return ""
+    return "\n".join(lines)
+
+
 def load_compatible_gains(path: str, node_name: str, features: Features, robot: RobotParams,
                           control_period: float, feedforward: str | None = None,
                           latency_compensation: float | None = None) -> Gains:

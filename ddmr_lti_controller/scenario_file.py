@@ -251,7 +251,8 @@ def parse_ensemble(node, path="synthesis.ensemble", base_dir=".") -> EnsembleSpe
                                  "wheel_radius_scale", "wheel_base_scale", "odometry_noise",
                                  "actuation_latency", "wheel_slip", "motor_time_constant",
                                  "encoder_resolution", "objective", "alpha", "held_out",
-                                 "trajectories"))
+                                 "trajectories", "random_trajectories",
+                                 "held_out_trajectories"))
     d = EnsembleSpec()
     kw = {"members": _number(node.get("members", d.members), f"{path}.members", integer=True,
                              low=1, high=MAX_MEMBERS),
@@ -259,6 +260,12 @@ def parse_ensemble(node, path="synthesis.ensemble", base_dir=".") -> EnsembleSpe
                           high=2**32 - 1),
           "held_out": _number(node.get("held_out", d.held_out), f"{path}.held_out",
                               integer=True, low=1, high=100_000),
+          "random_trajectories": _number(node.get("random_trajectories", 0),
+                                         f"{path}.random_trajectories", integer=True, low=0,
+                                         high=MAX_MEMBERS),
+          "held_out_trajectories": _number(node.get("held_out_trajectories", 0),
+                                           f"{path}.held_out_trajectories", integer=True,
+                                           low=0, high=10_000),
           "objective": _choice(node.get("objective", d.objective), f"{path}.objective",
                                OBJECTIVES)}
     include = node.get("include_nominal", d.include_nominal)

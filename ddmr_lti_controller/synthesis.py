@@ -36,7 +36,7 @@ from scipy.optimize import minimize
 
 from . import stability
 from .kernel import value_and_grad
-from .ensemble import EnsembleObjective, held_out_report, member_problems
+from .ensemble import EnsembleObjective, held_out_report, member_problems, member_trajectories
 from .gains import Gains, write_gains
 from .optim import NonFiniteError, batched_projected_lbfgs
 from .paper_method import PAPER_GD_STEP, default_step, paper_gradient_descent  # noqa: F401
@@ -368,10 +368,16 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
                                        "(with feedforward twist or arc the synthesis cannot end "
                                        "above it)")
         if ensemble is not None:
+            held_problems, names = problems, None
+            if spec.held_out_trajectories > 0:  # trajectories the synthesis never saw
+                names = [name for name, _ in member_trajectories(scenario, held_out=True)]
+                held_problems = member_problems(scenario, problem, held_out=True)
             result.ensemble = {"objective": spec.objective, "alpha": spec.alpha,
                                "members": ensemble.members.count, "seed": spec.seed,
+                               "trajectories": len(problems),
                                "objective_value": result.J,
-                               "held_out": held_out_report(problem, result.K, spec, problems)}
+                               "held_out": held_out_report(problem, result.K, spec,
+                                                           held_problems, names)}
             result.message += (f"; ensemble of {ensemble.members.count} members, "
                                f"{spec.objective} J = {result.J:.6g}")
     elif method in ("paper_gd", "paper_vectorized"):
@@ -398,12 +404,13 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
 
 
 def run_synthesis(scenario, gains_path: str | None = None, method: str | None = None,
-                  n_starts: int | None = None, progress=None):
+                  n_starts: int | None = None, progress=None, command: str | None = None):
     """
     Synthesize K for a loaded scenario and optionally write the gains file.
 
     What ``ddmr-synthesize`` and the ``gain_synthesis`` service both do. The gains
-    file applies to whichever controller is given it (key ``/**``).
+    file applies to whichever controller is given it (key ``/**``); its header says what
+    K gives, and ``command`` (the line that made it, when given) how to make it again.
 
     Returns
     -------
@@ -427,12 +434,16 @@ def run_synthesis(scenario, gains_path: str | None = None, method: str | None = 
         header = (f"ddmr_lti_controller gains: method {result.method}, nominal J = "
                   f"{summary['J']:.6g}, E = {summary['E']:.6g} m s\nscenario: "
                   f"{scenario.source or '-'}")
+        if command:
+            header += f"\nmade by: {command}"
         if result.ensemble is not None:
             ens, held = result.ensemble, result.ensemble["held_out"]
             header += (f"\nensemble: {ens['objective']} J = {ens['objective_value']:.6g} over "
                        f"{ens['members']} members; held-out {held['members']}: mean "
                        f"{held['mean_J']:.6g}, p95 {held['p95_J']:.6g}, worst "
                        f"{held['worst_J']:.6g}, {held['divergences']} diverged")
+            for name in held.get("held_out_trajectories", ()):
+                header += f"\nheld-out trajectory {name}"
         else:
             header += "\nnominal synthesis (synthesis.ensemble: none): no held-out robots"
         if summary.get("spectral_radius") is not None:

@@ -13,10 +13,13 @@ of ``cmd_vel`` among them) can delay the odometry:
   taken by the tick;
 * :class:`SteadyStamps` gives each tick's odometry a ROS stamp that advances exactly with
   the steady clock the tick integrates, so that each pose is the one for its stamp
-  however long the thread waited between reading the two clocks.
+  however long the thread waited between reading the two clocks;
+* :class:`DelayedPublisher` publishes each odometry message a given time after its
+  stamp, in order, from a thread of its own: a driver whose odometry arrives late.
 """
 from __future__ import annotations
 
+import collections
 import threading
 import time
 from typing import Callable, Optional
@@ -109,4 +112,53 @@ class TickThread:
                         return
                     self._tick()
             except Exception as exc:  # noqa: BLE001 - a fault never stops the ticks
+                self._on_fault(exc)
+
+
+class DelayedPublisher:
+    """
+    Publish each message ``put(due, msg)`` at steady time ``due`` [s], in the order put.
+
+    A message due before the one put before it waits for it (a driver's odometry arrives
+    late, never out of order). ``publish(msg)`` runs on this object's thread;
+    ``on_fault(exc)`` gets what it raises.
+    """
+
+    def __init__(self, publish: Callable, on_fault: Callable[[Exception], None], name: str):
+        self._publish, self._on_fault = publish, on_fault
+        self._queue: collections.deque = collections.deque()
+        self._wake = threading.Condition()
+        self._stopped = False
+        self._last_due = float("-inf")
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def put(self, due: float, msg) -> None:
+        """Publish ``msg`` at ``due`` (``time.monotonic()`` seconds), after those put before."""
+        with self._wake:
+            self._last_due = max(float(due), self._last_due)
+            self._queue.append((self._last_due, msg))
+            self._wake.notify()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop; what is not yet due is dropped."""
+        with self._wake:
+            self._stopped = True
+            self._wake.notify()
+        if self._thread.is_alive():
+            self._thread.join(timeout=timeout)
+
+    def _loop(self) -> None:
+        while True:
+            with self._wake:
+                while not self._stopped and (
+                        not self._queue or self._queue[0][0] > time.monotonic()):
+                    wait = None if not self._queue else self._queue[0][0] - time.monotonic()
+                    self._wake.wait(wait)
+                if self._stopped:
+                    return
+                _, msg = self._queue.popleft()
+            try:
+                self._publish(msg)
+            except Exception as exc:  # noqa: BLE001 - a fault never stops the publication
                 self._on_fault(exc)

@@ -10,8 +10,11 @@ docstring gives the two modes) and publishes ``odom`` (nav_msgs/Odometry, ``odom
 
 In real time the ticks run on a thread of their own and ``cmd_vel`` keeps only the
 newest command (:mod:`ddmr_sim.realtime`), so a flood of commands cannot delay the
-odometry. In lockstep each command is a step; until the first command the initial
-odometry is re-published every :data:`INITIAL_REPUBLISH_PERIOD`, and with
+odometry. As a double of a real driver, ``odom_period_jitter`` moves each tick by up to
+that much, and ``odom_delay`` publishes each odometry message that long after its stamp
+(from a thread of its own, in order). In lockstep each command is a step; until the
+first command the initial odometry is re-published every
+:data:`INITIAL_REPUBLISH_PERIOD`, and with
 ``use_stamped`` a step no command answered for :data:`STALL_REPUBLISH_PERIOD` is
 re-published too, so a restarted controller picks the loop up.
 """
@@ -21,6 +24,8 @@ import sys
 import threading
 import time
 from typing import Optional
+
+import numpy as np
 
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
@@ -36,7 +41,7 @@ from ddmr_lti_controller.ros.qos import reliable_qos
 from ddmr_lti_controller.ros.run import GuardedNode, run_node, survive_fault
 from ddmr_lti_controller.ros.throttle import Throttled
 
-from .realtime import NewestBytes, SteadyStamps, TickThread
+from .realtime import DelayedPublisher, NewestBytes, SteadyStamps, TickThread
 from .simulator import Simulator
 
 NODE_NAME = "epuck_sim"
@@ -86,7 +91,9 @@ class EpuckSimNode(GuardedNode):
         # lockstep: every command is a step; real time: only the newest command counts
         self._cmd_type = TwistStamped if self._use_stamped else Twist
         self._newest = NewestBytes()  # real time: the newest command, executor -> tick
-        on_cmd, depth = ((self._on_cmd_vel, 10) if self._lockstep else (self._on_raw_command, 1))
+        depth = int(p["cmd_queue_depth"])
+        on_cmd, depth = ((self._on_cmd_vel, max(10, depth)) if self._lockstep
+                         else (self._on_raw_command, depth))
         self._cmd_sub = self.create_subscription(self._cmd_type, "cmd_vel", on_cmd,
                                                  reliable_qos(depth), raw=not self._lockstep)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
@@ -97,12 +104,22 @@ class EpuckSimNode(GuardedNode):
             self._publish_step()
         else:
             self._republish_timer = None
-            self._ticker = TickThread(lambda: self.sim.period, self._on_tick, self._lock,
+            # a driver double: ticks with jitter, odometry that arrives late (seeded)
+            self._timing = np.random.default_rng(np.random.SeedSequence([int(p["seed"]), 3]))
+            self._jitter, self._delay = float(p["odom_period_jitter"]), tuple(p["odom_delay"])
+            self._delayed = (DelayedPublisher(self._odom_pub.publish,
+                                              lambda exc: survive_fault(self, exc),
+                                              "epuck_sim_odometry")
+                             if self._delay[1] > 0.0 else None)
+            self._ticker = TickThread(self._tick_period, self._on_tick, self._lock,
                                       self.context.ok, lambda exc: survive_fault(self, exc),
                                       "epuck_sim_ticks")
             self._ticker.start()
         mode = (f"lockstep, h={self.sim.control_period} s" if self._lockstep
                 else f"real time, {p['rate']} Hz")
+        if not self._lockstep and (self._jitter > 0.0 or self._delay[1] > 0.0):
+            mode += (f", a driver double: ticks +-{self._jitter * 1e3:g} ms, odometry "
+                     f"{self._delay[0] * 1e3:g}-{self._delay[1] * 1e3:g} ms late")
         self.get_logger().info(f"e-puck simulator ready ({mode}); {self.sim.describe()}")
 
     def _on_parameters_set(self, params) -> None:
@@ -121,7 +138,15 @@ class EpuckSimNode(GuardedNode):
     def destroy_node(self):
         if self._ticker is not None:  # a tick in progress ends first; none starts after this
             self._ticker.stop()
+        if getattr(self, "_delayed", None) is not None:
+            self._delayed.stop()
         return super().destroy_node()
+
+    def _tick_period(self) -> float:
+        """Seconds to the next real-time tick: 1 / rate, with the drawn jitter."""
+        if self._jitter > 0.0:
+            return self.sim.period + float(self._timing.uniform(-self._jitter, self._jitter))
+        return self.sim.period
 
     @property
     def pose(self):
@@ -194,7 +219,11 @@ class EpuckSimNode(GuardedNode):
             self.get_logger().warning(f"no cmd_vel for more than "
                                       f"cmd_timeout={self.sim.cmd_timeout} "
                                       "s: commands are stale, the robot stopped")
-        self._publish_odom(stamp_ns, tick.u)
+        if self._delayed is None:
+            self._publish_odom(stamp_ns, tick.u)
+        else:  # measured now, stamped now, published later
+            delay = float(self._timing.uniform(*self._delay))
+            self._delayed.put(now + delay, self._odom_message(stamp_ns, tick.u))
 
     def _republish(self) -> None:
         """Lockstep: re-publish the current step before the first command, or after a stall."""
@@ -230,11 +259,15 @@ class EpuckSimNode(GuardedNode):
         self._last_step = (clock, odom)
         self._published_at = time.monotonic()
 
-    def _publish_odom(self, stamp_ns: int, u) -> Odometry:
-        """Publish the measured pose and the body twist applied with ``u``."""
+    def _odom_message(self, stamp_ns: int, u) -> Odometry:
+        """Return the odometry of the measured pose and the body twist applied with ``u``."""
         v, omega = self.sim.reported_twist(u)
-        msg = cv.odometry_msg(self.sim.measured_pose(), stamp_ns, float(v), float(omega),
-                              self._odom_frame, self._base_frame, self.sim.odom_noise)
+        return cv.odometry_msg(self.sim.measured_pose(), stamp_ns, float(v), float(omega),
+                               self._odom_frame, self._base_frame, self.sim.odom_noise)
+
+    def _publish_odom(self, stamp_ns: int, u) -> Odometry:
+        """Publish :meth:`_odom_message` now and return it."""
+        msg = self._odom_message(stamp_ns, u)
         self._odom_pub.publish(msg)
         return msg
 

@@ -28,20 +28,22 @@ from typing import Optional
 import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
+from std_msgs.msg import String
 
 from . import conversions as cv
 from .command_output import CommandOutput, endpoint_name, shown
 from .controller_setup import configure
 from .gains_reload import GainsReload
 from .params import CONTROLLER
-from .qos import reliable_qos
+from .qos import latched_qos, reliable_qos
 from .reference_topic import ReferenceTopic
 from .run import GuardedNode, run_node
 from .throttle import Throttled
 from .tracking import TrackingOutput
 from ..controller import ControllerCore
 from ..features import Features
-from ..gains import validate_gain_vector
+from ..gains import Gains, dump_gains, gains_header, validate_gain_vector
+from ..resources import ResourceError, resolve_confined
 
 NODE_NAME = "lti_controller"
 #: Period [s] of the odometry watchdog (resolution of ``odom_timeout``).
@@ -125,6 +127,8 @@ class LtiControllerNode(GuardedNode):
         self.gains_reload = GainsReload(self, lambda: (
             self._features, self._core.robot, self._period, self._core.feedforward,
             self._core.latency_compensation))
+        self._gains_pub = self.create_publisher(String, "~/gains", latched_qos())
+        self.publish_gains()
         self._tracking = (TrackingOutput(self) if self._scenario or self._reference_topic
                           else None)
         self._reference_input = (
@@ -192,6 +196,35 @@ class LtiControllerNode(GuardedNode):
                 setattr(self, attribute, changes[name])
         if "gain_matrix" in changes:
             self.get_logger().info(f"gain_matrix set: K = {self._core.K.tolist()}")
+        if {"gain_matrix", "saturation", "max_wheel_speed"} & set(changes):
+            self.publish_gains()
+
+    def gains_text(self) -> str:
+        """
+        Return the gains in force as a gains file: the file's header, then its parameters.
+
+        What ``~/gains`` carries (latched): the comments that open ``gains_file`` (how K was
+        made, what it gives on held-out robots), and the K, robot and law running now.
+        """
+        path = str(self.get_parameter("gains_file").value)
+        header = ""
+        if path:
+            try:
+                header = gains_header(resolve_confined(path, "gains_file"))
+            except ResourceError:
+                header = ""
+        header = (header + "\n" if header else "") + (
+            f"in force in {self.get_fully_qualified_name()}, K from {self._gains_source}")
+        core = self._core
+        gains = Gains(core.K.reshape(2, self._features.dim), self._features, core.saturation,
+                      core.robot, self._period, core.feedforward, core.latency_compensation)
+        return dump_gains(gains, header)
+
+    def publish_gains(self) -> None:
+        """Publish :meth:`gains_text` on ``~/gains`` (at the start and when K changes)."""
+        if getattr(self, "_gains_pub", None) is None:  # a change while starting
+            return
+        self._gains_pub.publish(String(data=self.gains_text()))
 
     @property
     def K(self) -> np.ndarray:
@@ -216,7 +249,7 @@ class LtiControllerNode(GuardedNode):
         """After a fault in a callback: publish a zero command (and forget the latest pose)."""
         with self._lock:
             self._latest = None
-            self._publish(self._core.zero(f"fault: {reason}"))
+            self._publish(self._core.zero(f"fault: {reason}", self._now_ns()))
 
     def destroy_node(self):
         if getattr(self, "_reference_input", None) is not None:
@@ -238,7 +271,7 @@ class LtiControllerNode(GuardedNode):
         if pose is None:
             self._warn_odometry(f"ignoring odometry: {reason}; commanding zero")
             self._latest = None  # timer trigger: no command from an older pose after a bad one
-            self._publish(self._core.zero(reason))
+            self._publish(self._core.zero(reason, self._now_ns()))
             return
         self._last_valid_wall = time.monotonic()
         if self._holding:
@@ -260,6 +293,10 @@ class LtiControllerNode(GuardedNode):
             "base_frame to the driver's frames if the odometry is right (said once; the pose is "
             "used as it comes)")
 
+    def _now_ns(self) -> int:
+        """Return the node clock [ns]: the instant a command is issued (for the prediction)."""
+        return self.get_clock().now().nanoseconds
+
     def _on_control_tick(self) -> None:
         with self._lock:
             if self._latest is not None and not self._holding:
@@ -273,7 +310,7 @@ class LtiControllerNode(GuardedNode):
                 self._publish(last, keepalive=True)
 
     def _command_from(self, pose: np.ndarray, stamp_ns: int) -> None:
-        cmd = self._core.law(pose, stamp_ns)
+        cmd = self._core.law(pose, stamp_ns, self._now_ns())
         if cmd.waiting:  # normal: once per reference, not a warning
             if self._waiting_logged is not self._core.reference:
                 self._waiting_logged = self._core.reference
@@ -340,7 +377,7 @@ class LtiControllerNode(GuardedNode):
                 self.get_logger().warning(
                     f"no valid odometry for more than odom_timeout = {self._odom_timeout} s: "
                     "zero command published, holding until odometry returns")
-                self._publish(self._core.zero("odometry timeout"))
+                self._publish(self._core.zero("odometry timeout", self._now_ns()))
         self.watchdog_ticks += 1
 
 

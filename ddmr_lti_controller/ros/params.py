@@ -94,10 +94,21 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
           "exact arc per step or tick with the simulated geometry: no drift by geometry or "
           "slip; e-puck: 1000). 0: the odometry is the true pose.", True,
           range=(0, 10**6)),
+    Param("odom_period_jitter", 0.0, "Real time, a driver double: each tick comes 1/rate plus "
+          "a delay drawn uniformly in [-jitter, jitter] [s] after the previous one (at most "
+          "half the period; seeded with seed). 0: a steady rate.", True, range=(0.0, 10.0)),
+    Param("odom_delay", [0.0, 0.0], "Real time, a driver double: each odometry message is "
+          "published a delay drawn uniformly in [low, high] [s] after its stamp (in order; "
+          "seeded with seed), as a driver's odometry arrives late. [0, 0]: at once.", True,
+          length=2, range=(0.0, 1.0)),
     Param("cmd_timeout", 0.5, "Real time: a command older than this [s] stops the wheels.",
           True, range=(1e-3, 3600.0)),
     Param("use_stamped", False, "Subscribe geometry_msgs/TwistStamped instead of Twist on "
           "cmd_vel.", True),
+    Param("cmd_queue_depth", 1, "Depth (history KEEP_LAST, reliable) of the cmd_vel "
+          "subscription, as the robot's driver has it (e-puck2 driver: 1; diff_drive_controller: "
+          "10). In real time only the newest command counts at each tick whatever the depth; "
+          "lockstep takes every command and uses at least 10.", True, range=(1, 1000)),
     Param("odom_frame", "odom", "header.frame_id of the published odometry.", check=frame_name),
     Param("base_frame", "base_link", "child_frame_id of the published odometry.",
           check=frame_name),
@@ -110,7 +121,8 @@ def simulator_rule(node, param) -> str | None:
 
     None leaves the parameter to the table's rules (a reason refuses it).
     """
-    if param.name not in ("actuation_latency", "wheel_slip", "motor_time_constant"):
+    if param.name not in ("actuation_latency", "wheel_slip", "motor_time_constant",
+                          "odom_delay", "odom_period_jitter"):
         return None
     if SIMULATOR[param.name].problem(param.value) is not None:
         return None  # the table's own rule says why
@@ -119,6 +131,13 @@ def simulator_rule(node, param) -> str | None:
                 f"got {param.value}")
     if param.name == "wheel_slip" and param.value[0] > param.value[1]:
         return f"wheel_slip must be [low, high] with low <= high, got {list(param.value)}"
+    if param.name == "odom_delay" and param.value[0] > param.value[1]:
+        return f"odom_delay must be [low, high] with low <= high, got {list(param.value)}"
+    if param.name == "odom_period_jitter" and node.has_parameter("rate"):
+        half = 0.5 / node.get_parameter("rate").value
+        if param.value > half:
+            return (f"odom_period_jitter must be at most half the tick period ({half:g} s at "
+                    f"rate {node.get_parameter('rate').value} Hz), got {param.value}")
     if param.name == "actuation_latency" and node.has_parameter("control_period"):
         h = node.get_parameter("control_period").value
         if param.value > h:
@@ -160,6 +179,12 @@ CONTROLLER = ParamTable("lti_controller", _robot() + [
           constraint="2 * features.dim finite numbers"),
     Param("control_period", 0.4, "Control period h [s] (the period K was synthesized for; "
           "timer trigger period).", True, range=(1e-3, 100.0)),
+    Param("predict_odometry", True, "Run the law at the pose predicted from the odometry to "
+          "the instant of the command, by the exact arcs of the commands issued since its stamp, "
+          "against the reference at that instant (a driver's odometry arrives late and with "
+          "jitter; trigger timer uses the latest one). Odometry older than odom_timeout, or "
+          "stamped ahead of the node's clock, is used as it is (a lockstep simulator's clock).",
+          True),
     Param("latency_compensation", 0.0, "Actuation latency tau_c [s] the law compensates: it is "
           "evaluated at the pose predicted tau_c ahead by the exact arc of the command in force, "
           "against the reference tau_c ahead; at most control_period. A gains file sets it to "

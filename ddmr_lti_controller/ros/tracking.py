@@ -4,7 +4,9 @@ The controller's tracking output for RViz/Foxglove: desired path, driven path, e
 Published when the controller has a source of reference (``scenario_file`` or
 ``reference_topic``): ``~/desired_path`` (nav_msgs/Path, latched; sent at the first
 command and again whenever a new reference replaces the one in force), ``~/driven_path``
-(the poses the commands were computed from) and ``~/tracking_error`` (std_msgs/Float64,
+(the poses the commands were computed from, while someone subscribes), ``~/driven_pose``
+(geometry_msgs/PoseStamped, each of those poses once: what a recorder keeps) and
+``~/tracking_error`` (std_msgs/Float64,
 the position error [m] to the reference in force at the odometry's stamp; not published
 while the reference has not started). A desired path of more than
 :data:`MAX_DESIRED_POSES` samples is shown decimated (first and last sample kept), so a
@@ -13,6 +15,7 @@ long reference costs the control loop no more than a short one.
 from __future__ import annotations
 
 import numpy as np
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from std_msgs.msg import Float64
 
@@ -38,6 +41,7 @@ class TrackingOutput:
     def __init__(self, node):
         self._desired_pub = node.create_publisher(Path, "~/desired_path", latched_qos())
         self._driven_pub = node.create_publisher(Path, "~/driven_path", reliable_qos())
+        self._pose_pub = node.create_publisher(PoseStamped, "~/driven_pose", reliable_qos())
         self._error_pub = node.create_publisher(Float64, "~/tracking_error", reliable_qos())
         self._driven = Path()
         self._desired_of = object()  # the reference whose desired path was sent
@@ -52,7 +56,9 @@ class TrackingOutput:
             self._desired_pub.publish(cv.reference_path(np.asarray(stamps)[keep],
                                                         np.asarray(poses)[keep], frame))
         self._driven.header.frame_id, self._driven.header.stamp = frame, stamp
-        self._driven.poses.append(cv.pose_stamped(pose, stamp, frame))
+        driven = cv.pose_stamped(pose, stamp, frame)
+        self._pose_pub.publish(driven)
+        self._driven.poses.append(driven)
         if len(self._driven.poses) > MAX_PATH_POSES:
             del self._driven.poses[0]
         # the whole path is serialised at every publish: skip it when nobody listens

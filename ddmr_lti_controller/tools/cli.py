@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 
 import numpy as np
@@ -74,6 +75,10 @@ def robustness_lines(summary: dict) -> list:
         out.append(f"{'held-out robots':22s} {held['members']} (seed {held['seed']}, stream "
                    f"{held['stream']}): mean J {held['mean_J']:.6g}, p95 {held['p95_J']:.6g}, "
                    f"worst {held['worst_J']:.6g}, {held['divergences']} diverged")
+        names = held.get("held_out_trajectories")
+        if names:
+            out.append(f"{'held-out trajectories':22s} {len(names)}, never trained on: "
+                       + "; ".join(names))
     rho = summary.get("spectral_radius")
     if rho is not None:
         out.append(f"{'spectral radius':22s} {rho:.4g}"
@@ -107,8 +112,10 @@ def synthesize_main(argv=None) -> int:
     progress = None if args.quiet else Progress(sys.stderr)
     try:
         try:
+            made_by = " ".join(shlex.quote(a) for a in
+                               ["ddmr-synthesize"] + list(sys.argv[1:] if argv is None else argv))
             summary, result, problem = run_synthesis(scenario, args.output, args.method,
-                                                     args.starts, progress)
+                                                     args.starts, progress, command=made_by)
         finally:
             if progress is not None:
                 progress.close()  # end the progress line before any other output

@@ -4,9 +4,10 @@
 ::
 
     ddmr-reference SCENARIO [--topic lti_controller/reference] [--start-in 2.0]
-                   [--period 0.4] [--frame odom] [--ros-args ...]
+                   [--period 0.4] [--duration 60] [--frame odom] [--ros-args ...]
 
-samples the scenario's trajectory every ``--period`` seconds over its ``duration``
+samples the scenario's trajectory every ``--period`` seconds over its ``duration`` (or
+``--duration`` seconds)
 (``t_k = k h``, ``k = 0..N``, with its headings), stamps sample ``k`` with the absolute
 time ``now + start_in + t_k`` of this node's clock (``--ros-args -p use_sim_time:=true``
 for a simulator's /clock) and publishes it once, latched (reliable, transient local, the
@@ -25,7 +26,7 @@ from ..constants import EXIT_BAD_INPUT, NS_PER_S
 from ..scenario import ScenarioError, load_scenario
 
 
-def sample_trajectory(scenario, period: float):
+def sample_trajectory(scenario, period: float, duration: float | None = None):
     """
     Return ``(t, poses)``: the trajectory at ``t_k = k h`` over the scenario's duration.
 
@@ -36,6 +37,8 @@ def sample_trajectory(scenario, period: float):
     period : float
         Sample spacing ``h`` [s]; the last sample is at ``duration`` (``N = ceil(T / h)``
         samples after the first, the last one clipped to ``T``).
+    duration : float or None
+        ``T`` [s] (None: the scenario's).
 
     Returns
     -------
@@ -47,14 +50,18 @@ def sample_trajectory(scenario, period: float):
     """
     if not (np.isfinite(period) and period > 0):
         raise ValueError(f"--period must be a positive number of seconds, got {period}")
-    n = int(np.ceil(scenario.duration / period - 1e-9))
-    t = np.minimum(np.arange(n + 1) * period, scenario.duration)
+    T = scenario.duration if duration is None else duration
+    if not (np.isfinite(T) and T >= period):
+        raise ValueError(f"--duration must be at least one period ({period} s), got {T}")
+    n = int(np.ceil(T / period - 1e-9))
+    t = np.minimum(np.arange(n + 1) * period, T)
     if t.size > 2 and t[-1] - t[-2] < 1e-6:  # a last step of < 1 us would round to 0 ns
         t = np.delete(t, -2)
     return t, scenario.trajectory.pose(t)
 
 
-def make_node(scenario, topic: str, start_in: float, period: float, frame: str):
+def make_node(scenario, topic: str, start_in: float, period: float, frame: str,
+              duration: float | None = None):
     """Create the node that publishes the reference once, latched, at its start."""
     import rclpy
 
@@ -63,7 +70,7 @@ def make_node(scenario, topic: str, start_in: float, period: float, frame: str):
     from nav_msgs.msg import Path
 
     node = rclpy.create_node("ddmr_reference")
-    t, poses = sample_trajectory(scenario, period)
+    t, poses = sample_trajectory(scenario, period, duration)
     start_ns = node.get_clock().now().nanoseconds + round(start_in * NS_PER_S)
     stamps = [start_ns + round(float(tk) * NS_PER_S) for tk in t]
     publisher = node.create_publisher(Path, topic, latched_qos())
@@ -92,19 +99,21 @@ def main(argv=None) -> int:
                     help="the first sample is stamped this many seconds from now (default 2)")
     ap.add_argument("--period", type=float, default=None,
                     help="sample spacing [s] (default: the scenario's control_period)")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="seconds of the trajectory published (default: the scenario's duration)")
     ap.add_argument("--frame", default="odom", help="frame_id of the Path (default odom)")
     args = ap.parse_args(remove_ros_args(["ddmr-reference"] + argv)[1:])
     try:
         scenario = load_scenario(args.scenario)
         period = scenario.control_period if args.period is None else args.period
-        sample_trajectory(scenario, period)  # validates --period before ROS starts
+        sample_trajectory(scenario, period, args.duration)  # validates before ROS starts
         if not (np.isfinite(args.start_in) and args.start_in >= 0):
             raise ValueError(f"--start-in must be >= 0 seconds, got {args.start_in}")
     except (OSError, ScenarioError, ValueError) as exc:
         print(f"ddmr-reference: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     return run_node("ddmr-reference", lambda: make_node(scenario, args.topic, args.start_in,
-                                                        period, args.frame),
+                                                        period, args.frame, args.duration),
                     args=["ddmr-reference"] + argv)
 
 

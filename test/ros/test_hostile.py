@@ -222,7 +222,7 @@ import sys
 from ddmr_lti_controller.controller import ControllerCore
 from ddmr_lti_controller.ros import controller_node
 
-def law(self, pose, stamp_ns=0):
+def law(self, pose, stamp_ns=0, now_ns=None):
     raise RuntimeError("injected fault in the law")
 
 ControllerCore.law = law

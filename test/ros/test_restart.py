@@ -147,7 +147,9 @@ def test_simulator_restart_controller_times_out_holds_and_resumes(loop_factory, 
         context=ros_context, namespace=loop.namespace, parameter_overrides=[
             Parameter("gain_matrix", value=[float(v) for v in K_A.ravel()]),
             Parameter("trigger", value="odom"), Parameter("use_stamped", value=True),
-            Parameter("odom_timeout", value=timeout), Parameter("max_pose_jump", value=0.5)]))
+            Parameter("odom_timeout", value=timeout), Parameter("max_pose_jump", value=0.5),
+            # each command is checked against the law at its odometry's own pose
+            Parameter("predict_odometry", value=False)]))
 
     # --- first simulator: the loop runs (real time, 50 Hz)
     loop.source = "sim1"

@@ -76,8 +76,11 @@ def test_shipped_parameter_files_are_read_by_rcl_as_by_pyyaml(path):
         doc = yaml.safe_load(fh)
     for key in doc:
         assert key.startswith("/**"), f"{path}: key {key!r} would miss a namespaced node"
+        node = key.rsplit("/", 1)[-1]
+        if node == "**":  # a shipped gains file applies to every node: read as a controller's
+            node = "lti_controller"
         for ns in ("/", "/robot_3", "/fleet/robot_7"):
-            assert_rcl_reads_as_pyyaml(path, key.rsplit("/", 1)[-1], ns)
+            assert_rcl_reads_as_pyyaml(path, node, ns)
 
 
 def test_gains_file_of_the_cli_is_read_by_rcl_as_by_pyyaml(tmp_path):
