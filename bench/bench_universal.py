@@ -117,9 +117,10 @@ def rejudge_shipped(profile, previous):
     rows = previous["rows"]
     drawn = draw_trajectories(len(rows), TRAJECTORY_SEED, 1, sc.robot, sc.duration)
     for row, (name, trajectory) in zip(rows, drawn):
-        if row["trajectory"] != name:
+        if row["trajectory"].split()[:2] != name.split()[:2]:  # the same index and kind
             raise SystemExit(f"--shipped-only: {profile} row {row['trajectory']!r} is not the "
                              f"drawn {name!r}; rerun the profile whole")
+        row["trajectory"] = name  # (its description may have been corrected since)
         start = trajectory.pose(np.array([0.0]))[0]
         pb = Problem.from_scenario(sc.with_changes(trajectory=trajectory,
                                                    initial_pose=start + offset))

@@ -57,7 +57,9 @@ Odometry prediction (``predict_odometry``; :meth:`ControllerCore.law` with ``now
     law is then evaluated at the pose at ``t_now``, predicted from the odometry by the
     exact arcs of the commands this core issued, each acting from its issue time plus
     ``tau_c`` (:attr:`issued`; the one acting at ``t_s`` first), against the reference at
-    ``t_now``; with ``tau_c > 0`` the compensation above then predicts on from there.
+    ``t_now``; with ``tau_c > 0`` it predicts on to ``t_now + tau_c`` the same way (the
+    commands acting then), against the reference row ``tau_c`` after ``t_now``. A clock
+    that went back (a simulator reset) empties the history.
     This is the latency model of :class:`rollout.Plant` seen from the other side: the
     part of the delay the controller can measure it removes, the rest
     (``actuation_latency``) K is synthesised for. An odometry older than
@@ -202,6 +204,7 @@ class ControllerCore:
         self.in_force = np.zeros(2)  # the last command issued [rad/s] (compensation)
         #: ``(issued at [ns], u [rad/s])`` of the latest commands issued with a time
         self.issued: collections.deque = collections.deque(maxlen=ISSUED_KEPT)
+        self._before_issued = np.zeros(2)  # in force before the oldest kept (0: at rest)
         self.max_prediction_ns = round(max(0.0, float(max_prediction)) * NS_PER_S)
         self.predicted = 0     # laws run on a pose predicted to now
         self.unpredicted = 0   # laws given a time whose odometry was too old (or ahead)
@@ -378,8 +381,17 @@ class ControllerCore:
         """Return a zero command that replaces the law's, with the reason (issued at now_ns)."""
         self.in_force = np.zeros(2)
         if now_ns is not None:
-            self.issued.append((int(now_ns), self.in_force))
+            self.mark_issued(int(now_ns))
         return Command(np.zeros(2), 0.0, 0.0, None, None, reason)
+
+    def mark_issued(self, now_ns: int) -> None:
+        """Keep the command in force with its issue time (a clock that went back: restart)."""
+        if self.issued and now_ns < self.issued[-1][0]:  # e.g. a simulator's clock reset
+            self.issued.clear()
+            self._before_issued = np.zeros(2)
+        if len(self.issued) == self.issued.maxlen:
+            self._before_issued = self.issued[0][1]
+        self.issued.append((now_ns, self.in_force))
 
     def predict_to(self, pose, stamp_ns: int, now_ns: int):
         """
@@ -397,11 +409,9 @@ class ControllerCore:
         r, base = self.robot.wheel_radius, self.robot.wheel_base
         delay = round(self.latency_compensation * NS_PER_S)  # [ns] issue -> acting
         t = int(stamp_ns)
-        # before the oldest command kept: zero at the start, else the oldest (history full)
-        full = len(self.issued) == self.issued.maxlen
-        u = self.issued[0][1] if full else np.zeros(2)
+        u = self._before_issued  # before the oldest kept: at rest, or the one pushed out
         later = []
-        for issued_at, command in self.issued:
+        for issued_at, command in self.issued:  # in issue order (_issue keeps it)
             acts = issued_at + delay
             if acts <= t:
                 u = command
@@ -495,22 +505,29 @@ class ControllerCore:
         Zero (with the reason) before the reference starts, or if the result is not finite.
         The command becomes the one in force (:attr:`in_force`, for the compensation).
         """
-        at = stamp_ns
+        at, predicted = stamp_ns, False
         if now_ns is not None and self.max_prediction_ns > 0:
-            ahead = self.predict_to(pose, stamp_ns, now_ns)
+            tau_ns = round(self.latency_compensation * NS_PER_S)
+            # to now, and on by tau_c with the commands that act then (module docstring)
+            ahead = self.predict_to(pose, stamp_ns, int(now_ns) + tau_ns)
             if ahead is None:
                 self.unpredicted += 1
             else:
-                pose, at = ahead, int(now_ns)
+                pose, at, predicted = ahead, int(now_ns), True
                 self.predicted += 1
-        command = self._law(pose, at)
+        command = self._law(pose, at, predicted)
         self.in_force = command.u.copy()
         if now_ns is not None:
-            self.issued.append((int(now_ns), self.in_force))
+            self.mark_issued(int(now_ns))
         return command
 
-    def _law(self, pose: np.ndarray, stamp_ns: int) -> Command:
-        """Compute the command of :meth:`law`, without the bookkeeping."""
+    def _law(self, pose: np.ndarray, stamp_ns: int, predicted: bool = False) -> Command:
+        """
+        Compute the command of :meth:`law`, without the bookkeeping.
+
+        ``predicted``: ``pose`` is already the pose ``tau_c`` after ``stamp_ns`` (only the
+        reference row is moved ahead here).
+        """
         first = self.first_stamp_ns if self.first_stamp_ns is not None else int(stamp_ns)
         t, row = None, None
         if self.needs_reference:
@@ -534,8 +551,9 @@ class ControllerCore:
                 s0, s1, s2 = float(pose[0]), float(pose[1]), float(pose[2])
                 law_row = row
                 if tau > 0.0:  # the pose and the reference tau ahead (module docstring)
-                    s0, s1, s2, *_ = sm.predict_pose(s0, s1, s2, float(self.in_force[0]),
-                                                     float(self.in_force[1]), r, base, tau)
+                    if not predicted:
+                        s0, s1, s2, *_ = sm.predict_pose(s0, s1, s2, float(self.in_force[0]),
+                                                         float(self.in_force[1]), r, base, tau)
                     law_row = np.empty(5)
                     sm.row_ahead(row, tau, law_row)
                 feats.map.function(s0, s1, s2, law_row, feats.observed_index, phi, D)

@@ -115,8 +115,9 @@ def _draw_one(kind: str, rng: np.random.Generator, robot: RobotParams, duration:
         ramp = 2.0  # [s] to brake or to start
         speed = v * np.clip(np.maximum((brake_at - t) / ramp,
                                        (t - brake_at - ramp - rest) / ramp), 0.0, 1.0)
-        kappa = float(rng.uniform(-1.0, 1.0))  # [1/m] a gentle curve
-        return (f"stop at {brake_at:.1f} s for {rest:.1f} s v={v:.3f} m/s",
+        kappa = float(np.clip(rng.uniform(-1.0, 1.0), -budget / v, budget / v))  # [1/m]
+        # at rest from brake_at for rest + ramp seconds (the second ramp starts after rest)
+        return (f"stop at {brake_at:.1f} s for {rest + ramp:.1f} s v={v:.3f} m/s",
                 integrate(speed, kappa * speed, heading))
     raise ValueError(f"unknown trajectory kind {kind!r}; one of {', '.join(KINDS)}")
 

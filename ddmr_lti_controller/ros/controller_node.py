@@ -128,7 +128,7 @@ class LtiControllerNode(GuardedNode):
             self._features, self._core.robot, self._period, self._core.feedforward,
             self._core.latency_compensation))
         self._gains_pub = self.create_publisher(String, "~/gains", latched_qos())
-        self.publish_gains()
+        self.gains_loaded()
         self._tracking = (TrackingOutput(self) if self._scenario or self._reference_topic
                           else None)
         self._reference_input = (
@@ -196,23 +196,33 @@ class LtiControllerNode(GuardedNode):
                 setattr(self, attribute, changes[name])
         if "gain_matrix" in changes:
             self.get_logger().info(f"gain_matrix set: K = {self._core.K.tolist()}")
+            # the file's header no longer describes this K (a reload reads it again)
+            self._gains_header, self._gains_source = "", "parameter gain_matrix (set at runtime)"
         if {"gain_matrix", "saturation", "max_wheel_speed"} & set(changes):
             self.publish_gains()
 
-    def gains_text(self) -> str:
-        """
-        Return the gains in force as a gains file: the file's header, then its parameters.
-
-        What ``~/gains`` carries (latched): the comments that open ``gains_file`` (how K was
-        made, what it gives on held-out robots), and the K, robot and law running now.
-        """
+    def gains_loaded(self, source: Optional[str] = None) -> None:
+        """Read the header of ``gains_file`` (its K is in force now) and publish ``~/gains``."""
+        if source is not None:
+            self._gains_source = source
         path = str(self.get_parameter("gains_file").value)
-        header = ""
+        self._gains_header = ""
         if path:
             try:
-                header = gains_header(resolve_confined(path, "gains_file"))
+                self._gains_header = gains_header(resolve_confined(path, "gains_file"))
             except ResourceError:
-                header = ""
+                self._gains_header = ""
+        self.publish_gains()
+
+    def gains_text(self) -> str:
+        """
+        Return the gains in force as a gains file: a header, then their parameters.
+
+        What ``~/gains`` carries (latched): the comments that open the gains file the K in
+        force came from (how it was made, what it gives on held-out robots; none once
+        ``gain_matrix`` was set at runtime), and the K, robot and law running now.
+        """
+        header = self._gains_header
         header = (header + "\n" if header else "") + (
             f"in force in {self.get_fully_qualified_name()}, K from {self._gains_source}")
         core = self._core

@@ -4,8 +4,9 @@ The controller's tracking output for RViz/Foxglove: desired path, driven path, e
 Published when the controller has a source of reference (``scenario_file`` or
 ``reference_topic``): ``~/desired_path`` (nav_msgs/Path, latched; sent at the first
 command and again whenever a new reference replaces the one in force), ``~/driven_path``
-(the poses the commands were computed from, while someone subscribes), ``~/driven_pose``
-(geometry_msgs/PoseStamped, each of those poses once: what a recorder keeps) and
+(the measured poses the commands answered, while someone subscribes; the law may run at
+the pose predicted from them), ``~/driven_pose`` (geometry_msgs/PoseStamped, one per
+command: what a recorder keeps; a timer repeats the latest odometry's) and
 ``~/tracking_error`` (std_msgs/Float64,
 the position error [m] to the reference in force at the odometry's stamp; not published
 while the reference has not started). A desired path of more than

@@ -65,8 +65,11 @@ def read_run(path: str, controller: str = "lti_controller") -> dict:
     try:
         with AnyReader([Path(folder)], default_typestore=store) as reader:
             for conn, stamp, raw in reader.messages():
-                name = conn.topic.rsplit("/", 2)
-                leaf = name[-1]
+                parts = conn.topic.rsplit("/", 2)
+                leaf = parts[-1]
+                if leaf not in ("odom", "cmd_vel") and (len(parts) < 3
+                                                        or parts[-2] != controller):
+                    continue  # another controller's topic
                 msg = reader.deserialize(raw, conn.msgtype)
                 if leaf == "odom":
                     s = msg.header.stamp

@@ -295,8 +295,9 @@ def main(argv=None) -> int:
                     args=["ddmr-record"] + argv)
     try:
         path = sink.close()
-    except OSError as exc:
-        print(f"ddmr-record: {exc}", file=sys.stderr)
+    except Exception as exc:  # noqa: BLE001 - rosbags' WriterError too: said, exit code 2
+        print(f"ddmr-record: closing {args.output} failed: {type(exc).__name__}: {exc}",
+              file=sys.stderr)
         return EXIT_BAD_INPUT
     drops = {k: v for k, v in sink.dropped.items() if v}
     print(f"ddmr-record: {sink.written} messages in {path}"

@@ -26,6 +26,10 @@ from ..constants import EXIT_BAD_INPUT, NS_PER_S
 from ..scenario import ScenarioError, load_scenario
 
 
+#: Most samples published (the controller's default max_reference_poses is 100,000).
+MAX_SAMPLES = 1_000_000
+
+
 def sample_trajectory(scenario, period: float, duration: float | None = None):
     """
     Return ``(t, poses)``: the trajectory at ``t_k = k h`` over the scenario's duration.
@@ -54,6 +58,9 @@ def sample_trajectory(scenario, period: float, duration: float | None = None):
     if not (np.isfinite(T) and T >= period):
         raise ValueError(f"--duration must be at least one period ({period} s), got {T}")
     n = int(np.ceil(T / period - 1e-9))
+    if n > MAX_SAMPLES:
+        raise ValueError(f"--duration {T} s at --period {period} s gives {n} samples; at most "
+                         f"{MAX_SAMPLES} (a controller takes at most its max_reference_poses)")
     t = np.minimum(np.arange(n + 1) * period, T)
     if t.size > 2 and t[-1] - t[-2] < 1e-6:  # a last step of < 1 us would round to 0 ns
         t = np.delete(t, -2)

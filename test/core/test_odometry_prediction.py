@@ -17,6 +17,7 @@ from ddmr_lti_controller import step_model as sm
 from ddmr_lti_controller.constants import NS_PER_S
 from ddmr_lti_controller.controller import ISSUED_KEPT, ControllerCore
 from ddmr_lti_controller.features import Features
+from ddmr_lti_controller.feedforward import row_feedforward
 from ddmr_lti_controller.reference import ScenarioReference
 from ddmr_lti_controller.scenario import load_scenario
 from helpers import PAPER
@@ -74,14 +75,69 @@ def test_before_any_command_the_robot_is_at_rest():
     np.testing.assert_array_equal(c.predict_to(pose, 0, 100 * MS), pose)
 
 
-def test_a_full_history_starts_from_its_oldest_command_not_from_rest():
+def issue(c, at_ns, u):
+    """Issue ``u`` at ``at_ns`` as the law does (the command in force, kept with its time)."""
+    c.in_force = np.asarray(u, float)
+    c.mark_issued(at_ns)
+
+
+def test_a_history_that_pushed_commands_out_starts_from_the_last_pushed_out():
     c = core(max_prediction=10.0)
-    u = np.array([2.0, 2.0])
-    for k in range(ISSUED_KEPT + 5):
-        c.issued.append(((1_000 + 10 * k) * MS, u))
+    u_old, u = np.array([1.0, -1.0]), np.array([2.0, 2.0])
+    issue(c, 900 * MS, u_old)
+    for k in range(ISSUED_KEPT):  # exactly full: u_old is pushed out, and was in force
+        issue(c, (1_000 + 10 * k) * MS, u)
     pose = np.zeros(3)
-    got = c.predict_to(pose, 500 * MS, 2_500 * MS)  # older than the oldest kept
-    np.testing.assert_allclose(got, exact_arc(pose, u, 2.0), rtol=0, atol=1e-14)
+    got = c.predict_to(pose, 950 * MS, 1_000 * MS)  # older than the oldest kept
+    np.testing.assert_allclose(got, exact_arc(pose, u_old, 0.05), rtol=0, atol=1e-15)
+    fresh = core(max_prediction=10.0)
+    for k in range(ISSUED_KEPT):  # exactly full, nothing pushed out: at rest before them
+        issue(fresh, (1_000 + 10 * k) * MS, u)
+    np.testing.assert_array_equal(fresh.predict_to(pose, 950 * MS, 1_000 * MS), pose)
+
+
+def test_a_clock_that_goes_back_empties_the_history():
+    c = core()
+    issue(c, 5_000 * MS, np.array([3.0, 3.0]))
+    issue(c, 100 * MS, np.array([1.0, 0.0]))  # a simulator reset its clock
+    assert len(c.issued) == 1
+    pose = np.zeros(3)
+    got = c.predict_to(pose, 50 * MS, 150 * MS)
+    want = exact_arc(pose, np.array([1.0, 0.0]), 0.05)  # at rest, then the new command
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+
+
+def test_with_compensation_the_prediction_runs_on_to_now_plus_tau_c():
+    """A command issued less than tau_c before now still acts only from its own time."""
+    scenario = load_scenario(PAPER)
+    ref = ScenarioReference.from_scenario(scenario)
+    feats = Features("tracking_error_kanayama")
+    K = np.arange(12.0).reshape(2, 6) * 0.1
+    tau = 0.03
+    c = ControllerCore(K, feats, ROBOT, reference=ref, feedforward="arc", max_prediction=0.5,
+                       latency_compensation=tau)
+    plain = ControllerCore(K, feats, ROBOT, reference=ref, feedforward="arc")
+    first = 10 * NS_PER_S
+    values = [-1.5, 0.05, 0, 0, 0, np.sin(0.05), np.cos(0.05), 0, 0, 0, 0, 0, 0]
+    for core_ in (c, plain):
+        core_.measure(values, first)
+    pose = np.array([-1.5, 0.05, 0.1])
+    u_a, u_b = np.array([4.0, 2.0]), np.array([0.0, 0.0])
+    issue(c, first, u_a)
+    issue(c, first + 790 * MS, u_b)  # a zero 10 ms before now, acting from 820 ms
+    stamp, now = first + 780 * MS, first + 800 * MS
+    got = c.law(pose, stamp, now).u
+    # u_a until 820 ms (790 + 30), u_b from then to now + tau = 830 ms
+    ahead = exact_arc(exact_arc(pose, u_a, 0.040), u_b, 0.010)
+    row = ref.row(now, first, 0.4)
+    law_row = np.empty(5)
+    sm.row_ahead(row, tau, law_row)
+    phi, D = np.empty(feats.dim), np.empty((feats.dim, 3))
+    feats.map.function(*ahead, law_row, feats.observed_index, phi, D)
+    z = sm.law_input(K, phi, *row_feedforward("arc", row, ROBOT))
+    want = np.array(sm.saturate(z[0], z[1], ROBOT.max_wheel_speed, False)[:2])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert plain.law(pose, stamp).u.tolist() != got.tolist()
 
 
 @pytest.mark.parametrize("stamp_ms,now_ms", [(0, 600), (1_000, 999)])

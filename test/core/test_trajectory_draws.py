@@ -105,10 +105,13 @@ def test_a_scenario_s_trajectory_ensemble_trains_on_its_draws_and_reports_others
     offset = np.asarray(sc.initial_pose) - pb.reference[0]
     for i in (1, 7, 11):  # each member starts at the nominal offset from its own path's start
         g = members.trajectory[i]
-        if i != 0 and spec.initial_poses is None and spec.initial_pose_box is None:
-            np.testing.assert_allclose(members.q0[i], problems[g].reference[0] + offset,
-                                       atol=1e-12)
+        np.testing.assert_allclose(members.q0[i], problems[g].reference[0] + offset, atol=1e-12)
     held_problems = member_problems(sc, pb, held_out=True)
+    held_members = draw_members(spec, pb, 9, stream=1, problems=held_problems)
+    for i in range(9):  # none on the scenario's own path: each at the offset from its own
+        g = held_members.trajectory[i]
+        np.testing.assert_allclose(held_members.q0[i], held_problems[g].reference[0] + offset,
+                                   atol=1e-12)
     K = np.array([[40.0, 0.0, 0.0, 5.0, 0.0, 0.0], [40.0, 0.0, 0.0, -5.0, 0.0, 0.0]])
     report = held_out_report(pb, K, spec, held_problems, [n for n, _ in held])
     assert report["held_out_trajectories"] == [n for n, _ in held]

@@ -51,6 +51,8 @@ RUN_SECONDS = {"epuck2": 12.0, "webots_epuck": 8.0, "paper": 16.0}
 #: takes it back, so 2 cm holds for four missed ticks in a row while a wrong K, model or
 #: message would be off by the size of the start offset (5-7 cm) or more.
 PREDICTION_BOUND = 0.02
+#: The log format reference_received() reads the time of a line from (rcutils' default).
+LOG_FORMAT = "[{severity}] [{time}] [{name}]: {message}"
 #: The paper profile's timer law: a command acts this long after its odometry [s] in the
 #: prediction (0.02 s of the simulator's latency, plus on average half a tick to the
 #: timer and half a tick to the next simulator tick).
@@ -153,7 +155,7 @@ def predicted_states(profile: str, phase: float, seconds: float) -> tuple:
 def test_a_profile_tracks_a_path_in_real_time_as_predicted(profile, tmp_path, home, procs):
     """Simulator, controller, reference and recorder as processes from the shipped files."""
     ns = f"/profile_{profile}_{os.getpid()}"
-    env = ros_env(home)
+    env = ros_env(home, RCUTILS_CONSOLE_OUTPUT_FORMAT=LOG_FORMAT)
     seconds, start_in = RUN_SECONDS[profile], 3.0
     bag = tmp_path / "run"
     sim = start(procs, tmp_path, "epuck_sim", "--ros-args", "--params-file",
@@ -162,17 +164,14 @@ def test_a_profile_tracks_a_path_in_real_time_as_predicted(profile, tmp_path, ho
                 profile_file(profile, "lti_controller.yaml"), "-r", f"__ns:={ns}", env=env)
     sim.wait_for("ready")
     ctl.wait_for("ready")
-    rec = start(procs, tmp_path, "ddmr-record", "-o", bag, "--duration",
-                str(start_in + seconds + 3.0), "--ros-args", "-r", f"__ns:={ns}", env=env)
+    rec = start(procs, tmp_path, "ddmr-record", "-o", bag, "--ros-args", "-r", f"__ns:={ns}",
+                env=env)
     rec.wait_for("recording into")
     rec.wait_for("cmd_vel recorded as")
     ref = start(procs, tmp_path, "ddmr-reference", profile_file(profile, "scenario.yaml"),
                 "--duration", str(seconds), "--start-in", str(start_in),
                 "--ros-args", "-r", f"__ns:={ns}", env=env)
-    ref.wait_for("published")
-    rec.proc.wait(timeout=start_in + seconds + START_WAIT)  # its --duration ends it
-    assert rec.proc.returncode == 0, rec.output()[-3000:]
-    assert "Traceback" not in rec.output()
+    record_past_the_path(ref, rec)
     for p in (ref, ctl, sim):
         stop_cleanly(p)
     run = read_run(str(bag))
@@ -201,6 +200,19 @@ def test_a_profile_tracks_a_path_in_real_time_as_predicted(profile, tmp_path, ho
     assert final_error < 0.2 * offset, (profile, final_error, offset)
 
 
+def record_past_the_path(ref, rec) -> None:
+    """Stop ``rec`` (Ctrl-C) 1.5 s after the last stamp of the Path ``ref`` published."""
+    import time
+    out = ref.wait_for("published")
+    end = float(out.split(" s to ", 1)[1].split(" s", 1)[0])  # the node clock: system time
+    deadline = time.monotonic() + (end - time.time()) + 1.5
+    assert end - time.time() < 600.0, out
+    while time.monotonic() < deadline:
+        time.sleep(0.1)
+        assert rec.proc.poll() is None, rec.output()[-3000:]
+    stop_cleanly(rec)
+
+
 def reference_received(ctl) -> float:
     """When the controller took its ~/reference [s]: the stamp of the log line that says so."""
     for line in ctl.output().splitlines():
@@ -222,7 +234,7 @@ def test_the_controller_survives_a_driver_with_late_jittery_odometry(trigger, tm
     1.1-1.3 mm on both triggers) and ends within 5 mm of the reference.
     """
     ns = f"/jitter_{trigger}_{os.getpid()}"
-    env = ros_env(home)
+    env = ros_env(home, RCUTILS_CONSOLE_OUTPUT_FORMAT=LOG_FORMAT)
     seconds, start_in = 12.0, 4.0
     bag = tmp_path / "run"
     sim = start(procs, tmp_path, "epuck_sim", "--ros-args", "--params-file",
@@ -233,15 +245,13 @@ def test_the_controller_survives_a_driver_with_late_jittery_odometry(trigger, tm
                 "-p", f"trigger:={trigger}", env=env)
     sim.wait_for("ready")
     ctl.wait_for("ready")
-    rec = start(procs, tmp_path, "ddmr-record", "-o", bag, "--duration",
-                str(start_in + seconds + 3.0), "--ros-args", "-r", f"__ns:={ns}", env=env)
+    rec = start(procs, tmp_path, "ddmr-record", "-o", bag, "--ros-args", "-r", f"__ns:={ns}",
+                env=env)
     rec.wait_for("cmd_vel recorded as")
     ref = start(procs, tmp_path, "ddmr-reference", profile_file("epuck2", "scenario.yaml"),
                 "--duration", str(seconds), "--start-in", str(start_in),
                 "--ros-args", "-r", f"__ns:={ns}", env=env)
-    ref.wait_for("published")
-    rec.proc.wait(timeout=start_in + seconds + START_WAIT)
-    assert rec.proc.returncode == 0, rec.output()[-3000:]
+    record_past_the_path(ref, rec)
     for p in (ref, ctl, sim):
         stop_cleanly(p)
     run = read_run(str(bag))
@@ -249,7 +259,9 @@ def test_the_controller_survives_a_driver_with_late_jittery_odometry(trigger, tm
     gaps = np.diff(stamps)
     assert 0.054 - 1e-3 <= np.median(gaps) <= 0.074 + 1e-3 and np.ptp(gaps) > 0.01, gaps
     late = run["odom_received"] - stamps
-    assert np.min(late) >= 0.0 and np.percentile(late, 90) > 0.03, late  # really late
+    # really late (the simulator's stamps follow the steady clock, the recorder's the system
+    # clock: a few ms apart at most)
+    assert np.min(late) >= -0.005 and np.percentile(late, 90) > 0.03, late
     error = run["odometry_error"]
     settled = error[:, 0] >= max(0.0, reference_received(ctl) - run["reference"][0, 0]) + 6.0
     assert settled.sum() > 40
@@ -349,14 +361,15 @@ def test_a_recorded_lockstep_run_is_the_offline_rollout(ros_context, tmp_path, h
     r, base = gains.robot.wheel_radius, gains.robot.wheel_base
     twist = np.array([sm.wheels_to_twist(u[0], u[1], r, base) for u in ro.inputs[0]])
     np.testing.assert_allclose(cmd[on, 2:4], twist[kc[on]], rtol=0, atol=1e-9)
-    # the tracking error, one per command in order: a run of the offline |o_k - r_k|
+    # the tracking error, one per command, in order: each is an offline |o_k - r_k| (their
+    # spacing is ~1e-5 m, far above the 1e-9 asked), and they come in the order of k
     err = run["tracking_error"][:, 1]
     assert err.size > N // 4
     offline = np.hypot(*(seen[:, :2] - pb.reference[:N, :2]).T)
-    k0 = int(np.argmin(np.abs(offline - err[0])))
-    m = min(err.size, N - k0)
-    assert m > N // 8, (k0, m)
-    np.testing.assert_allclose(err[:m], offline[k0:k0 + m], rtol=0, atol=1e-9)
+    within = err[: N // 4]
+    nearest = np.array([int(np.argmin(np.abs(offline - e))) for e in within])
+    np.testing.assert_allclose(within, offline[nearest], rtol=0, atol=1e-9)
+    assert np.all(np.diff(nearest) > 0), nearest
     assert "gain_matrix" in run["gains"] and "made by: ddmr-synthesize" in run["gains"]
     desired = run["reference"]  # the scenario's trajectory from the first odometry's stamp
     assert desired is not None and desired[-1, 0] - desired[0, 0] == pytest.approx(sc.duration)

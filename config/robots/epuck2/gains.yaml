@@ -6,22 +6,22 @@
 # held-out trajectory #1 arc radius 0.22 m right v=0.072 m/s
 # held-out trajectory #2 figure-eight 0.95 x 0.40 m, period 56.3 s
 # held-out trajectory #3 spline v~0.061 m/s
-# held-out trajectory #4 stop at 8.2 s for 5.8 s v=0.067 m/s
+# held-out trajectory #4 stop at 8.2 s for 7.8 s v=0.067 m/s
 # held-out trajectory #5 line v=0.043 m/s
 # held-out trajectory #6 arc radius 0.25 m right v=0.038 m/s
 # held-out trajectory #7 figure-eight 0.60 x 0.21 m, period 38.2 s
 # held-out trajectory #8 spline v~0.044 m/s
-# held-out trajectory #9 stop at 13.1 s for 4.0 s v=0.064 m/s
+# held-out trajectory #9 stop at 13.1 s for 6.0 s v=0.064 m/s
 # held-out trajectory #10 line v=0.046 m/s
 # held-out trajectory #11 arc radius 0.32 m left v=0.047 m/s
 # held-out trajectory #12 figure-eight 0.89 x 0.31 m, period 52.7 s
 # held-out trajectory #13 spline v~0.046 m/s
-# held-out trajectory #14 stop at 9.9 s for 5.9 s v=0.041 m/s
+# held-out trajectory #14 stop at 9.9 s for 7.9 s v=0.041 m/s
 # held-out trajectory #15 line v=0.075 m/s
 # held-out trajectory #16 arc radius 0.29 m left v=0.044 m/s
 # held-out trajectory #17 figure-eight 0.67 x 0.39 m, period 49.1 s
 # held-out trajectory #18 spline v~0.052 m/s
-# held-out trajectory #19 stop at 12.3 s for 3.3 s v=0.044 m/s
+# held-out trajectory #19 stop at 12.3 s for 5.3 s v=0.044 m/s
 # spectral radius of the nominal loop along the reference: 0.975
 /**:
   ros__parameters:

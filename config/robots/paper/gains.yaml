@@ -6,22 +6,22 @@
 # held-out trajectory #1 arc radius 0.22 m right v=0.068 m/s
 # held-out trajectory #2 figure-eight 0.95 x 0.40 m, period 59.1 s
 # held-out trajectory #3 spline v~0.058 m/s
-# held-out trajectory #4 stop at 15.4 s for 5.8 s v=0.064 m/s
+# held-out trajectory #4 stop at 15.4 s for 7.8 s v=0.064 m/s
 # held-out trajectory #5 line v=0.041 m/s
 # held-out trajectory #6 arc radius 0.25 m right v=0.036 m/s
 # held-out trajectory #7 figure-eight 0.60 x 0.21 m, period 40.1 s
 # held-out trajectory #8 spline v~0.042 m/s
-# held-out trajectory #9 stop at 24.5 s for 4.0 s v=0.061 m/s
+# held-out trajectory #9 stop at 24.5 s for 6.0 s v=0.061 m/s
 # held-out trajectory #10 line v=0.044 m/s
 # held-out trajectory #11 arc radius 0.32 m left v=0.045 m/s
 # held-out trajectory #12 figure-eight 0.89 x 0.31 m, period 55.3 s
 # held-out trajectory #13 spline v~0.044 m/s
-# held-out trajectory #14 stop at 18.5 s for 5.9 s v=0.039 m/s
+# held-out trajectory #14 stop at 18.5 s for 7.9 s v=0.039 m/s
 # held-out trajectory #15 line v=0.071 m/s
 # held-out trajectory #16 arc radius 0.29 m left v=0.042 m/s
 # held-out trajectory #17 figure-eight 0.67 x 0.39 m, period 51.6 s
 # held-out trajectory #18 spline v~0.050 m/s
-# held-out trajectory #19 stop at 23.0 s for 3.3 s v=0.042 m/s
+# held-out trajectory #19 stop at 23.0 s for 5.3 s v=0.042 m/s
 # spectral radius of the nominal loop along the reference: 0.9779
 /**:
   ros__parameters:
