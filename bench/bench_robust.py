@@ -48,8 +48,8 @@ import numpy as np
 from ddmr_lti_controller import kanayama as kan
 from ddmr_lti_controller import ltv
 from ddmr_lti_controller import stability
-from ddmr_lti_controller.ensemble import (EnsembleSpec, default_ensemble, distribution,
-                                          draw_members, evaluate_members)
+from ddmr_lti_controller.ensemble import (EnsembleSpec, default_effects, default_ensemble,
+                                          distribution, draw_members, evaluate_members)
 from ddmr_lti_controller.features import Features
 from ddmr_lti_controller.rollout import Problem, metrics
 from ddmr_lti_controller.scenario import load_scenario
@@ -113,10 +113,7 @@ def class_spec(name, h):
     if effects == "latency":
         effects = {"actuation_latency": (0.0, h)}
     elif effects == "all":
-        full = default_ensemble(h)
-        effects = {k: getattr(full, k) for k in (
-            "wheel_radius_scale", "wheel_base_scale", "odometry_noise", "actuation_latency",
-            "wheel_slip", "motor_time_constant", "encoder_resolution")}
+        effects = default_effects(h)
     return EnsembleSpec(members=1, seed=HELD_OUT_SEED, include_nominal=False, **effects)
 
 

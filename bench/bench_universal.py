@@ -36,8 +36,8 @@ from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
 from ddmr_lti_controller import kanayama as kan
-from ddmr_lti_controller.ensemble import (EnsembleSpec, default_ensemble, distribution,
-                                          draw_members, evaluate_members)
+from ddmr_lti_controller.ensemble import (EnsembleSpec, default_effects, default_ensemble,
+                                          distribution, draw_members, evaluate_members)
 from ddmr_lti_controller.gains import load_gains
 from ddmr_lti_controller.rollout import Problem, metrics
 from ddmr_lti_controller.scenario import load_scenario
@@ -54,11 +54,8 @@ CONTROLLERS = ("shipped K", "per-trajectory synthesis", "Kanayama tuned")
 
 def robots_spec(h):
     """Return the held-out robots' spec: every plant effect of the default ensemble at ``h``."""
-    full = default_ensemble(h)
-    effects = {k: getattr(full, k) for k in (
-        "wheel_radius_scale", "wheel_base_scale", "odometry_noise", "actuation_latency",
-        "wheel_slip", "motor_time_constant", "encoder_resolution")}
-    return EnsembleSpec(members=1, seed=ROBOT_SEED, include_nominal=False, **effects)
+    return EnsembleSpec(members=1, seed=ROBOT_SEED, include_nominal=False,
+                        **default_effects(h))
 
 
 def judged(pb, K, robots):

@@ -140,6 +140,17 @@ class EnsembleSpec:
 DEFAULT_MEMBERS = 24
 
 
+#: The plant effects of an :class:`EnsembleSpec` (each a range, or None: not drawn).
+PLANT_EFFECTS = ("wheel_radius_scale", "wheel_base_scale", "odometry_noise", "actuation_latency",
+                 "wheel_slip", "motor_time_constant", "encoder_resolution")
+
+
+def default_effects(control_period: float) -> dict:
+    """Return the ranges of :data:`PLANT_EFFECTS` in :func:`default_ensemble` (every one)."""
+    full = default_ensemble(control_period)
+    return {name: getattr(full, name) for name in PLANT_EFFECTS}
+
+
 def default_ensemble(control_period: float) -> EnsembleSpec:
     r"""
     Return the ensemble a scenario without ``synthesis.ensemble`` is synthesised over.

@@ -17,7 +17,8 @@ import pytest
 import yaml
 
 from ddmr_lti_controller import gains as gains_module
-from ddmr_lti_controller.ensemble import DEFAULT_MEMBERS, default_ensemble
+from ddmr_lti_controller.ensemble import (DEFAULT_MEMBERS, PLANT_EFFECTS, default_effects,
+                                          default_ensemble)
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.scenario_file import loads_scenario
 from ddmr_lti_controller.synthesis import synthesize
@@ -102,3 +103,11 @@ def test_the_cli_and_the_header_report_the_held_out_robots_and_the_margin(tmp_pa
         assert key in held
     assert summary["spectral_radius"] == pytest.approx(held["spectral_radius"], rel=1e-12)
     assert gains_module.load_gains(str(out)).features.kind == "tracking_error_kanayama"
+
+
+def test_the_default_effects_are_every_plant_effect_of_the_default_ensemble():
+    for h in (0.4, 0.064, 0.02):
+        effects, full = default_effects(h), default_ensemble(h)
+        assert set(effects) == set(PLANT_EFFECTS)
+        assert all(effects[k] is not None and effects[k] == getattr(full, k) for k in effects)
+        assert effects["actuation_latency"] == (0.0, h)

@@ -157,24 +157,13 @@ def test_a_profile_tracks_a_path_in_real_time_as_predicted(profile, tmp_path, ho
     ns = f"/profile_{profile}_{os.getpid()}"
     env = ros_env(home, RCUTILS_CONSOLE_OUTPUT_FORMAT=LOG_FORMAT)
     seconds, start_in = RUN_SECONDS[profile], 3.0
-    bag = tmp_path / "run"
     sim = start(procs, tmp_path, "epuck_sim", "--ros-args", "--params-file",
                 profile_file(profile, "epuck_sim.yaml"), "-r", f"__ns:={ns}", env=env)
     ctl = start(procs, tmp_path, "lti_controller", "--ros-args", "--params-file",
                 profile_file(profile, "lti_controller.yaml"), "-r", f"__ns:={ns}", env=env)
     sim.wait_for("ready")
     ctl.wait_for("ready")
-    rec = start(procs, tmp_path, "ddmr-record", "-o", bag, "--ros-args", "-r", f"__ns:={ns}",
-                env=env)
-    rec.wait_for("recording into")
-    rec.wait_for("cmd_vel recorded as")
-    ref = start(procs, tmp_path, "ddmr-reference", profile_file(profile, "scenario.yaml"),
-                "--duration", str(seconds), "--start-in", str(start_in),
-                "--ros-args", "-r", f"__ns:={ns}", env=env)
-    record_past_the_path(ref, rec)
-    for p in (ref, ctl, sim):
-        stop_cleanly(p)
-    run = read_run(str(bag))
+    run = record_a_path(procs, tmp_path, env, ns, profile, seconds, start_in, (ctl, sim))
     assert "made by: ddmr-synthesize" in run["gains"] and "gain_matrix" in run["gains"]
     reference, driven = run["reference"], run["driven_path"]
     assert reference is not None and driven is not None
@@ -198,6 +187,28 @@ def test_a_profile_tracks_a_path_in_real_time_as_predicted(profile, tmp_path, ho
     final_error = np.hypot(*(used[inside][-1, 1:3] - np.array(
         [np.interp(used[inside][-1, 0], reference[:, 0], reference[:, k]) for k in (1, 2)])))
     assert final_error < 0.2 * offset, (profile, final_error, offset)
+
+
+def record_a_path(procs, tmp_path, env, ns, profile, seconds, start_in, nodes) -> dict:
+    """
+    Record the robot of ``ns`` while ``ddmr-reference`` sends the profile's Path.
+
+    ``ddmr-record`` first, then the Path (``seconds`` long, from ``start_in`` s on); the
+    recorder is stopped 1.5 s after the Path's last stamp, then the reference and
+    ``nodes``, each checked to end cleanly. Returns :func:`read_run` of the bag.
+    """
+    bag = tmp_path / "run"
+    rec = start(procs, tmp_path, "ddmr-record", "-o", bag, "--ros-args", "-r", f"__ns:={ns}",
+                env=env)
+    rec.wait_for("recording into")
+    rec.wait_for("cmd_vel recorded as")
+    ref = start(procs, tmp_path, "ddmr-reference", profile_file(profile, "scenario.yaml"),
+                "--duration", str(seconds), "--start-in", str(start_in),
+                "--ros-args", "-r", f"__ns:={ns}", env=env)
+    record_past_the_path(ref, rec)
+    for p in (ref,) + tuple(nodes):
+        stop_cleanly(p)
+    return read_run(str(bag))
 
 
 def record_past_the_path(ref, rec) -> None:
@@ -236,7 +247,6 @@ def test_the_controller_survives_a_driver_with_late_jittery_odometry(trigger, tm
     ns = f"/jitter_{trigger}_{os.getpid()}"
     env = ros_env(home, RCUTILS_CONSOLE_OUTPUT_FORMAT=LOG_FORMAT)
     seconds, start_in = 12.0, 4.0
-    bag = tmp_path / "run"
     sim = start(procs, tmp_path, "epuck_sim", "--ros-args", "--params-file",
                 profile_file("epuck2", "epuck_sim.yaml"), "-r", f"__ns:={ns}",
                 "-p", "odom_period_jitter:=0.01", "-p", "odom_delay:=[0.0, 0.064]", env=env)
@@ -245,16 +255,7 @@ def test_the_controller_survives_a_driver_with_late_jittery_odometry(trigger, tm
                 "-p", f"trigger:={trigger}", env=env)
     sim.wait_for("ready")
     ctl.wait_for("ready")
-    rec = start(procs, tmp_path, "ddmr-record", "-o", bag, "--ros-args", "-r", f"__ns:={ns}",
-                env=env)
-    rec.wait_for("cmd_vel recorded as")
-    ref = start(procs, tmp_path, "ddmr-reference", profile_file("epuck2", "scenario.yaml"),
-                "--duration", str(seconds), "--start-in", str(start_in),
-                "--ros-args", "-r", f"__ns:={ns}", env=env)
-    record_past_the_path(ref, rec)
-    for p in (ref, ctl, sim):
-        stop_cleanly(p)
-    run = read_run(str(bag))
+    run = record_a_path(procs, tmp_path, env, ns, "epuck2", seconds, start_in, (ctl, sim))
     stamps = run["odom"][:, 0] + run["odom_start"]
     gaps = np.diff(stamps)
     assert 0.054 - 1e-3 <= np.median(gaps) <= 0.074 + 1e-3 and np.ptp(gaps) > 0.01, gaps
@@ -369,7 +370,10 @@ def test_a_recorded_lockstep_run_is_the_offline_rollout(ros_context, tmp_path, h
     within = err[: N // 4]
     nearest = np.array([int(np.argmin(np.abs(offline - e))) for e in within])
     np.testing.assert_allclose(within, offline[nearest], rtol=0, atol=1e-9)
-    assert np.all(np.diff(nearest) > 0), nearest
+    # in order (the initial odometry, re-published until the first command arrives, may be
+    # answered more than once), and most of them distinct steps
+    assert np.all(np.diff(nearest) >= 0), nearest
+    assert np.unique(nearest).size > N // 8, np.unique(nearest).size
     assert "gain_matrix" in run["gains"] and "made by: ddmr-synthesize" in run["gains"]
     desired = run["reference"]  # the scenario's trajectory from the first odometry's stamp
     assert desired is not None and desired[-1, 0] - desired[0, 0] == pytest.approx(sc.duration)
