@@ -206,6 +206,7 @@ class ControllerCore:
         self.issued: collections.deque = collections.deque(maxlen=ISSUED_KEPT)
         self._before_issued = np.zeros(2)  # in force before the oldest kept (0: at rest)
         self.max_prediction_ns = round(max(0.0, float(max_prediction)) * NS_PER_S)
+        self._latency_ns = round(self.latency_compensation * NS_PER_S)  # issue -> acting
         self.predicted = 0     # laws run on a pose predicted to now
         self.unpredicted = 0   # laws given a time whose odometry was too old (or ahead)
         self.features = features
@@ -407,12 +408,11 @@ class ControllerCore:
         if self.max_prediction_ns <= 0 or not 0 <= age <= self.max_prediction_ns:
             return None
         r, base = self.robot.wheel_radius, self.robot.wheel_base
-        delay = round(self.latency_compensation * NS_PER_S)  # [ns] issue -> acting
         t = int(stamp_ns)
         u = self._before_issued  # before the oldest kept: at rest, or the one pushed out
         later = []
-        for issued_at, command in self.issued:  # in issue order (_issue keeps it)
-            acts = issued_at + delay
+        for issued_at, command in self.issued:  # in issue order (mark_issued keeps it)
+            acts = issued_at + self._latency_ns
             if acts <= t:
                 u = command
             elif acts < int(now_ns):
@@ -507,9 +507,8 @@ class ControllerCore:
         """
         at, predicted = stamp_ns, False
         if now_ns is not None and self.max_prediction_ns > 0:
-            tau_ns = round(self.latency_compensation * NS_PER_S)
             # to now, and on by tau_c with the commands that act then (module docstring)
-            ahead = self.predict_to(pose, stamp_ns, int(now_ns) + tau_ns)
+            ahead = self.predict_to(pose, stamp_ns, int(now_ns) + self._latency_ns)
             if ahead is None:
                 self.unpredicted += 1
             else:

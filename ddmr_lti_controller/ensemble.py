@@ -352,15 +352,19 @@ def member_trajectories(scenario, held_out: bool = False) -> list:
     return [("the scenario's", scenario.trajectory)] + listed + drawn
 
 
-def member_problems(scenario, problem: Problem | None = None, held_out: bool = False) -> list:
+def member_problems(scenario, problem: Problem | None = None, held_out: bool = False,
+                    trajectories=None) -> list:
     """
     Return the compiled problems of :func:`member_trajectories` (the same order).
 
-    The scenario's own is ``problem`` (compiled here when None).
+    The scenario's own is ``problem`` (compiled here when None); ``trajectories``: what
+    :func:`member_trajectories` returned, when the caller has it already.
     """
     problem = problem or Problem.from_scenario(scenario)
+    if trajectories is None:
+        trajectories = member_trajectories(scenario, held_out)
     out = []
-    for name, trajectory in member_trajectories(scenario, held_out):
+    for name, trajectory in trajectories:
         out.append(problem if trajectory is scenario.trajectory
                    else Problem.from_scenario(scenario.with_changes(trajectory=trajectory)))
     return out

@@ -370,8 +370,9 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
         if ensemble is not None:
             held_problems, names = problems, None
             if spec.held_out_trajectories > 0:  # trajectories the synthesis never saw
-                names = [name for name, _ in member_trajectories(scenario, held_out=True)]
-                held_problems = member_problems(scenario, problem, held_out=True)
+                drawn = member_trajectories(scenario, held_out=True)
+                names = [name for name, _ in drawn]
+                held_problems = member_problems(scenario, problem, trajectories=drawn)
             result.ensemble = {"objective": spec.objective, "alpha": spec.alpha,
                                "members": ensemble.members.count, "seed": spec.seed,
                                "trajectories": len(problems),

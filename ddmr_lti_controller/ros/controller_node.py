@@ -210,8 +210,8 @@ class LtiControllerNode(GuardedNode):
         if path:
             try:
                 self._gains_header = gains_header(resolve_confined(path, "gains_file"))
-            except ResourceError:
-                self._gains_header = ""
+            except ResourceError:  # (it was read at the start: a link replaced since)
+                pass
         self.publish_gains()
 
     def gains_text(self) -> str:

@@ -52,9 +52,7 @@ class GainsReload:
              if name in RELOADED])
         if not result.successful:
             return False, f"{path}: rejected: {result.reason}; the previous K stays in force"
-        loaded = getattr(node, "gains_loaded", None)
-        if loaded is not None:  # its header describes the K in force again
-            loaded(f"gains_file {path}")
+        node.gains_loaded(f"gains_file {path}")  # its header describes the K in force again
         return True, f"loaded K = {node.core.K.tolist()} from {path}"
 
     def _on_request(self, request, response):

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..constants import EXIT_BAD_INPUT
+from ..model import yaw_from_quaternion
 
 
 class RunError(ValueError):
@@ -40,6 +41,17 @@ def bag_directory(path: str) -> str:
                    "metadata.yaml and an .mcap file)")
 
 
+def _seconds(stamp) -> float:
+    """Return a ``builtin_interfaces/Time`` in seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def _planar(pose) -> tuple:
+    """Return ``(x [m], y [m], yaw [rad])`` of a ``geometry_msgs/Pose``."""
+    o = pose.orientation
+    return pose.position.x, pose.position.y, yaw_from_quaternion(o.x, o.y, o.z, o.w)
+
+
 def read_run(path: str, controller: str = "lti_controller") -> dict:
     """
     Return the recorded topics as arrays, keyed by their name without the namespace.
@@ -57,8 +69,6 @@ def read_run(path: str, controller: str = "lti_controller") -> dict:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from ..model import yaw_from_quaternion
-
     folder = bag_directory(path)
     store = get_typestore(Stores.ROS2_JAZZY)
     odom, error, cmd, paths, gains, driven = [], [], [], {}, None, []
@@ -72,32 +82,20 @@ def read_run(path: str, controller: str = "lti_controller") -> dict:
                     continue  # another controller's topic
                 msg = reader.deserialize(raw, conn.msgtype)
                 if leaf == "odom":
-                    s = msg.header.stamp
-                    o = msg.pose.pose.orientation
-                    odom.append((s.sec + 1e-9 * s.nanosec, msg.pose.pose.position.x,
-                                 msg.pose.pose.position.y,
-                                 yaw_from_quaternion(o.x, o.y, o.z, o.w), stamp * 1e-9))
+                    odom.append((_seconds(msg.header.stamp), *_planar(msg.pose.pose),
+                                 stamp * 1e-9))
                 elif leaf == "tracking_error":
                     error.append((stamp * 1e-9, msg.data))
                 elif leaf == "cmd_vel":
                     twist = getattr(msg, "twist", msg)
                     head = getattr(msg, "header", None)
-                    cmd.append((stamp * 1e-9, np.nan if head is None
-                                else head.stamp.sec + 1e-9 * head.stamp.nanosec,
+                    cmd.append((stamp * 1e-9, np.nan if head is None else _seconds(head.stamp),
                                 twist.linear.x, twist.angular.z))
                 elif leaf == "driven_pose":
-                    p = msg.pose
-                    driven.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
-                                   p.position.x, p.position.y,
-                                   yaw_from_quaternion(p.orientation.x, p.orientation.y,
-                                                       p.orientation.z, p.orientation.w)))
+                    driven.append((_seconds(msg.header.stamp), *_planar(msg.pose)))
                 elif leaf in ("desired_path", "reference"):
-                    paths[leaf] = np.array([
-                        [p.header.stamp.sec + 1e-9 * p.header.stamp.nanosec,
-                         p.pose.position.x, p.pose.position.y,
-                         yaw_from_quaternion(p.pose.orientation.x, p.pose.orientation.y,
-                                             p.pose.orientation.z, p.pose.orientation.w)]
-                        for p in msg.poses]).reshape(-1, 4)
+                    paths[leaf] = np.array([(_seconds(p.header.stamp), *_planar(p.pose))
+                                            for p in msg.poses]).reshape(-1, 4)
                 elif leaf == "gains":
                     gains = msg.data
     except Exception as exc:  # noqa: BLE001 - rosbags' errors, said with the file

@@ -43,6 +43,7 @@ import sys
 import threading
 
 from ..constants import EXIT_BAD_INPUT
+from ..gains import atomic_write_text
 
 #: The recorder's topics: (name relative to the namespace, or to the controller with "~",
 #: type, latched). ``cmd_vel``'s type is chosen at the start (--cmd-type).
@@ -60,6 +61,8 @@ MAX_MESSAGE_BYTES = 16 * 2**20
 MAX_QUEUED_BYTES = 64 * 2**20
 #: Storage of rosbags' writer: the rosbag2 metadata version.
 BAG_VERSION = 8
+#: Suffix of the bag while it is written (RUN.partial/RUN.partial.mcap).
+PARTIAL = ".partial"
 
 
 class BagSink:
@@ -84,7 +87,7 @@ class BagSink:
         from rosbags.typesys import Stores, get_typestore
 
         self.path = os.path.abspath(path)
-        self.partial = self.path + ".partial"
+        self.partial = self.path + PARTIAL
         if os.path.lexists(self.path):
             raise FileExistsError(f"{path} exists: give another name, or remove it")
         folder = os.path.dirname(self.path)
@@ -154,9 +157,9 @@ class BagSink:
                 os.fsync(fh.fileno())
         base = os.path.basename(self.path)
         for name in os.listdir(self.partial):  # RUN.partial.mcap -> RUN.mcap
-            if name.startswith(base + ".partial"):
+            if name.startswith(base + PARTIAL):
                 os.replace(os.path.join(self.partial, name),
-                           os.path.join(self.partial, base + name[len(base) + 8:]))
+                           os.path.join(self.partial, base + name[len(base + PARTIAL):]))
         self._rename_in_metadata(base)
         os.replace(self.partial, self.path)
         fd = os.open(os.path.dirname(self.path), os.O_RDONLY)
@@ -173,13 +176,7 @@ class BagSink:
         meta = os.path.join(self.partial, "metadata.yaml")
         with open(meta, encoding="utf-8") as fh:
             text = fh.read()
-        text = text.replace(base + ".partial.", base + ".")
-        tmp = meta + ".tmp"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, meta)
+        atomic_write_text(meta, text.replace(base + PARTIAL + ".", base + "."))
 
 
 def make_node(sink: BagSink, controller: str, cmd_type: str, duration: float | None):
@@ -204,7 +201,6 @@ def make_node(sink: BagSink, controller: str, cmd_type: str, duration: float | N
                       for name, kind, latched in TOPICS]
             for name, kind, latched in topics:
                 self._subscribe(name, kind, latched)
-            self._cmd_choice = cmd_type
             self._cmd_timer = None
             if cmd_type == "auto":
                 self._cmd_timer = self.create_timer(0.2, self._choose_cmd_type)
