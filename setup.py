@@ -44,6 +44,7 @@ setup(
         f"share/{PACKAGE_NAME}/config/params": "config/params/*.yaml",
         f"share/{PACKAGE_NAME}/config/scenarios": "config/scenarios/*.yaml",
         f"share/{PACKAGE_NAME}/config/scenarios/suite": "config/scenarios/suite/*.yaml",
+        f"share/{PACKAGE_NAME}/config/fleet": "config/fleet/*.yaml",
         **{f"share/{PACKAGE_NAME}/config/robots/{robot}": f"config/robots/{robot}/*.yaml"
            for robot in ROBOT_PROFILES},
     }),
@@ -61,6 +62,8 @@ setup(
             "lti_controller = ddmr_lti_controller.ros.controller_node:main",
             "gain_synthesis = ddmr_lti_controller.ros.synthesis_node:main",
             "epuck_sim = ddmr_sim.sim_node:main",
+            "epuck_sim_fleet = ddmr_sim.sim_node:fleet_main",
+            "lti_controller_fleet = ddmr_lti_controller.ros.controller_node:fleet_main",
             "ddmr-synthesize = ddmr_lti_controller.tools.cli:synthesize_main",
             "ddmr-evaluate = ddmr_lti_controller.tools.cli:evaluate_main",
             "ddmr-demo = ddmr_lti_controller.tools.demo:main",
@@ -68,6 +71,8 @@ setup(
             "ddmr-reference = ddmr_lti_controller.tools.reference:main",
             "ddmr-record = ddmr_lti_controller.tools.record:main",
             "ddmr-plot = ddmr_lti_controller.tools.plot_run:main",
+            "ddmr-fleet = ddmr_lti_controller.tools.fleet:main",
+            "ddmr-discovery-server = ddmr_lti_controller.tools.discovery:main",
         ],
     },
 )

@@ -23,6 +23,8 @@ BENCHES = [
     ("load", "bench_load.py"),             # 60 s of odometry at 500 Hz
     ("realtime", "bench_realtime.py"),     # 10 real-time robot pairs: timing margin, keep-alive
     ("hostile", "bench_hostile.py"),       # Paths, a cmd_vel flood, 50 synthesize calls, params
+    ("universal", "bench_universal.py"),   # the shipped K of each profile on held-out paths
+    ("fleet", "bench_fleet.py"),           # 1 to 50 robots: layouts, discovery, timing
 ]
 
 

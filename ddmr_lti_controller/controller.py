@@ -177,6 +177,10 @@ class ControllerCore:
     max_prediction : float
         Oldest odometry [s] the prediction to ``now`` applies to (module docstring); 0: the
         law always runs on the odometry as it is.
+    max_tracking_error : float
+        Divergence guard [m]: when the position is farther than this from the reference
+        ``|(x, y) - (x_d, y_d)|``, the law stops the robot (zero, :attr:`stopped` says why)
+        until :meth:`set_reference` gives a new reference. 0: off.
 
     """
 
@@ -189,7 +193,7 @@ class ControllerCore:
                  feedforward: str = "none", control_period: float = 0.4,
                  speed_limit: Optional[float] = None, position_noise: float = 0.05,
                  stamp_lead: Optional[float] = None, latency_compensation: float = 0.0,
-                 max_prediction: float = 0.0):
+                 max_prediction: float = 0.0, max_tracking_error: float = 0.0):
         if mode not in CONTROL_LAWS:
             raise ValueError(f"mode must be one of {', '.join(CONTROL_LAWS)}, got {mode!r}")
         if feedforward not in FEEDFORWARD_MODES:
@@ -226,6 +230,12 @@ class ControllerCore:
         self.position_noise = float(position_noise)  # [m]
         self.stamp_lead_ns = None if stamp_lead is None else round(float(stamp_lead) * NS_PER_S)
         self._anchor: Optional[tuple] = None  # (stamp_ns, [x, y]) of the speed guard
+        #: [m] a robot farther than this from its reference is stopped (0: never)
+        self.max_tracking_error = float(max_tracking_error)
+        #: why the divergence guard stopped the robot (None: it did not); a new reference
+        #: clears it
+        self.stopped: Optional[str] = None
+        self._stopped_on: Optional[Reference] = None  # the reference it was stopped on
 
     def describe(self) -> str:
         """One line: K, the features, the saturation and the wheel limit."""
@@ -308,7 +318,8 @@ class ControllerCore:
                    stamp_lead=None if lead is None else float(lead)
                    + float(settings["control_period"]), latency_compensation=compensation,
                    max_prediction=(float(settings.get("odom_timeout", 0.0))
-                                   if settings.get("predict_odometry", False) else 0.0))
+                                   if settings.get("predict_odometry", False) else 0.0),
+                   max_tracking_error=float(settings.get("max_tracking_error", 0.0)))
 
     # -------------------------------------------------------------- state changes
 
@@ -346,7 +357,16 @@ class ControllerCore:
         return self.K.reshape(2, self.features.dim), self.features, self.feedforward
 
     def set_reference(self, reference: Optional[Reference]) -> None:
-        """Track ``reference`` from the next command on (it replaces the previous one at once)."""
+        """
+        Track ``reference`` from the next command on (it replaces the previous one at once).
+
+        A robot the divergence guard stopped (:attr:`stopped`) drives again on another
+        reference; the same one delivered again (a latched Path re-sent when its
+        subscription matches anew) keeps it stopped.
+        """
+        if self.stopped is not None and (reference is None
+                                         or not reference.same_as(self._stopped_on)):
+            self.stopped = None
         self.reference = reference
 
     def take_timed_reference(self, reference, clock_now_ns: int) -> None:
@@ -539,6 +559,17 @@ class ControllerCore:
                 return Command(np.zeros(2), 0.0, 0.0, pose, t,
                                f"the reference starts in {-t:.3f} s: holding still",
                                waiting=True)
+        if self.stopped is not None:
+            return Command(np.zeros(2), 0.0, 0.0, pose, t, self.stopped)
+        if row is not None and self.max_tracking_error > 0.0:
+            off = float(np.hypot(pose[0] - row[0], pose[1] - row[1]))
+            if not off <= self.max_tracking_error:  # NaN too
+                self._stopped_on = self.reference
+                self.stopped = (f"stopped: the robot is {off:.3f} m from its reference, more "
+                                f"than max_tracking_error = {self.max_tracking_error:g} m (K "
+                                "diverges, or the robot is blocked or was moved); a new "
+                                "reference drives it again")
+                return Command(np.zeros(2), 0.0, 0.0, pose, t, self.stopped)
         K, feats, ff = self.law_in_force()
         umax, r, base = self.robot.max_wheel_speed, self.robot.wheel_radius, self.robot.wheel_base
         row = _NO_ROW if row is None else row

@@ -32,6 +32,8 @@ Both are plain numpy; nothing here imports ROS.
 """
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 
 from . import step_model as sm
@@ -77,6 +79,11 @@ class Reference:
     def time(self, stamp_ns: int, first_stamp_ns: int) -> float:
         """Return the reference time [s] of a stamp (for logs and the tracking output)."""
         raise NotImplementedError
+
+    def same_as(self, other) -> bool:
+        """Tell whether ``other`` is this reference (a timed one: the same stamps and poses)."""
+        return other is self or (getattr(self, "digest", None) is not None
+                                 and getattr(other, "digest", None) == self.digest)
 
     def samples_ns(self, first_stamp_ns: int):
         """Return ``(stamps [ns], poses (n, 3))`` to show the reference (a desired path)."""
@@ -168,6 +175,9 @@ class TimedReference(Reference):
                                  f"position here): {poses[i, :2].tolist()}")
         self.start_ns, self.end_ns = int(stamps[0]), int(stamps[-1])
         self.stamps_ns = stamps  # int64 array [ns]
+        #: the stamps and poses as one digest: a re-delivered Path is the same reference
+        self.digest = hashlib.blake2b(stamps.tobytes() + np.ascontiguousarray(poses).tobytes(),
+                                      digest_size=16).digest()
         t = (stamps - stamps[0]) / NS_PER_S  # [s] from the first stamp, exact offsets
         self.samples = Samples(tuple(t.tolist()), tuple(poses[:, 0].tolist()),
                                tuple(poses[:, 1].tolist()), tuple(np.unwrap(poses[:, 2]).tolist()))

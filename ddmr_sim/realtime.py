@@ -15,11 +15,15 @@ of ``cmd_vel`` among them) can delay the odometry:
   the steady clock the tick integrates, so that each pose is the one for its stamp
   however long the thread waited between reading the two clocks;
 * :class:`DelayedPublisher` publishes each odometry message a given time after its
-  stamp, in order, from a thread of its own: a driver whose odometry arrives late.
+  stamp, in order, from a thread of its own: a driver whose odometry arrives late;
+* :class:`RunLog` keeps what a run did for its summary file (``summary_file``): each
+  tick's true pose and wheel speeds, the longest gap between two commands, the stops.
 """
 from __future__ import annotations
 
+import array
 import collections
+import json
 import threading
 import time
 from typing import Callable, Optional
@@ -162,3 +166,62 @@ class DelayedPublisher:
                 self._publish(msg)
             except Exception as exc:  # noqa: BLE001 - a fault never stops the publication
                 self._on_fault(exc)
+
+
+class RunLog:
+    """
+    The summary of a real-time run: ticks, commands received and the stops they caused.
+
+    :meth:`command` is called on each ``cmd_vel`` arrival (executor thread, O(1)),
+    :meth:`tick` on each tick (tick thread) with its stamp, the true pose and the wheel
+    speeds that acted. At most :data:`MAX_TICKS` ticks are kept (then ``truncated``).
+    """
+
+    #: Most ticks kept: 3.6 h at 15.625 Hz, 1.1 h at 50 Hz (48 bytes each, 9.6 MB).
+    MAX_TICKS = 200_000
+    COLUMNS = ("stamp_ns", "x", "y", "theta", "u_R", "u_L")
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        #: [stamp ns, x m, y m, theta rad, u_R rad/s, u_L rad/s] per tick, flat (doubles)
+        self.rows = array.array("d")
+        self.truncated = False
+        self.commands = 0        # cmd_vel messages received
+        self.first_command: Optional[float] = None  # time.monotonic() [s] of the first
+        self._last_command: Optional[float] = None
+        self.max_command_gap = 0.0  # [s] longest time between two commands received
+        self.stale_stops = 0     # times cmd_timeout stopped the robot after a first command
+        self.late_ticks = 0
+
+    def command(self, arrived: float) -> None:
+        """Count a command received at ``arrived`` (``time.monotonic()`` [s])."""
+        with self._lock:
+            if self._last_command is None:
+                self.first_command = arrived
+            else:
+                self.max_command_gap = max(self.max_command_gap, arrived - self._last_command)
+            self._last_command = arrived
+            self.commands += 1
+
+    def tick(self, stamp_ns: int, pose, u, late: bool, went_stale: bool) -> None:
+        """Keep one tick: its stamp [ns], the true pose and the wheel speeds [rad/s]."""
+        if len(self.rows) < self.MAX_TICKS * len(self.COLUMNS):  # a stamp is exact in a double
+            self.rows.extend((float(stamp_ns), float(pose[0]), float(pose[1]), float(pose[2]),
+                              float(u[0]), float(u[1])))  # to 2**53 ns: 104 days
+        else:
+            self.truncated = True
+        self.late_ticks += int(late)
+        if went_stale and self.first_command is not None:
+            self.stale_stops += 1
+
+    def to_json(self, **about) -> str:
+        """Return the summary as JSON, with the ``about`` entries first."""
+        with self._lock:
+            gap = self.max_command_gap
+        n = len(self.COLUMNS)
+        flat = self.rows.tolist()
+        ticks = [[int(flat[i])] + flat[i + 1:i + n] for i in range(0, len(flat), n)]
+        return json.dumps(dict(about, commands=self.commands, max_command_gap_s=gap,
+                               stale_stops=self.stale_stops, late_ticks=self.late_ticks,
+                               truncated=self.truncated, columns=list(self.COLUMNS),
+                               ticks=ticks))

@@ -35,13 +35,15 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from ddmr_lti_controller.constants import NS_PER_S
+from ddmr_lti_controller.gains import atomic_write_text
 from ddmr_lti_controller.ros import conversions as cv
+from ddmr_lti_controller.ros.fleet import run_fleet
 from ddmr_lti_controller.ros.params import SIMULATOR, simulator_rule
 from ddmr_lti_controller.ros.qos import reliable_qos
 from ddmr_lti_controller.ros.run import GuardedNode, run_node, survive_fault
 from ddmr_lti_controller.ros.throttle import Throttled
 
-from .realtime import DelayedPublisher, NewestBytes, SteadyStamps, TickThread
+from .realtime import DelayedPublisher, NewestBytes, RunLog, SteadyStamps, TickThread
 from .simulator import Simulator
 
 NODE_NAME = "epuck_sim"
@@ -66,13 +68,18 @@ class EpuckSimNode(GuardedNode):
         self._ticker, self._stamps = None, SteadyStamps()  # real time: ticks, their stamps
         self._warn_command = Throttled(self.get_logger(), WARN_THROTTLE)
         self._warn_late = Throttled(self.get_logger(), LATE_WARN_THROTTLE)
+        self._delayed = self.run_log = None
         self.add_on_set_parameters_callback(lambda params: SIMULATOR.validate(
             params, special=lambda p: simulator_rule(self, p), start=self._start_limits))
-        try:
-            SIMULATOR.declare(self)
+        try:  # a node that does not start leaves nothing behind (a fleet process goes on)
+            self._start()
         except Exception:
             self.destroy_node()
             raise
+
+    def _start(self) -> None:
+        """Declare the parameters, build the simulator, its topics, service and ticks."""
+        SIMULATOR.declare(self)
         p = SIMULATOR.values(self)
         self._start_limits = {"max_wheel_speed": p["max_wheel_speed"]}
         self._lockstep, self._use_stamped = bool(p["lockstep"]), bool(p["use_stamped"])
@@ -90,6 +97,8 @@ class EpuckSimNode(GuardedNode):
             if self._lockstep else None
         # lockstep: every command is a step; real time: only the newest command counts
         self._cmd_type = TwistStamped if self._use_stamped else Twist
+        self._summary_file = str(p["summary_file"])
+        self.run_log = RunLog() if self._summary_file and not self._lockstep else None
         self._newest = NewestBytes()  # real time: the newest command, executor -> tick
         depth = int(p["cmd_queue_depth"])
         on_cmd, depth = ((self._on_cmd_vel, max(10, depth)) if self._lockstep
@@ -138,9 +147,21 @@ class EpuckSimNode(GuardedNode):
     def destroy_node(self):
         if self._ticker is not None:  # a tick in progress ends first; none starts after this
             self._ticker.stop()
-        if getattr(self, "_delayed", None) is not None:
+        if self._delayed is not None:
             self._delayed.stop()
+        if self.run_log is not None:
+            self._write_summary()
         return super().destroy_node()
+
+    def _write_summary(self) -> None:
+        """Write the run's summary to ``summary_file`` (once, when the node stops)."""
+        log, self.run_log = self.run_log, None
+        try:
+            atomic_write_text(self._summary_file, log.to_json(
+                node=self.get_fully_qualified_name(), namespace=self.get_namespace(),
+                rate_hz=1.0 / self.sim.period, initial_pose=self.sim.initial_pose.tolist()))
+        except OSError as exc:
+            self.get_logger().error(f"summary_file {self._summary_file!r} not written: {exc}")
 
     def _tick_period(self) -> float:
         """Seconds to the next real-time tick: 1 / rate, with the drawn jitter."""
@@ -167,6 +188,9 @@ class EpuckSimNode(GuardedNode):
     def _on_raw_command(self, data: bytes) -> None:
         """Real time, executor thread: keep the newest command's bytes (O(1))."""
         self._newest.put(data)
+        log = self.run_log
+        if log is not None:
+            log.command(time.monotonic())
 
     def _take_newest_command(self) -> None:
         """Real time, tick thread: apply the newest command received since the last tick."""
@@ -215,6 +239,9 @@ class EpuckSimNode(GuardedNode):
         tick = self.sim.realtime_tick(now, stamp_ns)  # the pose is the one for its stamp
         for text in self.sim.tick_warnings(tick):
             self._warn_late(text)
+        log = self.run_log
+        if log is not None:
+            log.tick(stamp_ns, self.sim.q, tick.u, tick.late, tick.went_stale)
         if tick.went_stale:
             self.get_logger().warning(f"no cmd_vel for more than "
                                       f"cmd_timeout={self.sim.cmd_timeout} "
@@ -275,6 +302,11 @@ class EpuckSimNode(GuardedNode):
 def main(args=None) -> int:
     """Entry point of the ``epuck_sim`` executable (exit code 2 on invalid parameters)."""
     return run_node(NODE_NAME, EpuckSimNode, args)
+
+
+def fleet_main(args=None) -> int:
+    """Entry point of ``epuck_sim_fleet``: one simulated robot per namespace of ``robots``."""
+    return run_fleet("epuck_sim_fleet", EpuckSimNode, NODE_NAME, args)
 
 
 if __name__ == "__main__":

@@ -234,6 +234,29 @@ class Simulator:
                 + (f"; encoders {self.encoder_resolution} counts/rev"
                    if self.encoder_resolution > 0 else ""))
 
+    def offline_plant(self, steps: int, actuation_latency: Optional[float] = None):
+        """
+        Return this robot as a :class:`rollout.Plant` of one rollout over ``steps`` steps.
+
+        The same model as the simulator's (one step per tick at ``rate = 1 / h``): its
+        wheel radii and base, latency (or ``actuation_latency`` [s] instead), slip factors
+        (:func:`slip_factors` of its seed), lag and encoders. The odometry noise is not
+        replayed: with ``odom_noise`` set the rollout sees the true pose.
+        """
+        from ddmr_lti_controller.rollout import Plant
+
+        tau = self.actuation_latency if actuation_latency is None else actuation_latency
+        counts = self.encoder_resolution
+        return Plant(
+            wheel_to_twist=None if self.plant is None else self.plant[None],
+            actuation_latency=np.array([min(float(tau), self.control_period)]) if tau else None,
+            wheel_slip=(slip_factors(self.seed, steps, *self.wheel_slip)[None]
+                        if self.wheel_slip[1] > 0.0 else None),
+            motor_time_constant=(np.array([self.motor_time_constant])
+                                 if self.motor_time_constant > 0.0 else None),
+            encoder_resolution=np.array([float(counts)]) if counts else None,
+            encoder_phase=encoder_phase(self.seed)[None] if counts else None)
+
     # -------------------------------------------------------------- state
 
     def reset(self) -> None:

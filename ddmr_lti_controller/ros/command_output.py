@@ -83,6 +83,7 @@ class CommandOutput:
         if keepalive:
             self.keepalive_count += 1
             return
-        self._wheel_pub.publish(Float64MultiArray(data=[float(cmd.u[0]), float(cmd.u[1])]))
+        if self._wheel_pub.get_subscription_count() > 0:  # no message built for nobody
+            self._wheel_pub.publish(Float64MultiArray(data=[float(cmd.u[0]), float(cmd.u[1])]))
         self.command_count += 1
         self.last_command = cmd

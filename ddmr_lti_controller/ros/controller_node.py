@@ -33,6 +33,7 @@ from std_msgs.msg import String
 from . import conversions as cv
 from .command_output import CommandOutput, endpoint_name, shown
 from .controller_setup import configure
+from .fleet import run_fleet
 from .gains_reload import GainsReload
 from .params import CONTROLLER
 from .qos import latched_qos, reliable_qos
@@ -91,18 +92,25 @@ class LtiControllerNode(GuardedNode):
     """The node of the module docstring; ``node_kwargs`` go to :class:`rclpy.node.Node`."""
 
     def __init__(self, **node_kwargs):
+        #: ~/reference on a node of its own (the EventsExecutor of a fleet: .reference_topic)
+        self._own_reference_node = bool(node_kwargs.pop("own_reference_node", False))
         super().__init__(node_kwargs.pop("node_name", NODE_NAME), **node_kwargs)
         self._features: Optional[Features] = None
         self._core: Optional[ControllerCore] = None
         self._start_limits: dict = {}  # values at start of the limits that may only be lowered
         # held by every callback that uses the core, and by the ~/reference worker's swap
         self._lock = threading.RLock()
+        self._reference_input = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        try:
+        try:  # a node that does not start leaves nothing behind (a fleet process goes on)
             self._configure()
+            self._start()
         except Exception:
             self.destroy_node()
             raise
+
+    def _start(self) -> None:
+        """After the core: the guards' state, the topics, the services and the timers."""
         self._start_limits = {"max_wheel_speed": self._core.robot.max_wheel_speed}
         self._warn_odometry = Throttled(self.get_logger(), WARN_THROTTLE)
         self._warn_command = Throttled(self.get_logger(), WARN_THROTTLE)
@@ -119,6 +127,7 @@ class LtiControllerNode(GuardedNode):
         self._latest: Optional[tuple] = None
         self.watchdog_ticks = 0         # watchdog runs (tests wait on it instead of on time)
         self._waiting_logged = object()  # the reference whose "waiting" was logged
+        self._stopped_logged: Optional[str] = None  # the divergence stop that was logged
         depth = int(self.get_parameter("odom_queue_depth").value)
         self.output = CommandOutput(self, self._use_stamped, depth, lambda: self._base_frame)
         self._publish = self.output.publish
@@ -133,7 +142,8 @@ class LtiControllerNode(GuardedNode):
                           else None)
         self._reference_input = (
             ReferenceTopic(self, self._core, lambda: self._odom_frame, self._lock,
-                           int(self.get_parameter("max_reference_poses").value))
+                           int(self.get_parameter("max_reference_poses").value),
+                           own_node=self._own_reference_node)
             if self._reference_topic else None)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog = self.create_timer(WATCHDOG_PERIOD, self._on_watchdog, clock=wall)
@@ -262,7 +272,7 @@ class LtiControllerNode(GuardedNode):
             self._publish(self._core.zero(f"fault: {reason}", self._now_ns()))
 
     def destroy_node(self):
-        if getattr(self, "_reference_input", None) is not None:
+        if self._reference_input is not None:
             self._reference_input.close()
         return super().destroy_node()
 
@@ -325,6 +335,10 @@ class LtiControllerNode(GuardedNode):
             if self._waiting_logged is not self._core.reference:
                 self._waiting_logged = self._core.reference
                 self.get_logger().info(f"{cmd.reason}; commanding zero")
+        elif cmd.reason is not None and cmd.reason is self._core.stopped:
+            if self._stopped_logged is not cmd.reason:  # once per stop
+                self._stopped_logged = cmd.reason
+                self.get_logger().error(f"{cmd.reason}; commanding zero")
         elif not cmd.valid:
             self._warn_command(f"{cmd.reason}; commanding zero")
         # trigger odom: the command carries the stamp of the odometry it answers (lockstep)
@@ -394,6 +408,13 @@ class LtiControllerNode(GuardedNode):
 def main(args=None) -> int:
     """Entry point of the ``lti_controller`` executable (exit code 2 on invalid parameters)."""
     return run_node(NODE_NAME, LtiControllerNode, args)
+
+
+def fleet_main(args=None) -> int:
+    """Entry point of ``lti_controller_fleet``: one controller per namespace of ``robots``."""
+    return run_fleet("lti_controller_fleet",
+                     lambda **kw: LtiControllerNode(own_reference_node=True, **kw),
+                     NODE_NAME, args)
 
 
 if __name__ == "__main__":

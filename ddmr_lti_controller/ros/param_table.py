@@ -24,7 +24,9 @@ from typing import Callable, Optional
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import InvalidNamespaceException
 from rclpy.parameter import Parameter
+from rclpy.validate_namespace import validate_namespace
 
 from ..validation import number_problem
 
@@ -81,6 +83,34 @@ def node_names(value) -> Optional[str]:
         reason = node_name(name)
         if reason is not None:
             return f"entry {name!r} {reason}"
+    return None
+
+
+#: Most robots one fleet process hosts.
+MAX_ROBOTS = 256
+
+
+def namespaces_problem(value) -> Optional[str]:
+    """``robots``: 1 to :data:`MAX_ROBOTS` distinct absolute namespaces."""
+    names = list(value)
+    if not names:
+        return "must name at least one robot namespace"
+    if len(names) > MAX_ROBOTS:
+        return f"must name at most {MAX_ROBOTS} robots, got {len(names)}"
+    for name in names:
+        try:
+            ok = 0 < len(name) <= MAX_NAME_LENGTH and name.startswith("/") and name != "/"
+            ok = ok and validate_namespace(name)  # rcl's rules: raises with the reason
+        except InvalidNamespaceException as exc:
+            ok, why = False, str(exc).split("\n")[0]
+        else:
+            why = f"1 to {MAX_NAME_LENGTH} characters, not the root"
+        if not ok:
+            return (f"entry {name[:40]!r} must be an absolute namespace such as /robot_7 "
+                    f"({why})")
+    if len(set(names)) != len(names):
+        twice = sorted({n for n in names if names.count(n) > 1})
+        return f"names a namespace more than once: {twice[:5]}"
     return None
 
 

@@ -1,7 +1,8 @@
 """
 The parameters of the three nodes, each declared once (:mod:`.param_table`).
 
-The tables :data:`SIMULATOR`, :data:`CONTROLLER` and :data:`SYNTHESIS`: every parameter
+The tables :data:`SIMULATOR`, :data:`CONTROLLER`, :data:`SYNTHESIS` and :data:`FLEET_HOST`
+(the host node of a fleet process, :mod:`.fleet`): every parameter
 with its default, description, read-only flag and rules; the robot's defaults and
 ranges are :class:`model.RobotParams`'s and :data:`model.ROBOT_RANGES`. ``docs/nodes.md``
 shows them, and ``test/ros/test_params.py`` compares it with this file
@@ -21,7 +22,8 @@ from ..feedforward import FEEDFORWARD_MODES
 from ..model import ROBOT_RANGES, SATURATION_MODES, RobotParams
 from ..scenario import METHODS
 from ..step_model import MIN_TIME_CONSTANT
-from .param_table import Param, ParamTable, frame_name, node_names, path_value, with_tables
+from .param_table import (MAX_ROBOTS, Param, ParamTable, frame_name, namespaces_problem,
+                          node_names, path_value, with_tables)
 
 
 def observed_components(value) -> Optional[str]:
@@ -105,6 +107,10 @@ SIMULATOR = ParamTable("epuck_sim", _robot() + [
           True, range=(1e-3, 3600.0)),
     Param("use_stamped", False, "Subscribe geometry_msgs/TwistStamped instead of Twist on "
           "cmd_vel.", True),
+    Param("summary_file", "", "Real time: when the node stops, write the run's summary here "
+          "(JSON, atomically): each tick's stamp, true pose and wheel speeds, the commands "
+          "received, the longest gap between two, and the stops by cmd_timeout (ddmr-fleet "
+          "reads it). Empty: none.", True, check=path_value),
     Param("cmd_queue_depth", 1, "Depth (history KEEP_LAST, reliable) of the cmd_vel "
           "subscription, as the robot's driver has it (e-puck2 driver: 1; diff_drive_controller: "
           "10). In real time only the newest command counts at each tick whatever the depth; "
@@ -227,6 +233,10 @@ CONTROLLER = ParamTable("lti_controller", _robot() + [
     Param("max_position_noise", 0.05, "Position noise [m] of the odometry that the speed guard "
           "allows on top of the speed (raise it above 7 sigma for a noisy pose source).", True,
           range=(0.0, 10.0)),
+    Param("max_tracking_error", 0.0, "Divergence guard [m]: a robot farther than this from "
+          "its reference (position) is stopped, with an error in the log, until a new "
+          "reference (a ~/reference Path) arrives; a K that diverges then stops its robot "
+          "instead of driving it away. 0: off.", True, range=(0.0, 1e6)),
     Param("max_stamp_lead", 1.0, "Odometry stamped more than max_stamp_lead + control_period "
           "[s] ahead of the node's clock is ignored (zero command), so that one forged stamp "
           "cannot become the time base of the reference.", True, range=(0.0, 3600.0)),
@@ -261,7 +271,15 @@ SYNTHESIS = ParamTable("gain_synthesis", [
           range=(1e-3, 600.0)),
 ])
 
-TABLES = (SIMULATOR, CONTROLLER, SYNTHESIS)
+#: The host node of ``epuck_sim_fleet`` and ``lti_controller_fleet`` (:mod:`.fleet`).
+FLEET_HOST = ParamTable("fleet_host", [
+    Param("robots", Parameter.Type.STRING_ARRAY, "Absolute namespaces of the robots this "
+          "process hosts, one node each (e.g. ['/robot_0', '/robot_1']); each robot's "
+          "parameters come from the --params-file blocks of its node's full name.", True,
+          check=namespaces_problem, constraint=f"1 to {MAX_ROBOTS} distinct absolute namespaces"),
+])
+
+TABLES = (SIMULATOR, CONTROLLER, SYNTHESIS, FLEET_HOST)
 
 
 def readme_with_tables(text: str) -> str:

@@ -24,18 +24,25 @@ A Path is hostile until checked, and it never holds the control loop:
 * its log lines are throttled (:class:`.throttle.Throttled`): at most one a second for
   the refusals by size, ten a second for each other kind.
 
-Where rcl cannot be bound (:func:`.serialized_take.available`), rclpy's raw take on
-the executor thread is used instead, with a warning at start: then a Path far over the
-limit still holds the loop while it is copied, though it is refused as above. The same
-holds under an executor that ignores callback groups (``rclpy.experimental.
-EventsExecutor``): it takes the Paths itself and hands them to this input's callback.
+The subscription is in a callback group that no Python executor takes from
+(:class:`.serialized_take.NeverExecuted`). An executor that ignores callback groups
+(``rclpy.experimental.EventsExecutor``, which runs the robots of a fleet process) would
+take it all the same, so with ``own_node`` the subscription belongs to a node of this
+input's own instead (``<controller>_reference_input`` in the controller's namespace, on
+the topic the controller's ``~/reference`` resolves to, remaps applied), which no executor
+spins; the subscription's QoS events (an incompatible publisher) are then not reported.
+Where rcl cannot be bound (:func:`.serialized_take.available`), rclpy's raw take on the
+controller's executor thread is used instead, with a warning at start: then a Path far
+over the limit still holds the loop while it is copied, though it is refused as above.
 """
 from __future__ import annotations
 
 import threading
 from typing import Callable
 
+import rclpy
 from nav_msgs.msg import Path
+from rclpy.parameter import Parameter
 
 from . import conversions as cv
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -56,10 +63,12 @@ class ReferenceTopic:
     Subscription of ``node`` to ``~/reference`` feeding ``core`` (module docstring).
 
     ``lock`` is the controller's: held while the reference is swapped in. ``frame()``
-    gives the frame the Path must be in.
+    gives the frame the Path must be in. ``own_node``: the subscription on a node of its
+    own, for an executor that ignores callback groups (module docstring).
     """
 
-    def __init__(self, node, core, frame: Callable[[], str], lock, max_poses: int):
+    def __init__(self, node, core, frame: Callable[[], str], lock, max_poses: int,
+                 own_node: bool = False):
         self._node, self._core, self._frame, self._lock = node, core, frame, lock
         self.max_poses = int(max_poses)
         self.max_bytes = serialized_size_bound(self.max_poses, MAX_NAME_LENGTH)
@@ -69,6 +78,7 @@ class ReferenceTopic:
         self._wake = threading.Condition()
         self._closed = False
         log = node.get_logger()
+        self._input_node = None  # the node of the subscription, when not the controller
         self._warn_size, self._warn_take = Throttled(log, 1.0), Throttled(log, 1.0)
         self._warn_malformed, self._warn_refused = Throttled(log, 0.1), Throttled(log, 0.1)
         self._info_taken = Throttled(log, 0.1, "info")
@@ -80,9 +90,20 @@ class ReferenceTopic:
             self._sub = node.create_subscription(Path, "~/reference", self._on_bytes,
                                                  latched_qos(), raw=True)
             self._taker = None
-        else:
+        elif not own_node:
             self._sub = node.create_subscription(
                 Path, "~/reference", self._on_bytes, latched_qos(), raw=True,
+                callback_group=serialized_take.NeverExecuted())
+            self._taker = serialized_take.SerializedTake(self._sub, self.max_bytes)
+        else:
+            topic = node.resolve_topic_name("~/reference")  # the controller's, remapped
+            self._input_node = rclpy.create_node(
+                f"{node.get_name()}_reference_input", namespace=node.get_namespace(),
+                context=node.context, use_global_arguments=False, enable_rosout=False,
+                start_parameter_services=False,
+                parameter_overrides=[Parameter("start_type_description_service", value=False)])
+            self._sub = self._input_node.create_subscription(
+                Path, topic, self._on_bytes, latched_qos(), raw=True,
                 callback_group=serialized_take.NeverExecuted())
             self._taker = serialized_take.SerializedTake(self._sub, self.max_bytes)
         self._worker = threading.Thread(target=self._work, name="reference_input", daemon=True)
@@ -175,3 +196,5 @@ class ReferenceTopic:
         self._worker.join(timeout=5.0)
         if not self._worker.is_alive() and self._taker is not None:
             self._taker.close()
+            if self._input_node is not None:
+                self._input_node.destroy_node()

@@ -21,15 +21,24 @@ A harness that wants Ctrl-C semantics whatever it runs in passes
 No callback ends a node. An exception that escapes a callback (a bug, or a malformed
 message that rclpy itself does not survive) is logged with its traceback, the node's
 :meth:`GuardedNode.fail_safe` runs (the controller publishes a zero command), and the
-node spins on. Every node is a :class:`GuardedNode`: its parameter services check each
-request before it is used (:mod:`.parameter_service`).
+node spins on. Every node is a :class:`GuardedNode`: every callback of its subscriptions,
+timers and services (its helpers' too, such as the parameter services) is wrapped so that
+its exception is handled there, by that node (:func:`survive_fault`), and never reaches the
+executor; its parameter services check each request before it is used
+(:mod:`.parameter_service`).
+
+One process may host many nodes on one executor (:func:`run_nodes`, the fleet
+executables of :mod:`.fleet`): one robot's fault then stops that robot, not its
+neighbours. What still reaches the executor (a take that fails inside rclpy, before any
+callback) is charged to the node whose method is on its traceback
+(:func:`fault_owner`), or, naming none, to every node.
 """
 from __future__ import annotations
 
 import signal
 import sys
 import traceback
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -47,6 +56,10 @@ EXIT_BAD_PARAMETER = EXIT_BAD_INPUT  # an invalid parameter at start
 SPIN_SLICE = 0.1
 #: Minimum interval [s] between two logged tracebacks of callback faults.
 FAULT_LOG_THROTTLE = 1.0
+
+
+class StartError(ValueError):
+    """A node that cannot start for a reason its message names (exit code 2, no traceback)."""
 
 
 def default_sigint() -> None:
@@ -74,6 +87,30 @@ class GuardedNode(Node):
 
     def fail_safe(self, reason: str) -> None:
         """Put the robot in a safe state after a fault in a callback (override)."""
+
+    # every callback handles its own faults (module docstring)
+
+    def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
+        return super().create_subscription(msg_type, topic, self._guarded(callback), *args,
+                                           **kwargs)
+
+    def create_timer(self, timer_period_sec, callback, *args, **kwargs):
+        return super().create_timer(timer_period_sec, self._guarded(callback), *args,
+                                    **kwargs)
+
+    def create_service(self, srv_type, srv_name, callback, *args, **kwargs):
+        return super().create_service(srv_type, srv_name, self._guarded(callback, True),
+                                      *args, **kwargs)
+
+    def _guarded(self, callback: Callable, service: bool = False) -> Callable:
+        """Return ``callback`` whose exception :func:`survive_fault` handles for this node."""
+        def guarded(*args):
+            try:
+                return callback(*args)
+            except Exception as exc:  # noqa: BLE001 - no callback ends a node
+                survive_fault(self, exc)
+                return args[1] if service else None  # a service answers its default response
+        return guarded
 
 
 def survive_fault(node, exc: BaseException) -> None:
@@ -105,6 +142,41 @@ class _StopRequest:
         self.requested = True
 
 
+def fault_owner(exc: BaseException, nodes: Sequence) -> Optional[object]:
+    """
+    Return the node of ``nodes`` whose callback raised ``exc``, or None if none can be named.
+
+    The innermost frame of the traceback whose ``self`` is one of ``nodes`` names it: a
+    callback is a method of its node, or runs one (a fault in rclpy's own code after a
+    callback returned names no node).
+    """
+    ids = {id(node): node for node in nodes}
+    owner, tb = None, exc.__traceback__
+    while tb is not None:
+        candidate = tb.tb_frame.f_locals.get("self")
+        if id(candidate) in ids and ids[id(candidate)] is candidate:
+            owner = candidate
+        tb = tb.tb_next
+    return owner
+
+
+def spin_guarded(executor, nodes: Sequence, timeout_sec: float) -> None:
+    """
+    Spin ``executor`` once; a fault in a callback runs the fail-safe of its node only.
+
+    The node is named by :func:`fault_owner` (with one node, that one); a fault that names
+    none runs every node's fail-safe.
+    """
+    try:
+        executor.spin_once(timeout_sec=timeout_sec)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        raise
+    except Exception as exc:  # noqa: BLE001 - no callback ends a node
+        owner = fault_owner(exc, nodes) if len(nodes) > 1 else None
+        for node in ([owner] if owner is not None else nodes):
+            survive_fault(node, exc)
+
+
 def run_node(name: str, make_node: Callable, args=None,
              make_executor: Optional[Callable] = None) -> int:
     """
@@ -119,6 +191,19 @@ def run_node(name: str, make_node: Callable, args=None,
     which names the parameter, goes to stderr). A fault in a callback while the node spins
     does not end it (:func:`survive_fault`).
     """
+    return run_nodes(name, lambda: [make_node()], args, make_executor)
+
+
+def run_nodes(name: str, make_nodes: Callable, args=None,
+              make_executor: Optional[Callable] = None) -> int:
+    """
+    Run the nodes ``make_nodes()`` returns on one executor, as :func:`run_node` runs one.
+
+    ``make_nodes()`` returns a list of nodes; it may also return ``(nodes, code)``, the
+    exit code to return after a clean stop (a fleet with a robot that did not start). A
+    fault is charged to the node that raised it (:func:`fault_owner`); one that names
+    none runs every node's fail-safe.
+    """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopRequest()
     previous_term = signal.signal(signal.SIGTERM, stop)
@@ -126,28 +211,30 @@ def run_node(name: str, make_node: Callable, args=None,
     previous_int = signal.getsignal(signal.SIGINT)
     if previous_int is not signal.SIG_IGN:
         signal.signal(signal.SIGINT, stop)
-    node = executor = None
+    nodes, executor = [], None
     code = 0
     try:
         executor = (make_executor or SingleThreadedExecutor)()
-        node = make_node()
-        executor.add_node(node)
+        made = make_nodes()
+        if isinstance(made, tuple):
+            made, code = made
+        nodes = list(made)
+        for node in nodes:
+            executor.add_node(node)
         while rclpy.ok() and not stop.requested:
-            try:
-                executor.spin_once(timeout_sec=SPIN_SLICE)
-            except (KeyboardInterrupt, ExternalShutdownException):
-                raise
-            except Exception as exc:  # noqa: BLE001 - no callback ends a node
-                survive_fault(node, exc)
+            spin_guarded(executor, nodes, SPIN_SLICE)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterException as exc:
         print(f"{name}: invalid parameter: {exc}", file=sys.stderr)
         code = EXIT_BAD_PARAMETER
+    except StartError as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        code = EXIT_BAD_PARAMETER
     finally:
         if executor is not None:
             executor.shutdown()
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
         signal.signal(signal.SIGTERM, previous_term)

@@ -9,7 +9,8 @@ the pose predicted from them), ``~/driven_pose`` (geometry_msgs/PoseStamped, one
 command: what a recorder keeps; a timer repeats the latest odometry's) and
 ``~/tracking_error`` (std_msgs/Float64,
 the position error [m] to the reference in force at the odometry's stamp; not published
-while the reference has not started). A desired path of more than
+while the reference has not started). Each is sent only while it has a subscriber
+(``~/desired_path`` always). A desired path of more than
 :data:`MAX_DESIRED_POSES` samples is shown decimated (first and last sample kept), so a
 long reference costs the control loop no more than a short one.
 """
@@ -56,15 +57,19 @@ class TrackingOutput:
             keep = decimated(len(stamps))
             self._desired_pub.publish(cv.reference_path(np.asarray(stamps)[keep],
                                                         np.asarray(poses)[keep], frame))
-        self._driven.header.frame_id, self._driven.header.stamp = frame, stamp
-        driven = cv.pose_stamped(pose, stamp, frame)
-        self._pose_pub.publish(driven)
-        self._driven.poses.append(driven)
-        if len(self._driven.poses) > MAX_PATH_POSES:
-            del self._driven.poses[0]
-        # the whole path is serialised at every publish: skip it when nobody listens
-        if self._driven_pub.get_subscription_count() > 0:
-            self._driven_pub.publish(self._driven)
-        desired = None if reference is None else reference.pose(stamp_ns, first_stamp_ns)
-        if desired is not None:
-            self._error_pub.publish(Float64(data=float(np.hypot(*(pose[:2] - desired[:2])))))
+        # each message is built and sent only while someone listens: a fleet of robots
+        # nobody watches costs the control loop no message here
+        path_wanted = self._driven_pub.get_subscription_count() > 0
+        if path_wanted or self._pose_pub.get_subscription_count() > 0:
+            driven = cv.pose_stamped(pose, stamp, frame)
+            self._pose_pub.publish(driven)
+            if path_wanted:  # the path of the poses since someone subscribed, serialised
+                self._driven.header.frame_id, self._driven.header.stamp = frame, stamp
+                self._driven.poses.append(driven)
+                if len(self._driven.poses) > MAX_PATH_POSES:
+                    del self._driven.poses[0]
+                self._driven_pub.publish(self._driven)
+        if reference is not None and self._error_pub.get_subscription_count() > 0:
+            desired = reference.pose(stamp_ns, first_stamp_ns)
+            if desired is not None:
+                self._error_pub.publish(Float64(data=float(np.hypot(*(pose[:2] - desired[:2])))))

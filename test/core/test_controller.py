@@ -14,7 +14,7 @@ from ddmr_lti_controller.controller import (CONTROL_LAWS, SPEED_ANCHOR_SPAN, Con
 from ddmr_lti_controller.features import FEATURE_KINDS, Features
 from ddmr_lti_controller.feedforward import FEEDFORWARD_MODES
 from ddmr_lti_controller.odometry import ODOMETRY_FIELDS, planar_pose
-from ddmr_lti_controller.reference import ScenarioReference
+from ddmr_lti_controller.reference import ScenarioReference, TimedReference
 from ddmr_lti_controller.trajectory import Line
 from helpers import kanayama_closed_form
 
@@ -223,6 +223,31 @@ def test_kanayama_law_uses_the_reference_at_the_odometry_time(saturation):
     np.testing.assert_allclose(cmd.u, kanayama_closed_form(q, [*q_ref, v_r, w_r],
                                                            [0.5, 20.0, 4.0], ROBOT, saturation)[0],
                                rtol=0, atol=1e-12)
+
+
+def test_a_robot_farther_than_max_tracking_error_is_stopped_until_a_new_reference():
+    """The divergence guard: zero with its reason from then on, a new reference releases it."""
+    c = core(mode="kanayama", reference=ScenarioReference(LINE), max_tracking_error=0.3,
+             max_pose_jump=10.0, speed_limit=None)
+    q_ref = LINE.at(0.0)[0]
+    assert c.command(values(q_ref[0], q_ref[1] + 0.29, 0.0), 1_000_000_000).valid
+    cmd = c.command(values(q_ref[0], q_ref[1] + 0.31, 0.0), 1_000_000_000)
+    assert not cmd.valid and np.all(cmd.u == 0.0) and "0.310 m from its reference" in cmd.reason
+    assert "max_tracking_error = 0.3 m" in c.stopped
+    back = c.command(values(*q_ref), 1_000_000_000)  # on the reference again: still stopped
+    assert back.reason == c.stopped and np.all(back.u == 0.0)
+    c.set_reference(c.reference)  # the same reference delivered again: still stopped
+    assert c.stopped is not None
+    c.set_reference(ScenarioReference(LINE))  # a new reference drives it again
+    assert c.stopped is None and c.command(values(*q_ref), 1_000_000_000).valid
+    # a timed reference re-sent with the same stamps and poses is the same reference
+    stamps, poses = [0, 10**9, 2 * 10**9], [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.0, 0.0]]
+    timed = TimedReference(stamps, poses)
+    assert timed.same_as(TimedReference(stamps, poses))
+    assert not timed.same_as(TimedReference(stamps, [[0.0, 0.0, 0.0]] * 3))
+    # 0, the default, turns the guard off
+    assert core(mode="kanayama", reference=ScenarioReference(LINE)).command(
+        values(q_ref[0] + 5.0, q_ref[1], 0.0), 1_000_000_000).valid
 
 
 def test_runtime_updates_by_name():

@@ -46,8 +46,8 @@ def test_the_simulator_core_imports_no_ros():
 CORE_OF = {"constants", "controller", "features", "feedforward", "gains", "kanayama", "model",
            "odometry", "reference", "rollout", "scenario", "step_model", "trajectory",
            "validation"}
-ROS_OF = {"ros", "ros.conversions", "ros.param_table", "ros.parameter_service", "ros.params",
-          "ros.path_message", "ros.qos", "ros.run", "ros.throttle"}
+ROS_OF = {"ros", "ros.conversions", "ros.fleet", "ros.param_table", "ros.parameter_service",
+          "ros.params", "ros.path_message", "ros.qos", "ros.run", "ros.throttle"}
 NODE_MODULES = {
     "ddmr_lti_controller.ros.controller_node": CORE_OF | {"resources"} | ROS_OF | {
         "ros.controller_node", "ros.controller_setup", "ros.command_output", "ros.gains_reload",

@@ -1,6 +1,8 @@
 """The simulated plant without ROS: lockstep steps, real-time ticks, timeouts, noise."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -161,3 +163,17 @@ def test_steady_stamps_advance_with_the_steady_clock_and_reanchor_on_a_jump():
     # the clock was set 2 s ahead: the stamps follow it from here, once re-anchored
     assert stamps.stamp(10.06, t0_ns + 2_060_000_000) == t0_ns + 2_060_000_000
     assert stamps.stamp(10.08, t0_ns + 2_081_000_000) == t0_ns + 2_080_000_000
+
+
+def test_the_run_log_keeps_ticks_the_longest_command_gap_and_the_stops_after_a_command():
+    from ddmr_sim.realtime import RunLog
+    log = RunLog()
+    log.tick(0, (0.0, 0.0, 0.0), (0.0, 0.0), late=False, went_stale=True)  # before any command
+    for arrived in (10.0, 10.064, 10.3, 10.364):
+        log.command(arrived)
+    log.tick(64_000_000, (0.1, 0.2, 0.3), (1.0, -1.0), late=True, went_stale=True)
+    doc = json.loads(log.to_json(node="/r/epuck_sim"))
+    assert doc["node"] == "/r/epuck_sim" and doc["commands"] == 4
+    assert doc["max_command_gap_s"] == pytest.approx(0.236)
+    assert (doc["stale_stops"], doc["late_ticks"], doc["truncated"]) == (1, 1, False)
+    assert doc["ticks"][1] == [64_000_000, 0.1, 0.2, 0.3, 1.0, -1.0]

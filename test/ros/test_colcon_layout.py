@@ -16,9 +16,11 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent.parent
 PACKAGE = "ddmr_lti_controller"
-EXECUTABLES = ("lti_controller", "gain_synthesis", "epuck_sim")
+EXECUTABLES = ("lti_controller", "gain_synthesis", "epuck_sim", "lti_controller_fleet",
+               "epuck_sim_fleet")
 #: Command-line tools the README runs with ``ros2 run`` too.
-TOOLS = ("ddmr-synthesize", "ddmr-evaluate", "ddmr-demo", "ddmr-trigger", "ddmr-reference")
+TOOLS = ("ddmr-synthesize", "ddmr-evaluate", "ddmr-demo", "ddmr-trigger", "ddmr-reference",
+         "ddmr-record", "ddmr-plot", "ddmr-fleet", "ddmr-discovery-server")
 
 # Top-level entries of the work tree that are not part of the package sources.
 _SKIP_TOP = {".venv", ".git", ".ci", "build", "install", "log", "bench", "test",

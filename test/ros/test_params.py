@@ -96,7 +96,7 @@ def test_the_docs_tables_are_generated_from_the_tables():
             assert f"| `{p.name}` |" in text
 
 
-@pytest.mark.parametrize("table", TABLES, ids=lambda t: t.node)
+@pytest.mark.parametrize("table", (SIMULATOR, CONTROLLER, SYNTHESIS), ids=lambda t: t.node)
 def test_shipped_file_sets_only_parameters_of_its_node(table):
     with open(os.path.join(PARAMS, f"{table.node}.yaml"), encoding="utf-8") as fh:
         doc = yaml.safe_load(fh)
