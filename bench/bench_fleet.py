@@ -18,11 +18,12 @@ Each robot has its own simulator and controller node, in ``epuck_sim_fleet`` and
 Measured per run: CPU time of all the fleet's processes over the tracked part (the Path
 and 1 s after it), per robot in % of one core; the time from launching the processes until
 every robot's controller answered its odometry and every Path had its subscriber
-("discovered", which includes starting the processes); the worst gap between two
-commands any simulator received; the stops by ``cmd_timeout`` (0.5 s); late ticks (a tick
-more than two periods after the previous one); and each robot's distance from the offline
-prediction of its own loop (:func:`tools.fleet.predicted_deviation`), at the end and at
-worst.
+("discovered", which includes starting the processes); while the robots track their Paths,
+the worst time any simulator went without a new command (to a tick), the stops by
+``cmd_timeout`` (0.5 s) and the late ticks (a tick more than two periods after the
+previous one); and each robot's distance from the offline prediction of its own loop
+(:func:`tools.fleet.predicted_deviation`), at the end and at worst. The same figures over
+the whole run (connecting and shutting down included) are in the JSON (``whole_run``).
 
 Goals, for 50 robots at h = 0.064 s: real time (no late tick), 0 stops, worst command gap
 < 0.25 s, every robot within 2 cm of its prediction at the end, all discovered within 10 s.
@@ -53,6 +54,8 @@ GOALS = dict(max_gap_s=0.25, prediction_m=0.02, discovered_s=10.0)
 #: Longest wait [s] for a fleet to connect: long enough to measure a slow discovery
 #: (100 processes starting on 2 cores) rather than cut it off.
 CONNECT_TIMEOUT = 240.0
+#: Longest run [s] beyond the Path: connecting, starting and stopping the processes.
+RUN_TIMEOUT = 600.0
 
 
 def free_udp_port() -> int:
@@ -82,13 +85,21 @@ def one_run(period: float, n: int, per: int, discovery: str, seconds: float) -> 
         argv += ["--discovery-server", str(free_udp_port())]
     wall = time.monotonic()
     try:
-        subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                       timeout=CONNECT_TIMEOUT + seconds + 600, check=False)
-        with open(report_file, encoding="utf-8") as fh:
-            report = json.load(fh)
+        tool = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            tool.wait(RUN_TIMEOUT + seconds)
+        except subprocess.TimeoutExpired:  # the tool stops its processes on SIGTERM
+            tool.terminate()
+            tool.wait()
+        try:
+            with open(report_file, encoding="utf-8") as fh:
+                report = json.load(fh)
+        except OSError:
+            report = dict(robots=[], processes=[], connected_s=None, problems=[
+                f"the run did not end within {RUN_TIMEOUT + seconds:g} s (stopped)"])
     finally:
         shutil.rmtree(run_dir, ignore_errors=True)
-    rows = report["robots"]
+    rows = report["robots"] or [{} for _ in range(n)]
     window = fleet.start_in + seconds + ft.RUN_PAST_END  # what the CPU times cover
     cpu = [p["cpu_s"] for p in report["processes"]]
     total_cpu = sum(c for c in cpu if c is not None)
@@ -102,9 +113,12 @@ def one_run(period: float, n: int, per: int, discovery: str, seconds: float) -> 
                cpu_percent_of_one_core_per_robot=100.0 * total_cpu / window / n,
                cpu_percent_of_machine=100.0 * total_cpu / window / os.cpu_count(),
                discovered_s=report.get("connected_s"),
-               max_command_gap_s=worst("max_command_gap_s"),
-               stale_stops=sum(r.get("stale_stops", 0) for r in rows),
-               late_ticks=sum(r.get("late_ticks", 0) for r in rows),
+               max_command_gap_s=worst("on_path_max_gap_s"),
+               stale_stops=sum(r.get("on_path_stops", 0) for r in rows),
+               late_ticks=sum(r.get("on_path_late_ticks", 0) for r in rows),
+               whole_run=dict(max_command_gap_s=worst("max_command_gap_s"),
+                              stale_stops=sum(r.get("stale_stops", 0) for r in rows),
+                              late_ticks=sum(r.get("late_ticks", 0) for r in rows)),
                prediction_final_max_m=worst("prediction_final_m"),
                prediction_max_m=worst("prediction_max_m"),
                final_error_max_m=worst("final_error_m"),
@@ -132,6 +146,11 @@ def plan(periods, counts, layouts, discoveries) -> list:
                 for d in discoveries:
                     runs.append((period, n, g, d))
     return runs
+
+
+def _key(r: dict) -> tuple:
+    """Return the ``(period, N, G, discovery)`` of a result row (as :func:`plan` has them)."""
+    return (r["period_s"], r["robots"], r["robots_per_process"], r["discovery"])
 
 
 def _fmt(v, fmt):
@@ -177,11 +196,20 @@ def main(argv=None):
     ap.add_argument("--discovery", nargs="+", default=["simple", "server"],
                     choices=["simple", "server"])
     ap.add_argument("--seconds", type=float, default=SECONDS)
+    ap.add_argument("--append", action="store_true",
+                    help="keep the runs of bench/results/fleet.json that this one does not redo")
     args = ap.parse_args(argv)
+    runs = plan(args.periods, args.robots, args.layouts, args.discovery)
     results = dict(machine=_common.machine(), seconds=args.seconds, runs=[])
-    for period, n, g, d in plan(args.periods, args.robots, args.layouts, args.discovery):
+    kept = []
+    if args.append and os.path.exists(os.path.join(_common.RESULTS, "fleet.json")):
+        with open(os.path.join(_common.RESULTS, "fleet.json"), encoding="utf-8") as fh:
+            kept = [r for r in json.load(fh)["runs"] if _key(r) not in set(runs)]
+    done = []
+    for period, n, g, d in runs:
         r = one_run(period, n, g, d, args.seconds)
-        results["runs"].append(r)
+        done.append(r)
+        results["runs"] = kept + done
         per_robot = r["cpu_percent_of_one_core_per_robot"]
         print(f"h={period:g} N={n} G={g} {d}: CPU/robot {per_robot:.1f} % core, discovered "
               f"{_fmt(r['discovered_s'], '.1f')} s, gap "

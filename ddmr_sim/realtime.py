@@ -177,9 +177,12 @@ class RunLog:
     speeds that acted. At most :data:`MAX_TICKS` ticks are kept (then ``truncated``).
     """
 
-    #: Most ticks kept: 3.6 h at 15.625 Hz, 1.1 h at 50 Hz (48 bytes each, 9.6 MB).
+    #: Most ticks kept: 3.6 h at 15.625 Hz, 1.1 h at 50 Hz (72 bytes each, 14.4 MB).
     MAX_TICKS = 200_000
-    COLUMNS = ("stamp_ns", "x", "y", "theta", "u_R", "u_L")
+    #: Per tick: its stamp, the true pose, the wheel speeds that acted, whether a command
+    #: arrived since the previous tick, whether the tick was late, whether it stopped the
+    #: robot by cmd_timeout (1.0 or 0.0).
+    COLUMNS = ("stamp_ns", "x", "y", "theta", "u_R", "u_L", "fresh", "late", "stopped")
 
     def __init__(self):
         self._lock = threading.Lock()
@@ -192,6 +195,7 @@ class RunLog:
         self.max_command_gap = 0.0  # [s] longest time between two commands received
         self.stale_stops = 0     # times cmd_timeout stopped the robot after a first command
         self.late_ticks = 0
+        self._counted = 0        # commands counted at the previous tick
 
     def command(self, arrived: float) -> None:
         """Count a command received at ``arrived`` (``time.monotonic()`` [s])."""
@@ -204,15 +208,18 @@ class RunLog:
             self.commands += 1
 
     def tick(self, stamp_ns: int, pose, u, late: bool, went_stale: bool) -> None:
-        """Keep one tick: its stamp [ns], the true pose and the wheel speeds [rad/s]."""
+        """Keep one tick: its stamp [ns], the true pose, the wheel speeds [rad/s], events."""
+        with self._lock:
+            fresh, self._counted = self.commands != self._counted, self.commands
+        stopped = went_stale and self.first_command is not None
         if len(self.rows) < self.MAX_TICKS * len(self.COLUMNS):  # a stamp is exact in a double
             self.rows.extend((float(stamp_ns), float(pose[0]), float(pose[1]), float(pose[2]),
-                              float(u[0]), float(u[1])))  # to 2**53 ns: 104 days
+                              float(u[0]), float(u[1]), float(fresh), float(late),
+                              float(stopped)))  # to 2**53 ns: 104 days
         else:
             self.truncated = True
         self.late_ticks += int(late)
-        if went_stale and self.first_command is not None:
-            self.stale_stops += 1
+        self.stale_stops += int(stopped)
 
     def to_json(self, **about) -> str:
         """Return the summary as JSON, with the ``about`` entries first."""

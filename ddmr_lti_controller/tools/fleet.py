@@ -35,10 +35,12 @@ simulators (``--no-simulator`` runs the controllers only). Once every robot's co
 answers its odometry, each robot gets its own Path on ``<ns>/lti_controller/reference``,
 stamped from ``start_in`` seconds on. The run ends after the Paths' last stamp plus 1 s,
 or at Ctrl-C (not an error): the simulators stop first, then the controllers, and each
-simulator's summary (``summary_file``) gives per robot: the commands received, the
-longest gap between two, the stops by ``cmd_timeout``, the position error at the end, and
-the distance from the offline prediction of that robot's loop (the one model, from the
-pose and time the Path found it: :func:`predicted_deviation`).
+simulator's summary (``summary_file``) gives per robot: the commands received, and while it
+tracked its Path the longest time without a new command (to a tick), the stops by
+``cmd_timeout`` and the late ticks; the position error at the end, and the distance from
+the offline prediction of that robot's loop (the one model, from the pose and time the
+Path found it: :func:`predicted_deviation`). The report (``--report``) has the same over
+the whole run too (connecting and shutting down included).
 
 Every process logs into the run folder (``--run-dir``, default a new temporary folder,
 kept). ``--dry-run`` writes the parameter files there and prints the commands that start
@@ -420,11 +422,16 @@ def robot_report(fleet: Fleet, robot: Robot, summary, start_ns, end_ns) -> dict:
     row = {"namespace": robot.namespace}
     if summary is None:
         return dict(row, error="no summary (its simulator did not stop cleanly)")
-    ticks = np.array(summary["ticks"], dtype=float).reshape(-1, 6)
+    ticks = np.array(summary["ticks"], dtype=float).reshape(-1, len(summary["columns"]))
     row.update(commands=summary["commands"], max_command_gap_s=summary["max_command_gap_s"],
                stale_stops=summary["stale_stops"], late_ticks=summary["late_ticks"])
     if start_ns is None or ticks.shape[0] == 0:
         return row
+    # while the robot tracks its Path (not while the fleet connects or shuts down)
+    on = ticks[(ticks[:, 0] >= start_ns) & (ticks[:, 0] <= end_ns)]
+    fresh = np.concatenate(([start_ns], on[on[:, 6] > 0.0, 0], [end_ns]))
+    row.update(on_path_max_gap_s=float(np.max(np.diff(fresh))) / NS_PER_S,
+               on_path_stops=int(on[:, 8].sum()), on_path_late_ticks=int(on[:, 7].sum()))
     within = ticks[ticks[:, 0] <= end_ns]
     if within.shape[0]:
         last = within[-1]
@@ -438,7 +445,7 @@ def robot_report(fleet: Fleet, robot: Robot, summary, start_ns, end_ns) -> dict:
 
 
 def format_report(rows: list) -> str:
-    """Return the per-robot table of the report (text)."""
+    """Return the per-robot table of the report (text; gaps, stops, late: on the Path)."""
     def f(v, fmt):
         return "-" if v is None else format(v, fmt)
     lines = [f"{'robot':<16} {'commands':>8} {'max gap [s]':>11} {'stops':>5} "
@@ -448,8 +455,10 @@ def format_report(rows: list) -> str:
             lines.append(f"{r['namespace']:<16} {r['error']}")
             continue
         lines.append(f"{r['namespace']:<16} {r.get('commands', 0):>8} "
-                     f"{f(r.get('max_command_gap_s'), '.3f'):>11} {r.get('stale_stops', 0):>5} "
-                     f"{r.get('late_ticks', 0):>5} {f(r.get('final_error_m'), '.4f'):>13} "
+                     f"{f(r.get('on_path_max_gap_s'), '.3f'):>11} "
+                     f"{f(r.get('on_path_stops'), 'd'):>5} "
+                     f"{f(r.get('on_path_late_ticks'), 'd'):>5} "
+                     f"{f(r.get('final_error_m'), '.4f'):>13} "
                      f"{f(r.get('prediction_final_m'), '.4f'):>13} / "
                      f"{f(r.get('prediction_max_m'), '.4f'):<11}")
     return "\n".join(lines)
@@ -570,22 +579,19 @@ def run(fleet: Fleet, robots: list, per_process: int, run_dir: str,
         cpu_at_end = {name: process_cpu_seconds(p.pid) for name, p, _ in procs}
         report["stopped_early"] = stop.requested  # Ctrl-C or SIGTERM: not a problem
     finally:
-        for name, p, out in procs:  # simulators first: no robot sees its controller go
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(STOP_TIMEOUT)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
-                    problems.append(f"{name} did not stop within {STOP_TIMEOUT:g} s: killed")
-            out.close()
+        # this participant first, while the others live: destroyed after them, its reliable
+        # graph writer can wait for acknowledgements of readers that are gone (Fast DDS
+        # 2.14 held the destruction of this node for minutes after 100 processes ended)
         if executor is not None:
             executor.shutdown()
         if node is not None:
             node.destroy_node()
         if initialised:
             rclpy.try_shutdown()
+        # all simulators at once, then all controllers: no robot sees its controller go
+        for group in ([x for x in procs if x[0].startswith(SIM_EXE)],
+                      [x for x in procs if not x[0].startswith(SIM_EXE)]):
+            problems.extend(_stop_all(group))
         if server is not None:
             server.terminate()
             try:
@@ -616,6 +622,23 @@ def run(fleet: Fleet, robots: list, per_process: int, run_dir: str,
         report["robots"].append(robot_report(fleet, r, summary, start_ns, end_ns) if
                                 simulators else {"namespace": r.namespace})
     return report
+
+
+def _stop_all(group) -> list:
+    """SIGTERM every process of ``group`` at once, wait for them (bounded), kill the rest."""
+    for _, p, _ in group:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    deadline, problems = time.monotonic() + STOP_TIMEOUT, []
+    for name, p, out in group:
+        try:
+            p.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+            problems.append(f"{name} did not stop within {STOP_TIMEOUT:g} s: killed")
+        out.close()
+    return problems
 
 
 def _alive(procs) -> bool:

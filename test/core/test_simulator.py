@@ -176,4 +176,7 @@ def test_the_run_log_keeps_ticks_the_longest_command_gap_and_the_stops_after_a_c
     assert doc["node"] == "/r/epuck_sim" and doc["commands"] == 4
     assert doc["max_command_gap_s"] == pytest.approx(0.236)
     assert (doc["stale_stops"], doc["late_ticks"], doc["truncated"]) == (1, 1, False)
-    assert doc["ticks"][1] == [64_000_000, 0.1, 0.2, 0.3, 1.0, -1.0]
+    assert doc["ticks"][0] == [0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # no stop yet
+    assert doc["ticks"][1] == [64_000_000, 0.1, 0.2, 0.3, 1.0, -1.0, 1.0, 1.0, 1.0]
+    log.tick(128_000_000, (0.1, 0.2, 0.3), (0.0, 0.0), late=False, went_stale=False)
+    assert json.loads(log.to_json())["ticks"][2][6:] == [0.0, 0.0, 0.0]  # no new command
