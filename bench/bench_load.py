@@ -39,6 +39,7 @@ from bench import _common  # noqa: F401  (environment first)
 import numpy as np
 
 from ddmr_lti_controller.ros.run import default_sigint
+from ddmr_lti_controller.tools.fleet import process_cpu_seconds as process_cpu_s
 
 #: gain of the load run: any moderate 2x3 K (the law's cost does not depend on it)
 LOAD_K = [-1.0, 0.5, -0.3, -0.8, 0.4, 0.6]
@@ -82,16 +83,6 @@ def controller_command(namespace: str) -> list:
             "-r", f"__ns:={namespace}", "-p", "trigger:=odom", "-p", "use_stamped:=true",
             "-p", f"gain_matrix:={gains}", "-p", f"odom_queue_depth:={QUEUE_DEPTH}",
             "--log-level", "warn"]
-
-
-def process_cpu_s(pid: int):
-    """User + system CPU time [s] of a running process (Linux /proc), None if unknown."""
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
-            fields = fh.read().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    except (OSError, ValueError, IndexError):
-        return None
 
 
 def stop_process(proc: subprocess.Popen, timeout: float = WAIT) -> None:

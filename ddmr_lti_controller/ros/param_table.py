@@ -72,42 +72,47 @@ def path_value(value) -> Optional[str]:
 MAX_CONTROLLER_NODES = 64
 
 
-def node_names(value) -> Optional[str]:
-    """Return a non-empty list of node names."""
+def _list_problem(value, most: int, what: str, entry: Callable) -> Optional[str]:
+    """Why a list of 1 to ``most`` ``what`` fails, naming the first bad entry, or None."""
     names = list(value)
     if not names:
-        return "must name at least one node"
-    if len(names) > MAX_CONTROLLER_NODES:
-        return f"must name at most {MAX_CONTROLLER_NODES} nodes, got {len(names)}"
+        return f"must name at least one {what}"
+    if len(names) > most:
+        return f"must name at most {most} {what}s, got {len(names)}"
     for name in names:
-        reason = node_name(name)
+        reason = entry(name)
         if reason is not None:
-            return f"entry {name!r} {reason}"
+            return f"entry {name[:40]!r} {reason}"
     return None
+
+
+def node_names(value) -> Optional[str]:
+    """Return a non-empty list of node names."""
+    return _list_problem(value, MAX_CONTROLLER_NODES, "node", node_name)
 
 
 #: Most robots one fleet process hosts.
 MAX_ROBOTS = 256
 
 
+def absolute_namespace(name: str) -> Optional[str]:
+    """Why ``name`` is no absolute namespace of rcl's rules (``/robot_7``), or None."""
+    try:
+        ok = 0 < len(name) <= MAX_NAME_LENGTH and name.startswith("/") and name != "/"
+        ok = ok and validate_namespace(name)  # rcl's rules: raises with the reason
+    except InvalidNamespaceException as exc:
+        ok, why = False, str(exc).split("\n")[0]
+    else:
+        why = f"1 to {MAX_NAME_LENGTH} characters, not the root"
+    return None if ok else f"must be an absolute namespace such as /robot_7 ({why})"
+
+
 def namespaces_problem(value) -> Optional[str]:
     """``robots``: 1 to :data:`MAX_ROBOTS` distinct absolute namespaces."""
+    reason = _list_problem(value, MAX_ROBOTS, "robot namespace", absolute_namespace)
+    if reason is not None:
+        return reason
     names = list(value)
-    if not names:
-        return "must name at least one robot namespace"
-    if len(names) > MAX_ROBOTS:
-        return f"must name at most {MAX_ROBOTS} robots, got {len(names)}"
-    for name in names:
-        try:
-            ok = 0 < len(name) <= MAX_NAME_LENGTH and name.startswith("/") and name != "/"
-            ok = ok and validate_namespace(name)  # rcl's rules: raises with the reason
-        except InvalidNamespaceException as exc:
-            ok, why = False, str(exc).split("\n")[0]
-        else:
-            why = f"1 to {MAX_NAME_LENGTH} characters, not the root"
-        if not ok:
-            return (f"entry {name[:40]!r} must be an absolute namespace such as /robot_7 "
-                    f"({why})")
     if len(set(names)) != len(names):
         twice = sorted({n for n in names if names.count(n) > 1})
         return f"names a namespace more than once: {twice[:5]}"
