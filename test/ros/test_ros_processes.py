@@ -42,9 +42,14 @@ from ros_helpers import (K_A, SHIPPED_GAINS, START_WAIT, alive, exe,  # noqa: E4
 SYNTH_WAIT = 180.0  # bound [s] of one synthesis of the paper scenario on a loaded machine
 
 
-def shipped_parameter_files() -> list:
+FLEET_DIR = os.path.join(REPO, "config", "fleet")
+
+
+def shipped_parameter_files(fleet: bool = False) -> list:
+    """Return the shipped parameter files: of one node each, or (``fleet``) of the fleets."""
     files = sorted(glob.glob(os.path.join(REPO, "config", "**", "*.yaml"), recursive=True))
-    return [f for f in files if "ros__parameters" in open(f, encoding="utf-8").read()]
+    return [f for f in files if "ros__parameters" in open(f, encoding="utf-8").read()
+            and f.startswith(FLEET_DIR + os.sep) == fleet]
 
 
 def sections(path: str) -> list:
@@ -81,6 +86,28 @@ def test_shipped_parameter_files_are_read_by_rcl_as_by_pyyaml(path):
             node = "lti_controller"
         for ns in ("/", "/robot_3", "/fleet/robot_7"):
             assert_rcl_reads_as_pyyaml(path, node, ns)
+
+
+@pytest.mark.parametrize("path", shipped_parameter_files(fleet=True), ids=os.path.basename)
+def test_shipped_fleet_files_name_their_host_and_robots_and_rcl_reads_them(path):
+    """A fleet file: the host's robots, then blocks for all (``/**/node``) or one robot."""
+    with open(path, encoding="utf-8") as fh:
+        doc = yaml.safe_load(fh)
+    hosts = [k for k in doc if k in ("/epuck_sim_fleet", "/lti_controller_fleet")]
+    assert len(hosts) == 1, f"{path}: one host block, got {list(doc)}"
+    robots = doc[hosts[0]]["ros__parameters"]["robots"]
+    node = hosts[0][1:].replace("_fleet", "")
+    for key in doc:
+        assert key in hosts or key == f"/**/{node}" or (
+            key.endswith(f"/{node}") and key.rsplit("/", 1)[0] in robots), (path, key)
+    from_rcl = rcl_parameters(path, hosts[0][1:], namespace="/")
+    assert plain(from_rcl["robots"]) == robots
+    own = f"{robots[-1]}/{node}"
+    if own in doc:
+        ns = robots[-1]
+        values = {k: plain(v) for k, v in rcl_parameters(path, node, ns).items()}
+        for name, value in doc[own]["ros__parameters"].items():
+            assert values[name] == value, (path, name)
 
 
 def test_gains_file_of_the_cli_is_read_by_rcl_as_by_pyyaml(tmp_path):
