@@ -36,6 +36,7 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -56,6 +57,10 @@ GOALS = dict(max_gap_s=0.25, prediction_m=0.02, discovered_s=10.0)
 CONNECT_TIMEOUT = 240.0
 #: Longest run [s] beyond the Path: connecting, starting and stopping the processes.
 RUN_TIMEOUT = 600.0
+#: Wait [s] for an overdue run to stop its processes and write its report after SIGTERM.
+STOP_GRACE = 120.0
+#: Problems shown per run in fleet.md (a run of 100 processes can report one per process).
+SHOWN_PROBLEMS = 6
 
 
 def free_udp_port() -> int:
@@ -84,19 +89,21 @@ def one_run(period: float, n: int, per: int, discovery: str, seconds: float) -> 
     if discovery == "server":
         argv += ["--discovery-server", str(free_udp_port())]
     wall = time.monotonic()
+    tool_log = os.path.join(run_dir, "ddmr-fleet.log")
+    overdue = []
     try:
-        tool = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        try:
-            tool.wait(RUN_TIMEOUT + seconds)
-        except subprocess.TimeoutExpired:  # the tool stops its processes on SIGTERM
-            tool.terminate()
-            tool.wait()
+        with open(tool_log, "wb") as out:
+            tool = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT)
+            try:
+                tool.wait(RUN_TIMEOUT + seconds)
+            except subprocess.TimeoutExpired:
+                overdue = stop_overdue(tool, tool_log)
         try:
             with open(report_file, encoding="utf-8") as fh:
                 report = json.load(fh)
         except OSError:
-            report = dict(robots=[], processes=[], connected_s=None, problems=[
-                f"the run did not end within {RUN_TIMEOUT + seconds:g} s (stopped)"])
+            report = dict(robots=[], processes=[], connected_s=None, problems=[])
+        report["problems"] = overdue + report["problems"]
     finally:
         shutil.rmtree(run_dir, ignore_errors=True)
     rows = report["robots"] or [{} for _ in range(n)]
@@ -113,6 +120,7 @@ def one_run(period: float, n: int, per: int, discovery: str, seconds: float) -> 
                cpu_percent_of_one_core_per_robot=100.0 * total_cpu / window / n,
                cpu_percent_of_machine=100.0 * total_cpu / window / os.cpu_count(),
                discovered_s=report.get("connected_s"),
+               discovered_robots=report.get("connected_robots"),
                max_command_gap_s=worst("on_path_max_gap_s"),
                stale_stops=sum(r.get("on_path_stops", 0) for r in rows),
                late_ticks=sum(r.get("on_path_late_ticks", 0) for r in rows),
@@ -125,6 +133,30 @@ def one_run(period: float, n: int, per: int, discovery: str, seconds: float) -> 
                problems=report["problems"], wall_s=time.monotonic() - wall)
     out["goals_met"] = goals_met(out)
     return out
+
+
+def stop_overdue(tool, tool_log: str) -> list:
+    """
+    Stop a ``ddmr-fleet`` run that did not end in time; return what it was waiting for.
+
+    SIGUSR1 first (the tool prints its threads' stacks), then SIGTERM (it stops its
+    processes and writes its report), then, after :data:`STOP_GRACE` s, SIGKILL.
+    """
+    tool.send_signal(signal.SIGUSR1)
+    time.sleep(2.0)
+    with open(tool_log, "rb") as fh:
+        text = fh.read().decode("utf-8", "replace")
+    stack = [line.strip() for line in text.splitlines() if line.strip().startswith("File ")]
+    tool.terminate()
+    try:
+        tool.wait(STOP_GRACE)
+        how = "stopped by SIGTERM"
+    except subprocess.TimeoutExpired:
+        tool.kill()
+        tool.wait()
+        how = f"killed {STOP_GRACE:g} s after SIGTERM"
+    where = f"; it waited in: {' < '.join(stack[:4])}" if stack else ""
+    return [f"the run did not end within {RUN_TIMEOUT:g} s after its Path ({how}){where}"]
 
 
 def goals_met(r: dict) -> bool:
@@ -153,6 +185,20 @@ def _key(r: dict) -> tuple:
     return (r["period_s"], r["robots"], r["robots_per_process"], r["discovery"])
 
 
+def discovered(r: dict) -> str:
+    """Return the discovery time, or how many robots connected when not all did."""
+    if r["discovered_s"] is not None:
+        return format(r["discovered_s"], ".1f")
+    if r.get("discovered_robots") is not None:
+        return f"{r['discovered_robots']} of {r['robots']} in {CONNECT_TIMEOUT:g} s"
+    return "-"
+
+
+def _order(r: dict) -> tuple:
+    """Sort key of a result row: as :func:`plan` runs the whole grid."""
+    return (r["period_s"], -r["robots"], r["robots_per_process"], r["discovery"] != "simple")
+
+
 def _fmt(v, fmt):
     return "-" if v is None else format(v, fmt)
 
@@ -176,14 +222,19 @@ def markdown(results: dict) -> str:
             f"| {r['period_s']:g} | {r['robots']} | {r['robots_per_process']} | "
             f"{r['processes']} | {r['discovery']} | "
             f"{r['cpu_percent_of_one_core_per_robot']:.1f} | {r['cpu_percent_of_machine']:.0f} | "
-            f"{_fmt(r['discovered_s'], '.1f')} | {_fmt(r['max_command_gap_s'], '.3f')} | "
+            f"{discovered(r)} | {_fmt(r['max_command_gap_s'], '.3f')} | "
             f"{r['stale_stops']} | {r['late_ticks']} | {pred} | "
             f"{'met' if r['goals_met'] else 'missed'} |")
-    problems = [(r, p) for r in results["runs"] for p in r["problems"]]
+    problems = [r for r in results["runs"] if r["problems"]]
     if problems:
-        rows += ["", "Problems the runs reported:", ""]
-        rows += [f"- h {r['period_s']:g}, {r['robots']} robots, {r['robots_per_process']} per "
-                 f"process, {r['discovery']}: {p}" for r, p in problems]
+        rows += ["", f"Problems the runs reported (at most {SHOWN_PROBLEMS} per run here, all "
+                 "in fleet.json):", ""]
+    for r in problems:
+        where = (f"- h {r['period_s']:g}, {r['robots']} robots, {r['robots_per_process']} per "
+                 f"process, {r['discovery']}: ")
+        rows += [where + p for p in r["problems"][:SHOWN_PROBLEMS]]
+        if len(r["problems"]) > SHOWN_PROBLEMS:
+            rows.append(where + f"and {len(r['problems']) - SHOWN_PROBLEMS} more")
     return "\n".join(rows) + "\n"
 
 
@@ -209,7 +260,7 @@ def main(argv=None):
     for period, n, g, d in runs:
         r = one_run(period, n, g, d, args.seconds)
         done.append(r)
-        results["runs"] = kept + done
+        results["runs"] = sorted(kept + done, key=_order)
         per_robot = r["cpu_percent_of_one_core_per_robot"]
         print(f"h={period:g} N={n} G={g} {d}: CPU/robot {per_robot:.1f} % core, discovered "
               f"{_fmt(r['discovered_s'], '.1f')} s, gap "

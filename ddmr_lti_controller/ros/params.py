@@ -236,7 +236,9 @@ CONTROLLER = ParamTable("lti_controller", _robot() + [
     Param("max_tracking_error", 0.0, "Divergence guard [m]: a robot farther than this from "
           "its reference (position) is stopped, with an error in the log, until a new "
           "reference (a ~/reference Path) arrives; a K that diverges then stops its robot "
-          "instead of driving it away. 0: off.", True, range=(0.0, 1e6)),
+          "instead of driving it away. A controller that follows its scenario only "
+          "(reference_topic false) stays stopped until it restarts. 0: off.", True,
+          range=(0.0, 1e6)),
     Param("max_stamp_lead", 1.0, "Odometry stamped more than max_stamp_lead + control_period "
           "[s] ahead of the node's clock is ignored (zero command), so that one forged stamp "
           "cannot become the time base of the reference.", True, range=(0.0, 3600.0)),

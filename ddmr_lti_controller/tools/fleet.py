@@ -46,11 +46,15 @@ Every process logs into the run folder (``--run-dir``, default a new temporary f
 kept). ``--dry-run`` writes the parameter files there and prints the commands that start
 the fleet (to run them by hand, or beside real robots). Exit code 0; 1 when a process
 ended early or not with 0, or a robot never connected; 2 for a fleet file that is
-invalid (the message names the robot and the field).
+invalid (the message names the robot and the field). ``kill -USR1`` on the tool's
+process prints where each of its threads is (to see what a run that does not end waits
+for).
 """
 from __future__ import annotations
 
 import argparse
+import faulthandler
+import functools
 import json
 import math
 import os
@@ -259,14 +263,40 @@ def load_fleet(path: str) -> Fleet:
 # --------------------------------------------------------------------------- parameters
 
 def profile_parameters(fleet: Fleet, node: str) -> dict:
-    """Return the ``/**/<node>`` parameters of the profile's file of ``node``."""
+    """Return the ``/**/<node>`` parameters of the profile's file of ``node`` (a copy)."""
     path = fleet.file(f"{node}.yaml")
+    return dict(_node_block(path, _version(path), node))
+
+
+def _version(path: str) -> tuple:
+    """Return what tells two contents of ``path`` apart for the caches below."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return (None, None)  # the reader names the missing file
+    return (st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=16)
+def _node_block(path: str, version: tuple, node: str) -> dict:
+    """Read the ``/**/<node>`` parameters of ``path`` once (50 robots share one file)."""
     with open(path, encoding="utf-8") as fh:
         doc = yaml.safe_load(fh)
     try:
         return dict(doc[f"/**/{node}"]["ros__parameters"])
     except (KeyError, TypeError):
         raise FleetError(f"{path}: no '/**/{node}: ros__parameters:' block") from None
+
+
+def _gains(path: str):
+    """Load the gains file ``path`` once while it is unchanged (robots share the profile's)."""
+    return _load_gains(path, _version(path))
+
+
+@functools.lru_cache(maxsize=16)
+def _load_gains(path: str, version: tuple):
+    from ..gains import load_gains
+    return load_gains(path)
 
 
 def simulator_settings(fleet: Fleet, robot: Robot) -> dict:
@@ -374,7 +404,6 @@ def predicted_deviation(fleet: Fleet, robot: Robot, ticks: np.ndarray, start_ns:
     ``gains_file`` is used when its ``controller`` entry sets one. None when no law ran on
     the Path.
     """
-    from ..gains import load_gains
     from ..rollout import Problem, simulate
     from ..trajectory import Samples
     from ddmr_sim.simulator import Simulator
@@ -406,7 +435,7 @@ def predicted_deviation(fleet: Fleet, robot: Robot, ticks: np.ndarray, start_ns:
         trajectory=shifted, duration=n * h, initial_pose=np.array(pose0)))
     from ..resources import resolve_path
     own = robot.controller.get("gains_file")
-    gains = load_gains(resolve_path(own) if own else fleet.file("gains.yaml"))
+    gains = _gains(resolve_path(own) if own else fleet.file("gains.yaml"))
     X = simulate(pb, gains.K, plant=sim.offline_plant(n)).states[0]
     later = ticks[ticks[:, 0] >= law_ns]
     rel = (later[:, 0] - law_ns) / NS_PER_S
@@ -487,8 +516,9 @@ def run(fleet: Fleet, robots: list, per_process: int, run_dir: str,
 
     The report has ``robots`` (:func:`robot_report` each), ``processes`` (name, exit code,
     CPU seconds over the tracked part), ``connected_s`` (launch to every robot's first
-    command at the tool), ``tracked_s``, ``stopped_early`` (by Ctrl-C or SIGTERM) and
-    ``problems`` (a robot that never connected, a process that ended early or not with 0).
+    command at the tool), ``connected_robots`` (how many did), ``tracked_s``,
+    ``stopped_early`` (by Ctrl-C or SIGTERM) and ``problems`` (a robot that never
+    connected, a process that ended early or not with 0).
     """
     import rclpy
     from geometry_msgs.msg import Twist, TwistStamped
@@ -555,6 +585,7 @@ def run(fleet: Fleet, robots: list, per_process: int, run_dir: str,
             problems.append(f"never connected within {connect_timeout:g} s: "
                             f"{', '.join(missing[:10])}"
                             + (f" and {len(missing) - 10} more" if len(missing) > 10 else ""))
+        report["connected_robots"] = len(seen)
         if len(seen) == len(robots):
             report["connected_s"] = max(seen.values()) - launched
         if not stop.requested and _alive(procs):
@@ -671,6 +702,8 @@ def main(argv=None) -> int:
                     help=f"longest wait [s] for every robot to connect (default "
                          f"{CONNECT_TIMEOUT:g})")
     args = ap.parse_args(argv)
+    if hasattr(signal, "SIGUSR1"):  # `kill -USR1 <pid>` prints where the tool waits
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         fleet = load_fleet(args.fleet)
         robots = fleet.robots[:args.robots] if args.robots is not None else fleet.robots

@@ -175,9 +175,15 @@ def test_a_fault_of_one_robot_stops_that_robot_and_leaves_the_others(tmp_path, m
         # /b far off its reference (a K that diverged): stopped and held; /a is not
         off = (0.35, -0.45, 0.2)  # 0.4 m from the start of the circle, > 0.3 m
         b._core.max_pose_jump, b._core.speed_limit = 1.0, None  # the guards of a jump off
+        errors, logger = [], b.get_logger()
+        log_error = logger.error
+        logger.error = lambda msg, **kw: errors.append(msg) or log_error(msg, **kw)
         assert probe.exchange(nodes, "/b", off) == (0.0, 0.0)
         assert "max_tracking_error" in b.core.stopped
         assert probe.exchange(nodes, "/b", start) == (0.0, 0.0)  # held until a new reference
+        assert probe.exchange(nodes, "/b", off) == (0.0, 0.0)
+        stops = [m for m in errors if "max_tracking_error" in m]
+        assert len(stops) == 1 and stops[0].startswith(b.core.stopped)  # said once, as error
         del a._core.law  # the instance attribute: the class's law again
         assert np.hypot(*probe.exchange(nodes, "/a", start)) > 0.0
     finally:
