@@ -33,7 +33,7 @@ reference (:mod:`ddmr_lti_controller.stability`).
 Writes bench/results/robust.json and robust.md. ``python -m bench.bench_robust
 [--periods 0.4 0.064] [--cases line circle ...]``: a run of some cases replaces those in
 robust.json and keeps the others (``--fresh``: none kept); ``--only "LTV tuned" ...`` reruns
-just those peers' rows.
+just those rows.
 """
 import argparse
 import dataclasses
@@ -75,7 +75,7 @@ CLASSES = {
 }
 CONTROLLERS = ("default K", "default K, compensated", "nominal K", "Kanayama tuned",
                "LTV default", "LTV default, scale", "LTV tuned")
-#: The rows that need no synthesis (``--only`` reruns some of them alone).
+#: The rows that need no synthesis.
 PEERS = ("Kanayama tuned", "LTV default", "LTV default, scale", "LTV tuned")
 #: The peers the default K must beat in every class: no divergence and a lower mean J.
 PEER = ("LTV default", "LTV default, scale")
@@ -134,8 +134,8 @@ def run_case(case, h, only=None, previous=None):
     """
     Judge every controller of :data:`CONTROLLERS` on one case at period ``h``.
 
-    ``only`` (names of :data:`PEERS`) reruns just those rows and takes the others from
-    ``previous`` (the case's rows of an earlier run): the peers need no synthesis.
+    ``only`` (names of :data:`CONTROLLERS`) reruns just those rows and takes the others
+    from ``previous`` (the case's rows of an earlier run on the same held-out robots).
     """
     nominal_sc = scenario_of(case, h, ensemble=False)
     pb = Problem.from_scenario(nominal_sc)
@@ -276,8 +276,8 @@ def main(argv=None):
     ap.add_argument("--periods", type=float, nargs="+", default=list(PERIODS))
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     ap.add_argument("--fresh", action="store_true", help="keep no case of robust.json")
-    ap.add_argument("--only", nargs="+", choices=PEERS,
-                    help="rerun only these peers' rows of the cases in robust.json")
+    ap.add_argument("--only", nargs="+", choices=CONTROLLERS,
+                    help="rerun only these rows of the cases in robust.json")
     args = ap.parse_args(argv)
     if args.only and args.fresh:
         ap.error("--only reruns rows of robust.json: not with --fresh")

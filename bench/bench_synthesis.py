@@ -7,7 +7,7 @@ Prints, from one run:
   rollouts that single-start ``lbfgs`` from the same K0 needs to reach that same J: the ratio;
 - the default synthesis of ``epuck_circle.yaml`` (the default ensemble and margin) from a
   fresh process, the kernel already compiled: the synthesis's and the process's wall time,
-  median of 5;
+  median of 5, against the same with every start on all 24 members (no screening);
 - one batched evaluation (J and dJ/dK) of 1024 rollouts over the default ensemble with
   numba's 1 thread against 2 (the closed loop runs its rollouts in ``numba.prange``).
 """
@@ -40,38 +40,58 @@ def first_reach(history, target):
 
 #: The default synthesis, timed inside a fresh interpreter.
 _DEFAULT_RUN = """
-import json, sys, time
+import dataclasses, json, sys, time
 t0 = time.perf_counter()
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.synthesis import synthesize
 sc = load_scenario(sys.argv[1])
+if sys.argv[2] == "unscreened":  # the default ensemble, every start on all its members
+    sc = sc.with_changes(synthesis={"ensemble": dataclasses.replace(sc.ensemble_for(),
+                                                                    screen_members=0)})
 t1 = time.perf_counter()
 res = synthesize(sc)
 t2 = time.perf_counter()
 print(json.dumps({"import_s": t1 - t0, "synthesis_s": t2 - t1, "J": res.J,
-                  "spectral_radius": res.report["spectral_radius"],
+                  "rollouts": res.rollouts, "spectral_radius": res.report["spectral_radius"],
                   "held_out": res.ensemble["held_out"]}))
 """
 
 
-def default_synthesis(runs: int = 5) -> dict:
-    """Time the default synthesis of epuck_circle.yaml in fresh processes (median of runs)."""
+def default_synthesis(runs: int = 5, unscreened_runs: int = 3) -> dict:
+    """
+    Time the default synthesis of epuck_circle.yaml in fresh processes (median of runs).
+
+    In the same run, alternating, the same synthesis with every start on all 24 members
+    (``screen_members: 0``): the ratio is what screening the starts on 3 members saves.
+    """
     path = os.path.join(_common.SCENARIOS, "epuck_circle.yaml")
-    subprocess.run([sys.executable, "-c", _DEFAULT_RUN, path], check=True,
+    subprocess.run([sys.executable, "-c", _DEFAULT_RUN, path, "default"], check=True,
                    capture_output=True)  # compiles the kernel into its cache, once
-    records, walls = [], []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-c", _DEFAULT_RUN, path], check=True,
-                              capture_output=True, text=True)
-        walls.append(time.perf_counter() - t0)
-        records.append(json.loads(proc.stdout.strip().splitlines()[-1]))
-    syn = [r["synthesis_s"] for r in records]
+    records = {"default": [], "unscreened": []}
+    walls = {"default": [], "unscreened": []}
+    for i in range(runs):
+        for kind in ("default", "unscreened") if i < unscreened_runs else ("default",):
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-c", _DEFAULT_RUN, path, kind], check=True,
+                                  capture_output=True, text=True)
+            walls[kind].append(time.perf_counter() - t0)
+            records[kind].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    syn = {k: [r["synthesis_s"] for r in v] for k, v in records.items()}
+    d, u = records["default"][-1], records["unscreened"][-1]
     return {"scenario": "config/scenarios/epuck_circle.yaml", "runs": runs,
-            "synthesis_s_median": statistics.median(syn), "synthesis_s_all": syn,
-            "process_s_median": statistics.median(walls), "process_s_all": walls,
-            "J": records[-1]["J"], "spectral_radius": records[-1]["spectral_radius"],
-            "held_out": records[-1]["held_out"], "goal_s": 3.0}
+            "synthesis_s_median": statistics.median(syn["default"]),
+            "synthesis_s_all": syn["default"],
+            "process_s_median": statistics.median(walls["default"]),
+            "process_s_all": walls["default"],
+            "J": d["J"], "rollouts": d["rollouts"], "spectral_radius": d["spectral_radius"],
+            "held_out": d["held_out"], "goal_s": 3.0,
+            "unscreened": {"runs": unscreened_runs,
+                           "synthesis_s_median": statistics.median(syn["unscreened"]),
+                           "synthesis_s_all": syn["unscreened"], "J": u["J"],
+                           "rollouts": u["rollouts"], "spectral_radius": u["spectral_radius"],
+                           "held_out": u["held_out"]},
+            "unscreened_over_default_s": (statistics.median(syn["unscreened"])
+                                          / statistics.median(syn["default"]))}
 
 
 def threads(batch: int = 1024, repeats: int = 5) -> dict:
@@ -170,7 +190,9 @@ def main():
           f"(same numbers: {t['2_thread_same_numbers']})")
     print(f"default synthesis of epuck_circle.yaml from a fresh process: synthesis "
           f"{d['synthesis_s_median']:.1f} s, process {d['process_s_median']:.1f} s (median of "
-          f"{d['runs']}; goal {d['goal_s']} s)")
+          f"{d['runs']}; goal {d['goal_s']} s), J {d['J']:.4f}; every start on all members: "
+          f"{d['unscreened']['synthesis_s_median']:.1f} s, J {d['unscreened']['J']:.4f} "
+          f"(x{d['unscreened_over_default_s']:.1f} the time)")
     print("wrote", _common.write_json("synthesis.json", out))
     return out
 

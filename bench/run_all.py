@@ -18,6 +18,7 @@ BENCHES = [
     ("tracking", "bench_tracking.py"),     # Kanayama, J*, trajectory suite
     ("global", "bench_global.py"),         # default synthesis against a 512-start search
     ("robust", "bench_robust.py"),         # ensemble K against nominal K on imperfect robots
+    ("tradeoff", "bench_tradeoff.py"),     # price of robustness against robustness (robust.json)
     ("scale", "bench_scale.py"),           # cost against N
     ("dds", "bench_dds.py"),               # lockstep over DDS, latency
     ("load", "bench_load.py"),             # 60 s of odometry at 500 Hz

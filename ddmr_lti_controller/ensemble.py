@@ -112,6 +112,12 @@ class EnsembleSpec:
     held_out_trajectories : int
         With more than 0, the held-out members are dealt to this many trajectories drawn from
         ``(seed, stream 1)`` instead of the synthesis' ones, and the report names them.
+    screen_members : int
+        With more than 0 (and fewer than M), the multi-start search is screened
+        (:func:`synthesis.screened_search`): every start runs on the first
+        ``max(screen_members, T)`` members only (the nominal one and one per trajectory
+        among them), and the best distinct ends then run on all M. 0: every start on all
+        M members.
 
     """
 
@@ -134,10 +140,16 @@ class EnsembleSpec:
     trajectories: tuple | None = None
     random_trajectories: int = 0
     held_out_trajectories: int = 0
+    screen_members: int = 0
 
 
 #: Members of the default ensemble (:func:`default_ensemble`).
 DEFAULT_MEMBERS = 24
+#: Members the default ensemble's starts are screened on (:func:`synthesis.screened_search`):
+#: on the default syntheses of bench_robust's 8 cases and of epuck_circle.yaml, screening
+#: on 3 of the 24 members ended at the objective of the unscreened search to within 1 %
+#: at about a seventh of its rollouts (bench/results/robust.md, synthesis.json).
+DEFAULT_SCREEN_MEMBERS = 3
 
 
 #: The plant effects of an :class:`EnsembleSpec` (each a range, or None: not drawn).
@@ -160,7 +172,8 @@ def default_ensemble(control_period: float) -> EnsembleSpec:
     ``x[0.9, 1.1]``, odometry noise 1 cm / 1 deg per step, actuation latency in
     ``[0, h]``, slip in ``[0, 0.15]`` per step and wheel, wheel-speed lag
     ``T_m in [0.05, 0.15]`` s and encoders of 1000 counts per revolution; objective CVaR at
-    ``alpha = 0.1``; 200 held-out members. ``synthesis.ensemble: none`` is the nominal
+    ``alpha = 0.1``; 200 held-out members. The starts are screened on
+    :data:`DEFAULT_SCREEN_MEMBERS` members. ``synthesis.ensemble: none`` is the nominal
     synthesis of the paper.
     """
     return EnsembleSpec(members=DEFAULT_MEMBERS, seed=0, include_nominal=True,
@@ -168,7 +181,8 @@ def default_ensemble(control_period: float) -> EnsembleSpec:
                         odometry_noise=(0.01, float(np.deg2rad(1.0))),
                         actuation_latency=(0.0, float(control_period)), wheel_slip=(0.0, 0.15),
                         motor_time_constant=(0.05, 0.15), encoder_resolution=(1000, 1000),
-                        objective="cvar", alpha=0.1, held_out=200)
+                        objective="cvar", alpha=0.1, held_out=200,
+                        screen_members=DEFAULT_SCREEN_MEMBERS)
 
 
 @dataclass(frozen=True)
@@ -437,6 +451,21 @@ class EnsembleObjective:
             J[:, idx] = Jg.reshape(S, idx.size)
             G[:, idx] = Gg.reshape((S, idx.size) + K.shape[1:])
         return J, G
+
+    def screen(self) -> "EnsembleObjective | None":
+        """
+        Return the objective over the members the starts are screened on, or None.
+
+        The first ``max(spec.screen_members, T)`` members: member i is dealt to trajectory
+        ``i mod T``, so they hold one member of each of the T trajectories, and member 0 is
+        the nominal robot when ``include_nominal``. None when ``screen_members`` is 0 or
+        they would be all M.
+        """
+        count = max(self.spec.screen_members, len(self.problems))
+        if self.spec.screen_members == 0 or count >= self.members.count:
+            return None
+        return EnsembleObjective(self.problem, self.spec, self.members.subset(np.arange(count)),
+                                 self.problems)
 
     def __call__(self, K) -> tuple[np.ndarray, np.ndarray]:
         J, G = self.member_costs(K)

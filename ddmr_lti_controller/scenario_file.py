@@ -252,7 +252,7 @@ def parse_ensemble(node, path="synthesis.ensemble", base_dir=".") -> EnsembleSpe
                                  "actuation_latency", "wheel_slip", "motor_time_constant",
                                  "encoder_resolution", "objective", "alpha", "held_out",
                                  "trajectories", "random_trajectories",
-                                 "held_out_trajectories"))
+                                 "held_out_trajectories", "screen_members"))
     d = EnsembleSpec()
     kw = {"members": _number(node.get("members", d.members), f"{path}.members", integer=True,
                              low=1, high=MAX_MEMBERS),
@@ -266,6 +266,9 @@ def parse_ensemble(node, path="synthesis.ensemble", base_dir=".") -> EnsembleSpe
           "held_out_trajectories": _number(node.get("held_out_trajectories", 0),
                                            f"{path}.held_out_trajectories", integer=True,
                                            low=0, high=10_000),
+          "screen_members": _number(node.get("screen_members", d.screen_members),
+                                    f"{path}.screen_members", integer=True, low=0,
+                                    high=MAX_MEMBERS),
           "objective": _choice(node.get("objective", d.objective), f"{path}.objective",
                                OBJECTIVES)}
     include = node.get("include_nominal", d.include_nominal)

@@ -190,6 +190,7 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
                            wall_s=time.perf_counter() - t0,
                            converged=bool(converged[best]), cost_history=history, message=message,
                            start_costs=[float(v) for v in f],
+                           start_gains=[np.reshape(x, shape) for x in opt.x],
                            start_initial_costs=[float(v) for v in J0],
                            report={"no_start_improved": stuck})
 
@@ -230,6 +231,72 @@ def start_box(scenario, starts) -> tuple[float, list]:
     if scenario.synthesis.gain_bound is None and largest > bound:
         bound = 2.0 * largest
     return bound, [label for label, K in starts if np.max(np.abs(K)) > bound]
+
+
+#: Ends of the screening search that run on all members (:func:`screened_search`).
+SCREEN_FINALISTS = 3
+
+
+def distinct_ends(result: SynthesisResult, count: int, tol: float = MERGE_TOL) -> list:
+    """
+    Return the ``count`` best distinct finite ends of a multi-start ``result``, best first.
+
+    An end within ``tol`` (relative, as the search's merging) of a better one is the same
+    end and is left out.
+    """
+    picked = []
+    for i in np.argsort(result.start_costs):
+        K = np.asarray(result.start_gains[i])
+        if not np.isfinite(result.start_costs[i]) or not np.all(np.isfinite(K)):
+            continue
+        if all(np.linalg.norm(K - P) > tol * max(np.linalg.norm(P), 1.0) for P in picked):
+            picked.append(K)
+        if len(picked) == count:
+            break
+    return picked
+
+
+def screened_search(problem: Problem, K0, ensemble, screen, n_starts: int, seed: int,
+                    gain_bound: float, max_iterations: int, tolerance, init_scale: float,
+                    progress=None, extra_starts=()) -> SynthesisResult:
+    r"""
+    Multi-start search over an ensemble, screened on a few of its members.
+
+    Stage 1 runs all ``n_starts`` starts (:func:`lbfgs_synthesis`) on the objective of the
+    screening members ``screen`` (:meth:`ensemble.EnsembleObjective.screen`: the nominal
+    robot and one member per trajectory among them), at a fraction of the cost of all M.
+    Stage 2 runs its :data:`SCREEN_FINALISTS` best distinct ends (:func:`distinct_ends`) on
+    the whole ensemble objective ``ensemble`` (the cost J of eq. 12, risk-weighted over the M
+    members) and keeps the best. The basin is chosen on the few, the K is optimal (a
+    stationary point) for all M. The starts' initial J are recorded on all M.
+    """
+    first = lbfgs_synthesis(problem, K0, n_starts=n_starts, seed=seed, gain_bound=gain_bound,
+                            max_iterations=max_iterations, tolerance=tolerance,
+                            init_scale=init_scale, progress=progress,
+                            extra_starts=extra_starts, objective=screen, recorded=ensemble)
+    ends = distinct_ends(first, SCREEN_FINALISTS)
+    if not ends:
+        raise SynthesisError("lbfgs: no start of the screening search ended finite")
+    final = lbfgs_synthesis(problem, ends[0], n_starts=len(ends), seed=seed,
+                            gain_bound=gain_bound, max_iterations=max_iterations,
+                            tolerance=tolerance, progress=progress, extra_starts=ends[1:],
+                            objective=ensemble)
+    start0 = np.clip(np.ravel(np.asarray(K0, float)), -gain_bound, gain_bound)
+    stuck = bool(final.J >= first.initial_J and np.array_equal(np.ravel(final.K), start0))
+    message = (f"screened on {screen.members.count} of {ensemble.members.count} members: "
+               f"{first.message}; its {len(ends)} best ends on all "
+               f"{ensemble.members.count}: {final.message}")
+    if stuck:
+        message += "; WARNING: no start improved on K0"
+    return SynthesisResult(K=final.K, J=final.J, initial_J=first.initial_J, method="lbfgs",
+                           iterations=first.iterations + final.iterations,
+                           rollouts=first.rollouts + final.rollouts,
+                           wall_s=first.wall_s + final.wall_s, converged=final.converged,
+                           cost_history=final.cost_history, message=message,
+                           start_costs=first.start_costs,
+                           start_initial_costs=first.start_initial_costs,
+                           start_gains=first.start_gains,
+                           report={"no_start_improved": stuck})
 
 
 #: Starts of the second search that keeps the stability margin (:func:`_keep_margin`).
@@ -336,12 +403,19 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
             n_starts = cfg.n_starts
         if n_starts is None:  # the default search
             n_starts = default_starts(1 if ensemble is None else ensemble.members.count)
-        result = lbfgs_synthesis(problem, K0, n_starts=n_starts,
-                                 seed=cfg.seed if seed is None else seed,
-                                 gain_bound=bound, max_iterations=max_it,
-                                 tolerance=cfg.tolerance, init_scale=cfg.init_scale,
-                                 progress=progress, extra_starts=[K for _, K in extra],
-                                 objective=ensemble)
+        screen = None if ensemble is None else ensemble.screen()
+        if screen is not None:
+            result = screened_search(problem, K0, ensemble, screen, n_starts,
+                                     cfg.seed if seed is None else seed, bound, max_it,
+                                     cfg.tolerance, cfg.init_scale, progress,
+                                     [K for _, K in extra])
+        else:
+            result = lbfgs_synthesis(problem, K0, n_starts=n_starts,
+                                     seed=cfg.seed if seed is None else seed,
+                                     gain_bound=bound, max_iterations=max_it,
+                                     tolerance=cfg.tolerance, init_scale=cfg.init_scale,
+                                     progress=progress, extra_starts=[K for _, K in extra],
+                                     objective=ensemble)
         result = _keep_margin(problem, result, ensemble, scenario.margin_for(method), bound,
                               max_it, cfg.tolerance, progress)
         labels = ["initial_gain"] + [label for label, _ in extra]

@@ -35,6 +35,8 @@ class SynthesisResult:
     message: str = ""
     start_costs: list = field(default_factory=list)
     start_initial_costs: list = field(default_factory=list)
+    #: ``lbfgs``: where each start ended (K of each, in the order of ``start_costs``)
+    start_gains: list = field(default_factory=list, repr=False)
     #: labels of the starts whose J is in ``start_initial_costs`` (``initial_gain`` first)
     start_labels: list = field(default_factory=list)
     #: ensemble synthesis only: the objective and the held-out report

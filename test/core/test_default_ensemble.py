@@ -17,8 +17,8 @@ import pytest
 import yaml
 
 from ddmr_lti_controller import gains as gains_module
-from ddmr_lti_controller.ensemble import (DEFAULT_MEMBERS, PLANT_EFFECTS, default_effects,
-                                          default_ensemble)
+from ddmr_lti_controller.ensemble import (DEFAULT_MEMBERS, DEFAULT_SCREEN_MEMBERS,
+                                          PLANT_EFFECTS, default_effects, default_ensemble)
 from ddmr_lti_controller.scenario import load_scenario
 from ddmr_lti_controller.scenario_file import loads_scenario
 from ddmr_lti_controller.synthesis import synthesize
@@ -40,6 +40,7 @@ def test_the_default_ensemble_holds_every_plant_effect_of_a_real_e_puck():
     assert default_ensemble(0.064).actuation_latency == (0.0, 0.064)
     assert spec.wheel_slip == (0.0, 0.15) and spec.motor_time_constant == (0.05, 0.15)
     assert spec.encoder_resolution == (1000, 1000)
+    assert 0 < spec.screen_members == DEFAULT_SCREEN_MEMBERS < spec.members  # screened starts
 
 
 def test_a_scenario_without_an_ensemble_gets_the_default_and_none_is_nominal():

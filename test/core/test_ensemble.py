@@ -20,7 +20,9 @@ from ddmr_lti_controller.kernel import value_and_grad
 from ddmr_lti_controller.rollout import Plant, Problem, cost, simulate
 from ddmr_lti_controller.scenario import ScenarioError, load_scenario, loads_scenario
 from ddmr_lti_controller.scenario_file import parse_ensemble
-from ddmr_lti_controller.synthesis import synthesize
+from ddmr_lti_controller.optim import batched_projected_lbfgs
+from ddmr_lti_controller.synthesis import distinct_ends, synthesize
+from ddmr_lti_controller.synthesis_result import SynthesisResult
 from ddmr_lti_controller.tools import cli
 from helpers import PAPER, SUITE
 
@@ -274,6 +276,8 @@ def test_robust_k_is_better_on_held_out_members_than_the_nominal_k(robust_and_no
     ({"objective": "cvar", "alpha": 1.5}, "synthesis.ensemble.alpha"),
     ({"objective": "cvar", "alpha": 0.0}, "synthesis.ensemble.alpha"),
     ({"objective": "median"}, "synthesis.ensemble.objective"),
+    ({"screen_members": -1}, "synthesis.ensemble.screen_members"),
+    ({"screen_members": 1.5}, "synthesis.ensemble.screen_members"),
     ({"members": 4, "sigma": 1}, "synthesis.ensemble"),
     ({"initial_poses": {"low": [0, 0, 0], "high": [1, 1, 1]}}, "synthesis.ensemble.initial_poses"),
 ])
@@ -385,3 +389,65 @@ def test_synthesis_over_two_trajectories_reports_them(tmp_path):
     res = synthesize(loads_scenario(yaml.safe_dump(doc)))
     assert res.ensemble["held_out"]["trajectories"] == 2
     assert res.ensemble["held_out"]["members"] == 6
+
+
+# ------------------------------------------------------------------ screened search
+
+def test_the_screen_is_the_first_members_with_one_per_trajectory():
+    sc = short_paper(12.0)
+    pb = Problem.from_scenario(sc)
+    line = {"type": "line", "start": [-1.0, 0.2], "velocity": [0.04, 0.0]}
+    spec = parse_ensemble(dict(SPEC, members=8, screen_members=2))
+    full = EnsembleObjective(pb, spec)
+    screen = full.screen()
+    assert screen.members.count == 2
+    np.testing.assert_array_equal(screen.members.q0, full.members.q0[:2])
+    assert parse_ensemble(dict(SPEC, members=8)).screen_members == 0  # off unless asked
+    assert EnsembleObjective(pb, parse_ensemble(dict(SPEC, members=8))).screen() is None
+    assert EnsembleObjective(pb, parse_ensemble(dict(SPEC, members=2, screen_members=2))
+                             ).screen() is None  # all of them: nothing to screen
+    # three trajectories: the screen holds one member of each, however few were asked
+    doc = yaml.safe_load(open(PAPER, encoding="utf-8"))
+    doc.update(duration=12.0)
+    doc["synthesis"] = {"method": "lbfgs", "ensemble": dict(
+        SPEC, members=9, screen_members=1, trajectories=[line, dict(line, start=[-1.0, -0.2])])}
+    sc3 = loads_scenario(yaml.safe_dump(doc))
+    full3 = EnsembleObjective(pb, sc3.synthesis.ensemble, problems=member_problems(sc3, pb))
+    screen3 = full3.screen()
+    assert screen3.members.count == 3
+    assert sorted(screen3.members.trajectory.tolist()) == [0, 1, 2]
+
+
+def test_distinct_ends_are_the_best_finite_ones_without_repeats():
+    K = [np.full((2, 3), v) for v in (1.0, 2.0, 1.0 + 1e-9, 3.0, 4.0)]
+    res = SynthesisResult(K=K[0], J=1.0, initial_J=9.0, method="lbfgs", iterations=1,
+                          rollouts=1, wall_s=0.0, converged=True,
+                          start_costs=[5.0, 2.0, 1.0, float("nan"), 3.0], start_gains=K)
+    ends = distinct_ends(res, 3)
+    # best first: K[2] (1.0 + 1e-9, J = 1), K[1] (J = 2), then K[0] is K[2] again and
+    # K[3] is not finite: K[4] (J = 3)
+    assert [float(E[0, 0]) for E in ends] == [1.0 + 1e-9, 2.0, 4.0]
+    assert len(distinct_ends(res, 10)) == 3
+
+
+def test_a_screened_synthesis_ends_at_a_stationary_point_of_all_members():
+    """The basin is chosen on the screen; K is optimal for the whole ensemble."""
+    doc = yaml.safe_load(open(PAPER, encoding="utf-8"))
+    doc.update(duration=12.0)
+    doc["synthesis"] = {"method": "lbfgs", "n_starts": 6, "max_iterations": 200,
+                        "ensemble": dict(SPEC, members=8, screen_members=2, held_out=6)}
+    sc = loads_scenario(yaml.safe_dump(doc))
+    res = synthesize(sc)
+    assert res.message.startswith("screened on 2 of 8 members")
+    full = EnsembleObjective(res.problem, sc.synthesis.ensemble)
+    J, G = full(np.asarray(res.K)[None])
+    assert res.J == pytest.approx(float(J[0]), rel=1e-12)  # the objective of all 8
+    assert res.J <= res.initial_J
+    # no descent left on all 8 members: a search on them from this K does not move it
+
+    def on_all(X):
+        Jx, Gx = full(X.reshape((-1, 2, 3)))
+        return Jx, Gx.reshape(X.shape[0], -1)
+    again = batched_projected_lbfgs(on_all, np.ravel(res.K)[None], bound=sc.gain_bound,
+                                    max_iterations=50)
+    assert float(again.f[0]) >= res.J * (1 - 1e-4)

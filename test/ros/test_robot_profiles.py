@@ -39,8 +39,11 @@ from ros_helpers import START_WAIT, exe, ros_env, run_tool, start, stop_cleanly 
 
 PROFILES = ("epuck2", "webots_epuck", "paper")
 ROBOTS = os.path.join(REPO, "config", "robots")
-#: Seconds of the Path each real-time run tracks (a few time constants of each loop).
-RUN_SECONDS = {"epuck2": 12.0, "webots_epuck": 8.0, "paper": 16.0}
+#: Seconds of the Path each real-time run tracks (a few time constants of each loop). The
+#: run must end with its position error below 0.2 x its start offset: the paper's loop
+#: (h = 0.4 s) predicts, over the phases [0, h) of its start, at most 0.198 x after 16 s
+#: (a run that followed its prediction ended 0.4 mm above that bound) and 0.121 x after 24 s.
+RUN_SECONDS = {"epuck2": 12.0, "webots_epuck": 8.0, "paper": 24.0}
 #: Largest distance [m] of the driven robot from the offline prediction of its loop. The
 #: prediction takes the run's own phase (the stamp of the first command after the Path's
 #: start) and the simulator's plant effects; what it cannot know is the real-time timing:
