@@ -146,9 +146,9 @@ class EnsembleSpec:
 #: Members of the default ensemble (:func:`default_ensemble`).
 DEFAULT_MEMBERS = 24
 #: Members the default ensemble's starts are screened on (:func:`synthesis.screened_search`):
-#: on the default syntheses of bench_robust's 8 cases and of epuck_circle.yaml, screening
-#: on 3 of the 24 members ended at the objective of the unscreened search to within 1 %
-#: at about a seventh of its rollouts (bench/results/robust.md, synthesis.json).
+#: on the default syntheses of bench_robust's 8 cases, screening on 3 of the 24 members
+#: ended within -0.9 % to +1.9 % of the unscreened search's objective, in 3 to 22 % of its
+#: time (bench/results/robust.json; epuck_circle.yaml: bench/results/synthesis.json).
 DEFAULT_SCREEN_MEMBERS = 3
 
 

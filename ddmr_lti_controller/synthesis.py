@@ -233,8 +233,9 @@ def start_box(scenario, starts) -> tuple[float, list]:
     return bound, [label for label, K in starts if np.max(np.abs(K)) > bound]
 
 
-#: Ends of the screening search that run on all members (:func:`screened_search`).
-SCREEN_FINALISTS = 3
+#: Ends of the screening search judged on all members (one batched evaluation), and how
+#: many of the best on all members, among them and the recorded starts, run there.
+SCREEN_CANDIDATES, SCREEN_FINALISTS = 10, 3
 
 
 def distinct_ends(result: SynthesisResult, count: int, tol: float = MERGE_TOL) -> list:
@@ -244,16 +245,23 @@ def distinct_ends(result: SynthesisResult, count: int, tol: float = MERGE_TOL) -
     An end within ``tol`` (relative, as the search's merging) of a better one is the same
     end and is left out.
     """
+    return _distinct([np.asarray(K) for K in result.start_gains], result.start_costs, count,
+                     tol)
+
+
+def _distinct(gains: list, costs, count: int, tol: float = MERGE_TOL) -> list:
+    """Return the ``gains`` of the ``count`` lowest finite ``costs`` that differ (as above)."""
     picked = []
-    for i in np.argsort(result.start_costs):
-        K = np.asarray(result.start_gains[i])
-        if not np.isfinite(result.start_costs[i]) or not np.all(np.isfinite(K)):
+    for i in np.argsort(np.asarray(costs, float)):
+        K = gains[i]
+        if not np.isfinite(costs[i]) or not np.all(np.isfinite(K)):
             continue
-        if all(np.linalg.norm(K - P) > tol * max(np.linalg.norm(P), 1.0) for P in picked):
-            picked.append(K)
+        if all(np.linalg.norm(K - gains[p]) > tol * max(np.linalg.norm(gains[p]), 1.0)
+               for p in picked):
+            picked.append(int(i))
         if len(picked) == count:
             break
-    return picked
+    return [gains[i] for i in picked]
 
 
 def screened_search(problem: Problem, K0, ensemble, screen, n_starts: int, seed: int,
@@ -264,36 +272,59 @@ def screened_search(problem: Problem, K0, ensemble, screen, n_starts: int, seed:
 
     Stage 1 runs all ``n_starts`` starts (:func:`lbfgs_synthesis`) on the objective of the
     screening members ``screen`` (:meth:`ensemble.EnsembleObjective.screen`: the nominal
-    robot and one member per trajectory among them), at a fraction of the cost of all M.
-    Stage 2 runs its :data:`SCREEN_FINALISTS` best distinct ends (:func:`distinct_ends`) on
-    the whole ensemble objective ``ensemble`` (the cost J of eq. 12, risk-weighted over the M
-    members) and keeps the best. The basin is chosen on the few, the K is optimal (a
-    stationary point) for all M. The starts' initial J are recorded on all M.
+    robot and one member per trajectory among them), at a fraction of the cost of all M;
+    the J of ``K0`` and of every ``extra_starts`` on all M is recorded on the way. Its
+    :data:`SCREEN_CANDIDATES` best distinct ends are judged on the whole ensemble
+    objective ``ensemble`` (the cost J of eq. 12, risk-weighted over the M members) in one
+    batched call: an end good on the few can be poor on all M. Stage 2 runs the
+    :data:`SCREEN_FINALISTS` best distinct of those ends and of the recorded starts on
+    all M and keeps the best: J is never above the best recorded start's J on all M.
+    (Pruning the finalists after 10 iterations at 1.01 times the best cut this stage's
+    time by 70 % on epuck_circle.yaml but lost up to 3.7 % of J on bench_robust's cases.)
+
+    The result is as :func:`lbfgs_synthesis`'s, on all M (``J``, ``initial_J``,
+    ``start_initial_costs``, ``cost_history`` from ``initial_J`` on), except that
+    ``start_costs`` and ``start_gains`` are stage 1's ends and their cost on the screening
+    members, and ``rollouts`` counts gain evaluations of both stages (a stage-1 evaluation
+    runs ``screen.members.count`` rollouts, a stage-2 one M).
     """
     first = lbfgs_synthesis(problem, K0, n_starts=n_starts, seed=seed, gain_bound=gain_bound,
                             max_iterations=max_iterations, tolerance=tolerance,
                             init_scale=init_scale, progress=progress,
                             extra_starts=extra_starts, objective=screen, recorded=ensemble)
-    ends = distinct_ends(first, SCREEN_FINALISTS)
-    if not ends:
-        raise SynthesisError("lbfgs: no start of the screening search ended finite")
-    final = lbfgs_synthesis(problem, ends[0], n_starts=len(ends), seed=seed,
+    shape = np.shape(K0)
+    ends = distinct_ends(first, SCREEN_CANDIDATES)
+    J_ends = (ensemble(np.stack(ends))[0] if ends else np.empty(0))
+    starts = [np.clip(np.reshape(np.asarray(K, float), shape), -gain_bound, gain_bound)
+              for K in [K0, *extra_starts]]
+    pool = ends + starts
+    finalists = _distinct(pool, np.concatenate([J_ends, first.start_initial_costs]),
+                          SCREEN_FINALISTS)
+    if not finalists:
+        raise SynthesisError("lbfgs: no end of the screening search and no start is finite "
+                             "on all members")
+    final = lbfgs_synthesis(problem, finalists[0], n_starts=len(finalists), seed=seed,
                             gain_bound=gain_bound, max_iterations=max_iterations,
-                            tolerance=tolerance, progress=progress, extra_starts=ends[1:],
-                            objective=ensemble)
-    start0 = np.clip(np.ravel(np.asarray(K0, float)), -gain_bound, gain_bound)
+                            tolerance=tolerance, progress=progress,
+                            extra_starts=finalists[1:], objective=ensemble)
+    start0 = np.ravel(starts[0])
     stuck = bool(final.J >= first.initial_J and np.array_equal(np.ravel(final.K), start0))
+    from_ends = sum(any(F is E for E in ends) for F in finalists)
     message = (f"screened on {screen.members.count} of {ensemble.members.count} members: "
-               f"{first.message}; its {len(ends)} best ends on all "
-               f"{ensemble.members.count}: {final.message}")
+               f"{first.message}; on all {ensemble.members.count}, its {len(ends)} best ends "
+               f"J {np.min(J_ends) if ends else np.inf:.6g} to "
+               f"{np.max(J_ends) if ends else np.inf:.6g}, the starts' best "
+               f"{np.nanmin(first.start_initial_costs):.6g}; the {len(finalists)} best of them "
+               f"({from_ends} ends): {final.message.split('; WARNING')[0]}")
     if stuck:
-        message += "; WARNING: no start improved on K0"
+        message += ("; WARNING: no start improved on K0 (zero gradient everywhere tried: does "
+                    "the law give u = 0 along the whole run?)")
     return SynthesisResult(K=final.K, J=final.J, initial_J=first.initial_J, method="lbfgs",
                            iterations=first.iterations + final.iterations,
-                           rollouts=first.rollouts + final.rollouts,
+                           rollouts=first.rollouts + len(ends) + final.rollouts,
                            wall_s=first.wall_s + final.wall_s, converged=final.converged,
-                           cost_history=final.cost_history, message=message,
-                           start_costs=first.start_costs,
+                           cost_history=[first.initial_J] + list(final.cost_history),
+                           message=message, start_costs=first.start_costs,
                            start_initial_costs=first.start_initial_costs,
                            start_gains=first.start_gains,
                            report={"no_start_improved": stuck})

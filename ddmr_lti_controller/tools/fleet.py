@@ -263,7 +263,11 @@ def load_fleet(path: str) -> Fleet:
 # --------------------------------------------------------------------------- parameters
 
 def profile_parameters(fleet: Fleet, node: str) -> dict:
-    """Return the ``/**/<node>`` parameters of the profile's file of ``node`` (a copy)."""
+    """
+    Return the ``/**/<node>`` parameters of the profile's file of ``node``.
+
+    A shallow copy of what is read once per file: change its keys, not its lists.
+    """
     path = fleet.file(f"{node}.yaml")
     return dict(_node_block(path, _version(path), node))
 
@@ -296,7 +300,9 @@ def _gains(path: str):
 @functools.lru_cache(maxsize=16)
 def _load_gains(path: str, version: tuple):
     from ..gains import load_gains
-    return load_gains(path)
+    gains = load_gains(path)
+    gains.K.setflags(write=False)  # shared by every robot that reads it
+    return gains
 
 
 def simulator_settings(fleet: Fleet, robot: Robot) -> dict:

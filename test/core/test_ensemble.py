@@ -423,11 +423,10 @@ def test_distinct_ends_are_the_best_finite_ones_without_repeats():
     res = SynthesisResult(K=K[0], J=1.0, initial_J=9.0, method="lbfgs", iterations=1,
                           rollouts=1, wall_s=0.0, converged=True,
                           start_costs=[5.0, 2.0, 1.0, float("nan"), 3.0], start_gains=K)
-    ends = distinct_ends(res, 3)
-    # best first: K[2] (1.0 + 1e-9, J = 1), K[1] (J = 2), then K[0] is K[2] again and
-    # K[3] is not finite: K[4] (J = 3)
-    assert [float(E[0, 0]) for E in ends] == [1.0 + 1e-9, 2.0, 4.0]
-    assert len(distinct_ends(res, 10)) == 3
+    # best first: K[2] (1.0 + 1e-9, J = 1), K[1] (J = 2), K[4] (J = 3)
+    assert [float(E[0, 0]) for E in distinct_ends(res, 3)] == [1.0 + 1e-9, 2.0, 4.0]
+    # and no more: K[0] (J = 5) is K[2] again, K[3] has no finite J
+    assert [float(E[0, 0]) for E in distinct_ends(res, 10)] == [1.0 + 1e-9, 2.0, 4.0]
 
 
 def test_a_screened_synthesis_ends_at_a_stationary_point_of_all_members():
@@ -442,7 +441,11 @@ def test_a_screened_synthesis_ends_at_a_stationary_point_of_all_members():
     full = EnsembleObjective(res.problem, sc.synthesis.ensemble)
     J, G = full(np.asarray(res.K)[None])
     assert res.J == pytest.approx(float(J[0]), rel=1e-12)  # the objective of all 8
-    assert res.J <= res.initial_J
+    # what is recorded is of all 8 too: K0's J, and no start better on them than the K
+    assert res.initial_J == pytest.approx(float(full(sc.initial_gain()[None])[0][0]),
+                                          rel=1e-12)
+    assert res.cost_history[0] == res.initial_J and res.cost_history[-1] == res.J
+    assert res.J <= min(res.start_initial_costs)
     # no descent left on all 8 members: a search on them from this K does not move it
 
     def on_all(X):
