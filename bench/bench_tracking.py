@@ -24,9 +24,11 @@ scenario without ``synthesis.ensemble`` is (the default ensemble, CVaR, the marg
 K the package hands out by default.
 
 Writes bench/results/tracking.json, tracking.md and tracking_<trajectory>.png (h = 0.4 s).
-``python -m bench.bench_tracking [--periods 0.4 0.064]``
+``python -m bench.bench_tracking [--periods 0.4 0.064] [--default-k-only]``
+(``--default-k-only``: the default K's noise rows again, the rest of tracking.json kept).
 """
 import argparse
+import json
 import math
 import os
 import time
@@ -182,14 +184,15 @@ def best_label(ctrl):
     return "all (tie)" if len(tied) == len(CONTROLLERS) else " = ".join(tied)
 
 
-def noise_rows(case, ctrl, noise, h):
+def noise_rows(case, ctrl, noise, h, names=None):
     """Noise-free gains with odometry noise; the same realisations for every controller."""
     sp, sth = noise["odom_noise"]
     R, seed = int(noise["realisations"]), int(noise["seed"])
-    pb = ctrl["lti_pose"]["problem"]
+    names = CONTROLLERS + [DEFAULT_K] if names is None else names
+    pb = ctrl[names[0]]["problem"]  # every controller's problem has the same steps
     n = np.random.default_rng(seed).standard_normal((R, pb.n_steps, 3)) * np.array([sp, sp, sth])
     rows = []
-    for name in CONTROLLERS + [DEFAULT_K]:
+    for name in names:
         c = ctrl[name]
         m = summarise(c["problem"], c["rollout"](n, R))
         rows.append({
@@ -389,10 +392,44 @@ def markdown(rows, summary, noise, checks, meta):
 
 # --------------------------------------------------------------------------- main
 
+def default_k_only(periods):
+    """Redo the default K's noise rows (after a change of the default synthesis) in place."""
+    with open(os.path.join(_common.RESULTS, "tracking.json"), encoding="utf-8") as fh:
+        data = json.load(fh)
+    cases, noise = load_suite()
+    redone = []
+    for h in periods:
+        for traj, (sc0, poses) in cases.items():
+            case = f"{traj}/offset"
+            sc = at_period(sc0, h).with_changes(initial_pose=poses["offset"])
+            pb = Problem.from_scenario(sc)
+            textbook = kan.textbook_gains_of(pb, ZETA, A, standstill=True)
+            tuned = kan.tune_kanayama(pb, textbook=textbook, **KANAYAMA_TUNING).gains
+            ctrl = {"kanayama_textbook": {"gains": textbook}, "kanayama": {"gains": tuned}}
+            ctrl[DEFAULT_K] = default_controller(sc, ctrl)
+            row = noise_rows(case, ctrl, noise, h, [DEFAULT_K])[0]
+            redone.append(row)
+            print(f"h={h:g} {case}: default K mean J / noise-free {1 + row['J_rise']:.3f}",
+                  flush=True)
+    keys = {(r["case"], r["period"]) for r in redone}
+    data["noise"] = [r for r in data["noise"] if not (
+        r["controller"] == DEFAULT_K and (r["case"], r["period"]) in keys)] + redone
+    data["goals"] = goals(data["summary"], data["noise"])
+    print("wrote", _common.write_json("tracking.json", data))
+    print("wrote", _common.write_text("tracking.md", markdown(
+        data["rows"], data["summary"], data["noise"], data["goals"], data["meta"])))
+    return data
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="The tracking benchmark (see the module docstring).")
     ap.add_argument("--periods", type=float, nargs="+", default=list(PERIODS))
+    ap.add_argument("--default-k-only", action="store_true",
+                    help="synthesise the default K again and redo its noise rows only, the "
+                         "rest of bench/results/tracking.json kept")
     args = ap.parse_args(argv)
+    if args.default_k_only:
+        return default_k_only(args.periods)
     t_start = time.perf_counter()
     cases, noise = load_suite()
     rows, summary, noisy, by_traj = [], [], [], {}
