@@ -156,7 +156,7 @@ def stop_overdue(tool, tool_log: str) -> list:
         tool.wait()
         how = f"killed {STOP_GRACE:g} s after SIGTERM"
     where = f"; it waited in: {' < '.join(stack[:4])}" if stack else ""
-    return [f"the run did not end within {RUN_TIMEOUT:g} s + its Path of its launch "
+    return [f"the run did not end within its Path + {RUN_TIMEOUT:g} s of its launch "
             f"({how}){where}"]
 
 

@@ -69,20 +69,10 @@ def synthesise(sc, w: float, starts) -> np.ndarray:
     objective = Blended(EnsembleObjective(pb, spec), w)
     bound, _ = syn.start_box(sc, starts)
     cfg = sc.synthesis
-    n_starts = syn.default_starts(spec.members)
-    extra = [K for _, K in starts]
-    screen = objective.screen()
-    if screen is not None:
-        res = syn.screened_search(pb, sc.initial_gain(), objective, screen, n_starts, cfg.seed,
-                                  bound, syn.DEFAULT_ITERATIONS["lbfgs"], cfg.tolerance,
-                                  cfg.init_scale, None, extra)
-    else:
-        res = syn.lbfgs_synthesis(pb, sc.initial_gain(), n_starts=n_starts, seed=cfg.seed,
-                                  gain_bound=bound, tolerance=cfg.tolerance,
-                                  init_scale=cfg.init_scale, extra_starts=extra,
-                                  objective=objective)
-    res = syn._keep_margin(pb, res, objective, sc.margin_for(), bound,
-                           syn.DEFAULT_ITERATIONS["lbfgs"], cfg.tolerance, None)
+    res = syn.multistart_search(pb, sc.initial_gain(), objective,
+                                syn.default_starts(spec.members), cfg.seed, bound,
+                                syn.DEFAULT_ITERATIONS["lbfgs"], cfg.tolerance, cfg.init_scale,
+                                sc.margin_for(), extra_starts=[K for _, K in starts])
     return np.asarray(res.K)
 
 

@@ -62,6 +62,10 @@ MERGE_TOL = 1e-3
 START_BUDGET = 1024
 #: Fewest starts of the default search, however large the ensemble.
 MIN_STARTS = 16
+#: What a multi-start search's message says when no start moved from K0 (its report:
+#: ``no_start_improved``).
+NO_START_IMPROVED = ("; WARNING: no start improved on K0 (zero gradient everywhere tried: does "
+                     "the law give u = 0 along the whole run?)")
 
 
 def default_starts(members: int = 1) -> int:
@@ -183,8 +187,7 @@ def lbfgs_synthesis(problem: Problem, K0, n_starts: int = 16, seed: int = 0,
     if stuck:
         # a stationary point that is no solution: e.g. every observed feature is zero at the
         # start pose, so u = K phi = 0 for every K and the robot never moves
-        message += ("; WARNING: no start improved on K0 (zero gradient everywhere tried: does the "
-                    "law give u = 0 along the whole run?)")
+        message += NO_START_IMPROVED
     return SynthesisResult(K=np.asarray(K).reshape(shape), J=J, initial_J=J_initial,
                            method="lbfgs", iterations=opt.iterations, rollouts=n_eval,
                            wall_s=time.perf_counter() - t0,
@@ -315,10 +318,9 @@ def screened_search(problem: Problem, K0, ensemble, screen, n_starts: int, seed:
                f"J {np.min(J_ends) if ends else np.inf:.6g} to "
                f"{np.max(J_ends) if ends else np.inf:.6g}, the starts' best "
                f"{np.nanmin(first.start_initial_costs):.6g}; the {len(finalists)} best of them "
-               f"({from_ends} ends): {final.message.split('; WARNING')[0]}")
+               f"({from_ends} ends): {final.message.replace(NO_START_IMPROVED, '')}")
     if stuck:
-        message += ("; WARNING: no start improved on K0 (zero gradient everywhere tried: does "
-                    "the law give u = 0 along the whole run?)")
+        message += NO_START_IMPROVED
     return SynthesisResult(K=final.K, J=final.J, initial_J=first.initial_J, method="lbfgs",
                            iterations=first.iterations + final.iterations,
                            rollouts=first.rollouts + len(ends) + final.rollouts,
@@ -328,6 +330,32 @@ def screened_search(problem: Problem, K0, ensemble, screen, n_starts: int, seed:
                            start_initial_costs=first.start_initial_costs,
                            start_gains=first.start_gains,
                            report={"no_start_improved": stuck})
+
+
+def multistart_search(problem: Problem, K0, objective, n_starts: int, seed: int,
+                      gain_bound: float, max_iterations: int, tolerance, init_scale: float,
+                      rho_max=None, progress=None, extra_starts=()) -> SynthesisResult:
+    """
+    Run the ``lbfgs`` search of :func:`synthesize` over any objective.
+
+    ``objective``: None (the nominal J), an :class:`ensemble.EnsembleObjective` or any
+    callable with its ``screen()`` and ``members``; screened (:func:`screened_search`)
+    when ``objective.screen()`` gives members, else every start on the whole objective
+    (:func:`lbfgs_synthesis`); then the stability margin ``rho_max`` kept
+    (:func:`_keep_margin`; None: no margin).
+    """
+    screen = None if objective is None else objective.screen()
+    if screen is not None:
+        result = screened_search(problem, K0, objective, screen, n_starts, seed, gain_bound,
+                                 max_iterations, tolerance, init_scale, progress, extra_starts)
+    else:
+        result = lbfgs_synthesis(problem, K0, n_starts=n_starts, seed=seed,
+                                 gain_bound=gain_bound, max_iterations=max_iterations,
+                                 tolerance=tolerance, init_scale=init_scale,
+                                 progress=progress, extra_starts=extra_starts,
+                                 objective=objective)
+    return _keep_margin(problem, result, objective, rho_max, gain_bound, max_iterations,
+                        tolerance, progress)
 
 
 #: Starts of the second search that keeps the stability margin (:func:`_keep_margin`).
@@ -434,21 +462,10 @@ def synthesize(scenario, method: str | None = None, *, progress=None, starts=Non
             n_starts = cfg.n_starts
         if n_starts is None:  # the default search
             n_starts = default_starts(1 if ensemble is None else ensemble.members.count)
-        screen = None if ensemble is None else ensemble.screen()
-        if screen is not None:
-            result = screened_search(problem, K0, ensemble, screen, n_starts,
-                                     cfg.seed if seed is None else seed, bound, max_it,
-                                     cfg.tolerance, cfg.init_scale, progress,
-                                     [K for _, K in extra])
-        else:
-            result = lbfgs_synthesis(problem, K0, n_starts=n_starts,
-                                     seed=cfg.seed if seed is None else seed,
-                                     gain_bound=bound, max_iterations=max_it,
-                                     tolerance=cfg.tolerance, init_scale=cfg.init_scale,
-                                     progress=progress, extra_starts=[K for _, K in extra],
-                                     objective=ensemble)
-        result = _keep_margin(problem, result, ensemble, scenario.margin_for(method), bound,
-                              max_it, cfg.tolerance, progress)
+        result = multistart_search(problem, K0, ensemble, n_starts,
+                                   cfg.seed if seed is None else seed, bound, max_it,
+                                   cfg.tolerance, cfg.init_scale, scenario.margin_for(method),
+                                   progress, [K for _, K in extra])
         labels = ["initial_gain"] + [label for label, _ in extra]
         result.start_labels = labels
         report.update(result.report, gain_bound=bound,
